@@ -202,7 +202,7 @@ mod tests {
     fn speed_is_never_negative_and_heading_wraps() {
         let m = step([0.0, 0.0, 3.1], [-1.0, 0.25], &circle::ARENA);
         assert_eq!(m.next[0], 0.0);
-        assert!(m.next[2] < -3.0 && m.next[2] >= -PI);
+        assert!((m.next[2] - (3.35 - 2.0 * PI)).abs() < 1e-5);
     }
 
     #[test]
