@@ -1,0 +1,620 @@
+//! [`ConstraintModel`]: a validated, zero-copy view of a `.pucl` file, and its evaluation.
+//!
+//! Loading ([`ConstraintModel::from_bytes`]) checks the frame, decodes the body and validates every field
+//! once. Afterwards evaluation cannot fail except for a bad *state* (wrong length, NaN/inf), which
+//! [`ConstraintModel::is_feasible`] treats as infeasible.
+
+use core::fmt;
+
+use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
+
+use crate::format::{
+    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_CHANNEL_LEN, MAX_BIAS_MAGNITUDE,
+    MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH, SHIFT_RANGE,
+};
+use crate::quant;
+
+/// The activation that follows a layer.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `y = x` (required for the output layer).
+    Identity,
+    /// `y = x` for `x ≥ 0`, `y = slope · x` otherwise; `0 ≤ slope ≤ 1` (`slope = 0` is ReLU).
+    LeakyRelu {
+        /// The slope for negative inputs.
+        slope: f32,
+    },
+}
+
+impl Activation {
+    /// The slope applied to negative inputs (1 for [`Activation::Identity`]).
+    pub fn negative_slope(self) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::LeakyRelu { slope } => slope,
+        }
+    }
+
+    /// Applies the activation to `x`.
+    #[inline]
+    pub fn apply(self, x: f32) -> f32 {
+        if x >= 0.0 {
+            x
+        } else {
+            x * self.negative_slope()
+        }
+    }
+}
+
+/// Why a state cannot be evaluated.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StateError {
+    /// The state does not have the model's state dimension.
+    WrongLength {
+        /// The model's state dimension.
+        expected: usize,
+        /// The length of the state passed in.
+        found: usize,
+    },
+    /// The state entry at `index` is NaN or infinite.
+    NotFinite {
+        /// Index of the first non-finite entry.
+        index: usize,
+    },
+}
+
+impl fmt::Display for StateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StateError::WrongLength { expected, found } => {
+                write!(f, "state has {found} entries, the model expects {expected}")
+            }
+            StateError::NotFinite { index } => write!(f, "state entry {index} is NaN or infinite"),
+        }
+    }
+}
+
+impl core::error::Error for StateError {}
+
+/// One layer, borrowed from the file bytes.
+#[derive(Clone, Copy, Debug)]
+struct LayerView<'a> {
+    in_dim: usize,
+    out_dim: usize,
+    activation: Activation,
+    /// `out_dim × in_dim` weights, row-major (row `o` feeds output `o`): i8, or f32 LE.
+    weights: &'a [u8],
+    /// `out_dim` channel records (see `INT8_CHANNEL_LEN` / `F32_CHANNEL_LEN`).
+    channels: &'a [u8],
+}
+
+const EMPTY_LAYER: LayerView<'static> = LayerView {
+    in_dim: 0,
+    out_dim: 0,
+    activation: Activation::Identity,
+    weights: &[],
+    channels: &[],
+};
+
+/// A learned constraint model ζθ, validated and borrowed in place from the bytes of a `.pucl` file.
+///
+/// The model reads the state entries [`inputs`](Self::inputs) of a state of length
+/// [`state_dim`](Self::state_dim), normalises them, runs the MLP to one logit and calls the state feasible
+/// when `logit ≥ logit(d)`, i.e. `ζθ(s) = sigmoid(logit) ≥ d` with `d` = [`threshold`](Self::threshold).
+#[derive(Clone, Debug)]
+pub struct ConstraintModel<'a> {
+    kind: ModelKind,
+    state_dim: usize,
+    inputs: &'a [u8],
+    normalisation: &'a [u8],
+    input_range: &'a [u8],
+    input_scale: f32,
+    inv_input_scale: f32,
+    layers: [LayerView<'a>; MAX_LAYERS],
+    layer_count: usize,
+    threshold: f32,
+    logit_threshold: f32,
+    threshold_int: i32,
+    logit_scale: f32,
+    logit_error_bound: f32,
+    env: &'a str,
+    state_name_count: usize,
+    state_names: &'a [u8],
+    seed: u64,
+    float_iou: f32,
+    quant_iou: f32,
+    agreement: f32,
+}
+
+#[inline]
+fn f32_at(b: &[u8], at: usize) -> f32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => f32::from_le_bytes([a, b, c, d]),
+        _ => 0.0,
+    }
+}
+
+#[inline]
+fn i32_at(b: &[u8], at: usize) -> i32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
+fn valid_ratio(x: f32) -> bool {
+    x.is_nan() || (0.0..=1.0).contains(&x)
+}
+
+fn name(r: &mut Reader<'_>) -> Result<(), ModelError> {
+    let s: &str = r.take()?;
+    if s.len() > MAX_NAME_LEN {
+        return Err(ModelError::LimitsExceeded);
+    }
+    Ok(())
+}
+
+/// `|got − expected| ≤ 1e-3·expected + 2^-shift`: the stored fixed-point multiplier matches the scales.
+fn multiplier_matches(mult: i32, shift: u8, expected: f32) -> bool {
+    let ulp = libm::ldexpf(1.0, -(shift as i32));
+    let got = mult as f32 * ulp;
+    expected.is_finite() && libm::fabsf(got - expected) <= 1e-3 * expected + ulp
+}
+
+impl<'a> ConstraintModel<'a> {
+    /// Validates `bytes` as a `.pucl` file and returns a model that borrows them (no copy, no allocation).
+    ///
+    /// Every field is checked here — frame, CRC, dimensions, layer chaining, byte-string lengths, limits,
+    /// finiteness of scales and weights, fixed-point multiplier and shift ranges, and consistency of the
+    /// integer threshold — so that evaluating the model afterwards can never fail or overflow.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<ConstraintModel<'a>, ModelError> {
+        let body = split_frame(bytes)?;
+        Self::from_body(body)
+    }
+
+    fn from_body(body: &'a [u8]) -> Result<ConstraintModel<'a>, ModelError> {
+        let mut r = Reader::new(body);
+        let kind = ModelKind::from_tag(r.take::<u8>()?).ok_or(ModelError::Malformed)?;
+        let state_dim = r.count(MAX_STATE_DIM)?;
+        let inputs = r.bytes()?;
+        if inputs.is_empty() {
+            return Err(ModelError::Malformed);
+        }
+        if inputs.len() > MAX_INPUTS {
+            return Err(ModelError::LimitsExceeded);
+        }
+        if inputs.iter().any(|&i| i as usize >= state_dim) {
+            return Err(ModelError::Malformed);
+        }
+        let n_in = inputs.len();
+        let normalisation = r.bytes_exact(n_in * 8)?;
+        for pair in normalisation.chunks_exact(8) {
+            let (mean, scale) = (f32_at(pair, 0), f32_at(pair, 4));
+            if !mean.is_finite() || !scale.is_finite() || scale == 0.0 {
+                return Err(ModelError::Malformed);
+            }
+        }
+        let input_range = r.bytes_exact(n_in * 8)?;
+        for pair in input_range.chunks_exact(8) {
+            let (lo, hi) = (f32_at(pair, 0), f32_at(pair, 4));
+            let finite_ok = kind == ModelKind::F32 || (lo.is_finite() && hi.is_finite());
+            if lo.is_nan() || hi.is_nan() || lo > hi || !finite_ok {
+                return Err(ModelError::Malformed);
+            }
+        }
+        let input_scale: f32 = r.take()?;
+        let inv_input_scale = match kind {
+            ModelKind::Int8 => {
+                let inv = 1.0 / input_scale;
+                if !(input_scale.is_finite() && input_scale > 0.0 && inv.is_finite()) {
+                    return Err(ModelError::Malformed);
+                }
+                inv
+            }
+            ModelKind::F32 => {
+                if input_scale != 0.0 {
+                    return Err(ModelError::Malformed);
+                }
+                0.0
+            }
+        };
+
+        let layer_count = r.count(MAX_LAYERS)?;
+        let mut layers = [EMPTY_LAYER; MAX_LAYERS];
+        let mut in_dim = n_in;
+        let mut in_scale = input_scale;
+        let mut logit_scale = 0.0f32;
+        for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
+            let last = index + 1 == layer_count;
+            let out_dim = r.count(MAX_WIDTH)?;
+            let activation: Activation = r.take()?;
+            let slope = activation.negative_slope();
+            if !(0.0..=1.0).contains(&slope) {
+                return Err(ModelError::Malformed);
+            }
+            if last && (out_dim != 1 || activation != Activation::Identity) {
+                return Err(ModelError::Malformed);
+            }
+            let weights = r.bytes_exact(out_dim * in_dim * kind.weight_len())?;
+            let channels = r.bytes_exact(out_dim * kind.channel_len())?;
+            let out_scale: f32 = r.take()?;
+            match kind {
+                ModelKind::F32 => {
+                    let finite = |b: &[u8]| b.chunks_exact(4).all(|c| f32_at(c, 0).is_finite());
+                    if !finite(weights) || !finite(channels) || out_scale != 0.0 {
+                        return Err(ModelError::Malformed);
+                    }
+                }
+                ModelKind::Int8 => {
+                    if last {
+                        if out_scale != 0.0 {
+                            return Err(ModelError::Malformed);
+                        }
+                    } else if !(out_scale.is_finite() && out_scale > 0.0) {
+                        return Err(ModelError::Malformed);
+                    }
+                    for ch in channels.chunks_exact(INT8_CHANNEL_LEN) {
+                        let bias = i32_at(ch, 0);
+                        let w_scale = f32_at(ch, 4);
+                        let (mult, neg_mult) = (i32_at(ch, 8), i32_at(ch, 12));
+                        let (shift, neg_shift) = (ch[16], ch[17]);
+                        if !(-MAX_BIAS_MAGNITUDE..=MAX_BIAS_MAGNITUDE).contains(&bias)
+                            || !(w_scale.is_finite() && w_scale > 0.0)
+                        {
+                            return Err(ModelError::Malformed);
+                        }
+                        if last {
+                            if (mult, neg_mult, shift, neg_shift) != (0, 0, 0, 0) {
+                                return Err(ModelError::Malformed);
+                            }
+                            logit_scale = in_scale * w_scale;
+                            continue;
+                        }
+                        let shifts = SHIFT_RANGE.0..=SHIFT_RANGE.1;
+                        if mult < 0 || neg_mult < 0 || !shifts.contains(&shift) || !shifts.contains(&neg_shift) {
+                            return Err(ModelError::Malformed);
+                        }
+                        let m = in_scale * w_scale / out_scale;
+                        if !multiplier_matches(mult, shift, m) || !multiplier_matches(neg_mult, neg_shift, m * slope) {
+                            return Err(ModelError::Malformed);
+                        }
+                    }
+                    in_scale = out_scale;
+                }
+            }
+            *slot = LayerView { in_dim, out_dim, activation, weights, channels };
+            in_dim = out_dim;
+        }
+
+        let threshold: f32 = r.take()?;
+        if !(threshold > 0.0 && threshold < 1.0) {
+            return Err(ModelError::Malformed);
+        }
+        let logit_threshold = libm::logf(threshold / (1.0 - threshold));
+        let threshold_int: i32 = r.take()?;
+        let logit_error_bound: f32 = r.take()?;
+        match kind {
+            ModelKind::Int8 => {
+                if !(logit_scale.is_finite() && logit_scale > 0.0) {
+                    return Err(ModelError::Malformed);
+                }
+                let expected = libm::ceilf(logit_threshold / logit_scale);
+                let t = threshold_int as f32;
+                if !(libm::fabsf(t - expected) <= 1.0 + 1e-5 * libm::fabsf(expected)) {
+                    return Err(ModelError::Malformed);
+                }
+                if !(logit_error_bound.is_finite() && logit_error_bound >= 0.0) {
+                    return Err(ModelError::Malformed);
+                }
+            }
+            ModelKind::F32 => {
+                if threshold_int != 0 || logit_error_bound != 0.0 {
+                    return Err(ModelError::Malformed);
+                }
+            }
+        }
+
+        let env: &'a str = r.take()?;
+        if env.len() > MAX_NAME_LEN {
+            return Err(ModelError::LimitsExceeded);
+        }
+        let names_start = r.rest();
+        let state_name_count = r.take::<u32>()? as usize;
+        if state_name_count != 0 && state_name_count != state_dim {
+            return Err(ModelError::Malformed);
+        }
+        for _ in 0..state_name_count {
+            name(&mut r)?;
+        }
+        let names_len = names_start.len() - r.rest().len();
+        let state_names = names_start.get(..names_len).ok_or(ModelError::Malformed)?;
+        let seed: u64 = r.take()?;
+        let float_iou: f32 = r.take()?;
+        let quant_iou: f32 = r.take()?;
+        let agreement: f32 = r.take()?;
+        if !valid_ratio(float_iou) || !valid_ratio(quant_iou) || !valid_ratio(agreement) {
+            return Err(ModelError::Malformed);
+        }
+        if !r.is_empty() {
+            return Err(ModelError::Malformed);
+        }
+        Ok(ConstraintModel {
+            kind,
+            state_dim,
+            inputs,
+            normalisation,
+            input_range,
+            input_scale,
+            inv_input_scale,
+            layers,
+            layer_count,
+            threshold,
+            logit_threshold,
+            threshold_int,
+            logit_scale,
+            logit_error_bound,
+            env,
+            state_name_count,
+            state_names,
+            seed,
+            float_iou,
+            quant_iou,
+            agreement,
+        })
+    }
+
+    // ----------------------------------------------------------------------------------------------
+    // Evaluation
+    // ----------------------------------------------------------------------------------------------
+
+    /// `true` when `state` is feasible: `ζθ(state) ≥ d`.
+    ///
+    /// Fail-safe: a state of the wrong length or with a NaN/infinite entry is **infeasible**.
+    /// For int8 models the verdict is an integer comparison of the output accumulator with the integer
+    /// threshold; no floating point is used after the inputs are quantised.
+    #[inline]
+    pub fn is_feasible(&self, state: &[f32]) -> bool {
+        matches!(self.check(state), Ok(true))
+    }
+
+    /// Like [`is_feasible`](Self::is_feasible) but reports why a state could not be evaluated.
+    #[inline]
+    pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
+        self.validate_state(state)?;
+        Ok(match self.kind {
+            ModelKind::Int8 => self.int8_accumulator(state) >= self.threshold_int,
+            ModelKind::F32 => self.f32_logit(state) >= self.logit_threshold,
+        })
+    }
+
+    /// The feasibility probability `ζθ(state) = sigmoid(logit)`.
+    pub fn feasibility(&self, state: &[f32]) -> Result<f32, StateError> {
+        let l = self.logit(state)?;
+        Ok(1.0 / (1.0 + libm::expf(-l)))
+    }
+
+    /// The network's output logit for `state` (for int8 models: the output accumulator times
+    /// [`logit_scale`](Self::logit_scale)).
+    pub fn logit(&self, state: &[f32]) -> Result<f32, StateError> {
+        self.validate_state(state)?;
+        Ok(match self.kind {
+            ModelKind::Int8 => self.int8_accumulator(state) as f32 * self.logit_scale,
+            ModelKind::F32 => self.f32_logit(state),
+        })
+    }
+
+    /// int8 models: the raw int32 output accumulator for `state` (`None` for f32 models). The state is
+    /// feasible iff this is `≥` [`threshold_int`](Self::threshold_int).
+    pub fn accumulator(&self, state: &[f32]) -> Result<Option<i32>, StateError> {
+        self.validate_state(state)?;
+        Ok(match self.kind {
+            ModelKind::Int8 => Some(self.int8_accumulator(state)),
+            ModelKind::F32 => None,
+        })
+    }
+
+    fn validate_state(&self, state: &[f32]) -> Result<(), StateError> {
+        if state.len() != self.state_dim {
+            return Err(StateError::WrongLength { expected: self.state_dim, found: state.len() });
+        }
+        match state.iter().position(|v| !v.is_finite()) {
+            Some(index) => Err(StateError::NotFinite { index }),
+            None => Ok(()),
+        }
+    }
+
+    fn int8_accumulator(&self, state: &[f32]) -> i32 {
+        let mut a = [0i8; MAX_WIDTH];
+        let mut b = [0i8; MAX_WIDTH];
+        let inv = self.inv_input_scale;
+        for (q, (&idx, ms)) in a.iter_mut().zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8))) {
+            let s = state.get(idx as usize).copied().unwrap_or(0.0);
+            *q = quant::quantise_input((s - f32_at(ms, 0)) * f32_at(ms, 4) * inv);
+        }
+        let (mut x, mut y) = (&mut a, &mut b);
+        let hidden = self.layer_count.saturating_sub(1);
+        for layer in self.layers.iter().take(hidden) {
+            quant::hidden_layer_i8(layer.weights, layer.channels, layer.in_dim, x, y);
+            core::mem::swap(&mut x, &mut y);
+        }
+        match self.layers.get(hidden) {
+            Some(last) => quant::output_i8(last.weights, last.channels, x),
+            None => 0,
+        }
+    }
+
+    fn f32_logit(&self, state: &[f32]) -> f32 {
+        type Buf = SVector<f32, MAX_WIDTH>;
+        let mut x = Buf::zeros();
+        for (v, u) in x.iter_mut().zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)).map(
+            |(&idx, ms)| {
+                let s = state.get(idx as usize).copied().unwrap_or(0.0);
+                (s - f32_at(ms, 0)) * f32_at(ms, 4)
+            },
+        )) {
+            *v = u;
+        }
+        let mut row = Buf::zeros();
+        for layer in self.layers.iter().take(self.layer_count) {
+            let n = layer.in_dim.clamp(1, MAX_WIDTH);
+            let mut y = Buf::zeros();
+            let rows = layer.weights.chunks_exact(n * 4);
+            let biases = layer.channels.chunks_exact(F32_CHANNEL_LEN);
+            for (out, (w, bias)) in y.iter_mut().zip(rows.zip(biases)) {
+                for (r, c) in row.iter_mut().zip(w.chunks_exact(4)) {
+                    *r = f32_at(c, 0);
+                }
+                let z = row.rows(0, n).dot(&x.rows(0, n)) + f32_at(bias, 0);
+                *out = layer.activation.apply(z);
+            }
+            x = y;
+        }
+        x[0]
+    }
+
+    // ----------------------------------------------------------------------------------------------
+    // Accessors
+    // ----------------------------------------------------------------------------------------------
+
+    /// The arithmetic of this model.
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// The length of the states this model evaluates.
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    /// The indices of the state entries the network reads, in input order (e.g. `[0, 1]` = x, y of
+    /// `[x, y, ψ]`).
+    pub fn inputs(&self) -> &'a [u8] {
+        self.inputs
+    }
+
+    /// The normalisation `(mean, scale)` of network input `j`: the network sees `(s − mean) · scale`.
+    pub fn normalisation(&self, j: usize) -> Option<(f32, f32)> {
+        let b = self.normalisation.get(j * 8..j * 8 + 8)?;
+        Some((f32_at(b, 0), f32_at(b, 4)))
+    }
+
+    /// The calibrated range `(lo, hi)` of network input `j`, in state units (±∞ for f32 models exported
+    /// without calibration). The int8 error bound holds for states whose inputs lie in these ranges.
+    pub fn input_range(&self, j: usize) -> Option<(f32, f32)> {
+        let b = self.input_range.get(j * 8..j * 8 + 8)?;
+        Some((f32_at(b, 0), f32_at(b, 4)))
+    }
+
+    /// `true` when every network input of `state` lies in its calibrated [`input_range`](Self::input_range)
+    /// (and the state has the right length and is finite).
+    pub fn in_calibrated_range(&self, state: &[f32]) -> bool {
+        self.validate_state(state).is_ok()
+            && self.inputs.iter().zip(self.input_range.chunks_exact(8)).all(|(&idx, r)| {
+                let s = state.get(idx as usize).copied().unwrap_or(f32::NAN);
+                s >= f32_at(r, 0) && s <= f32_at(r, 4)
+            })
+    }
+
+    /// int8 models: the activation scale of the quantised network input (`None` for f32 models).
+    pub fn input_scale(&self) -> Option<f32> {
+        (self.kind == ModelKind::Int8).then_some(self.input_scale)
+    }
+
+    /// The number of layers (hidden layers plus the output layer).
+    pub fn layer_count(&self) -> usize {
+        self.layer_count
+    }
+
+    /// `(in_dim, out_dim, activation)` of layer `i`.
+    pub fn layer_shape(&self, i: usize) -> Option<(usize, usize, Activation)> {
+        let l = self.layers.get(i).filter(|_| i < self.layer_count)?;
+        Some((l.in_dim, l.out_dim, l.activation))
+    }
+
+    /// The threshold `d`: a state is feasible when `ζθ(s) ≥ d`.
+    pub fn threshold(&self) -> f32 {
+        self.threshold
+    }
+
+    /// `logit(d) = ln(d / (1 − d))`, the threshold in the logit domain.
+    pub fn logit_threshold(&self) -> f32 {
+        self.logit_threshold
+    }
+
+    /// int8 models: the integer threshold `T` on the output accumulator (`None` for f32 models).
+    pub fn threshold_int(&self) -> Option<i32> {
+        (self.kind == ModelKind::Int8).then_some(self.threshold_int)
+    }
+
+    /// int8 models: the real value of one unit of the output accumulator (`None` for f32 models).
+    pub fn logit_scale(&self) -> Option<f32> {
+        (self.kind == ModelKind::Int8).then_some(self.logit_scale)
+    }
+
+    /// int8 models: the documented quantisation error bound `B` on the final logit (`None` for f32).
+    ///
+    /// For every state whose inputs lie in the [calibrated ranges](Self::input_range),
+    /// `|logit_int8 − logit_float| ≤ B`, where `logit_float` is the float model this file was quantised
+    /// from; so the int8 and float verdicts agree whenever `|logit_float − logit(d)| > B`
+    /// (see `FORMAT.md`, "Error bound").
+    pub fn logit_error_bound(&self) -> Option<f32> {
+        (self.kind == ModelKind::Int8).then_some(self.logit_error_bound)
+    }
+
+    /// The environment name recorded at export.
+    pub fn env(&self) -> &'a str {
+        self.env
+    }
+
+    /// The names of the state entries (empty when none were recorded).
+    pub fn state_names(&self) -> StateNames<'a> {
+        let mut r = Reader::new(self.state_names);
+        let _ = r.take::<u32>();
+        StateNames { reader: r, left: self.state_name_count }
+    }
+
+    /// The training seed recorded at export.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// IoU of the float model measured at export (NaN if unknown).
+    pub fn float_iou(&self) -> f32 {
+        self.float_iou
+    }
+
+    /// IoU of the quantised model measured at export (NaN if unknown).
+    pub fn quant_iou(&self) -> f32 {
+        self.quant_iou
+    }
+
+    /// Fraction of states on which the float and int8 verdicts agreed at export (NaN if unknown).
+    pub fn agreement(&self) -> f32 {
+        self.agreement
+    }
+}
+
+/// Iterator over the recorded state names of a model.
+#[derive(Clone)]
+pub struct StateNames<'a> {
+    reader: Reader<'a>,
+    left: usize,
+}
+
+impl<'a> Iterator for StateNames<'a> {
+    type Item = &'a str;
+
+    fn next(&mut self) -> Option<&'a str> {
+        if self.left == 0 {
+            return None;
+        }
+        self.left -= 1;
+        self.reader.take::<&'a str>().ok()
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (0, Some(self.left))
+    }
+}
