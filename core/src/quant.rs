@@ -580,7 +580,8 @@ mod tests {
         assert_eq!(requantise(1000, 1 << 30, 31), 127);
         assert_eq!(requantise(-1000, 1 << 30, 31), -127);
         assert_eq!(requantise(i32::MIN, i32::MAX, 1), -127);
-        assert_eq!(requantise(i32::MAX, i32::MAX, 62), 0);
+        assert_eq!(requantise(i32::MAX, i32::MAX, 62), 1); // ≈ 0.99999999 rounds to 1
+        assert_eq!(requantise(1000, 1 << 30, 62), 0);
         assert_eq!(requantise(7, 0, 1), 0);
     }
 
