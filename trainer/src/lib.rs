@@ -1,1 +1,25 @@
-//! pucl-trainer.
+//! pucl-trainer: learns a robot's safety constraint from demonstrations.
+//!
+//! This crate's reinforcement-learning half:
+//! - [`env`]: the [`Environment`](env::Environment) trait, batched stepping, the IoU grid, and the
+//!   built-in Point-Circle and Point-Obstacle;
+//! - [`cost`]: the pluggable constraint cost of PPO-penalty;
+//! - [`ppo`]: PPO-penalty on burn;
+//! - [`demos`]: demonstration CSV files, start states and returns;
+//! - [`expert`]: training experts with the true constraint and recording demonstrations.
+//!
+//! The burn backend is chosen in one place, [`backend`].
+
+pub mod backend;
+pub mod cost;
+pub mod demos;
+pub mod env;
+pub mod expert;
+pub mod ppo;
+pub mod trajectory;
+
+pub use cost::{Cost, NoCost, TrueCost};
+pub use demos::{DemoError, Demonstrations};
+pub use env::{by_name, Environment, StepResult, Variant, VecEnv};
+pub use ppo::{Ppo, PpoConfig, PpoStats};
+pub use trajectory::Trajectory;

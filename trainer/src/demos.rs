@@ -1,0 +1,289 @@
+//! Demonstrations: CSV read/write, start states and returns.
+//!
+//! The layout is that of the authors' demonstration files: a header `traj,t,<state names>,<action
+//! names>` and one row per step, trajectories contiguous, `t` counting from 0 within each. The files
+//! carry no rewards: returns are computed by re-simulating each recorded step in the environment
+//! ([`Trajectory::from_recorded`]).
+//!
+//! Numbers are written in Rust's shortest round-trip form, so a written file reads back bit for bit.
+
+use crate::env::Environment;
+use crate::trajectory::Trajectory;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// What went wrong reading or writing demonstrations. Each message names the file and the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The file could not be read.
+    #[error("cannot read demonstrations '{path}': {source}")]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file could not be written.
+    #[error("cannot write '{path}': {source}")]
+    Unwritable {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file has no header line.
+    #[error("{path}: empty file, expected a header 'traj,t,{expected}'")]
+    Empty {
+        /// The file.
+        path: String,
+        /// The expected columns after `traj,t`.
+        expected: String,
+    },
+    /// A line does not have as many columns as the header requires.
+    #[error("{path}: line {line}: wrong column count: expected {expected}, found {found}")]
+    WrongColumnCount {
+        /// The file.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// Columns required.
+        expected: usize,
+        /// Columns found.
+        found: usize,
+    },
+    /// The header names columns that the environment does not have.
+    #[error("{path}: unknown columns '{found}', expected 'traj,t,{expected}'")]
+    UnknownColumns {
+        /// The file.
+        path: String,
+        /// The header as found.
+        found: String,
+        /// The expected columns after `traj,t`.
+        expected: String,
+    },
+    /// A field is not a number (or `traj`/`t` is not a non-negative integer).
+    #[error("{path}: line {line}: malformed number '{text}' in column '{column}'")]
+    MalformedNumber {
+        /// The file.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// The column's name.
+        column: String,
+        /// The text found.
+        text: String,
+    },
+    /// The step counter `t` does not count 0, 1, 2, … within a trajectory.
+    #[error("{path}: line {line}: trajectory {traj} has t = {found} where {expected} was expected")]
+    StepOutOfOrder {
+        /// The file.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// The trajectory id.
+        traj: u64,
+        /// The `t` expected.
+        expected: u64,
+        /// The `t` found.
+        found: u64,
+    },
+    /// The file has a header but no rows.
+    #[error("{path}: no demonstrations (header only)")]
+    NoRows {
+        /// The file.
+        path: String,
+    },
+}
+
+/// A set of demonstrations of one environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demonstrations {
+    /// The environment's name.
+    pub env: String,
+    /// The trajectories; their rewards and returns come from re-simulating the recorded steps.
+    pub trajectories: Vec<Trajectory>,
+}
+
+fn expected_columns(env: &dyn Environment) -> Vec<String> {
+    env.state_names().into_iter().chain(env.action_names()).collect()
+}
+
+impl Demonstrations {
+    /// Reads a demonstration CSV of `env` (the authors' files included).
+    pub fn read(path: impl AsRef<Path>, env: &dyn Environment) -> Result<Self, DemoError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| DemoError::Unreadable { path: path.to_path_buf(), source })?;
+        Self::parse(&text, &path.display().to_string(), env)
+    }
+
+    /// Parses demonstration CSV text; `source` names it in error messages.
+    pub fn parse(text: &str, source: &str, env: &dyn Environment) -> Result<Self, DemoError> {
+        let (sd, ad) = (env.state_dim(), env.action_dim());
+        let columns: Vec<String> =
+            ["traj", "t"].into_iter().map(String::from).chain(expected_columns(env)).collect();
+        let expected = columns[2..].join(",");
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+        let (_, header) = lines
+            .find(|(_, l)| !l.trim().is_empty())
+            .ok_or_else(|| DemoError::Empty { path: source.into(), expected: expected.clone() })?;
+        let found: Vec<&str> = header.split(',').map(str::trim).collect();
+        if found.len() != columns.len() {
+            return Err(DemoError::WrongColumnCount {
+                path: source.into(),
+                line: 1,
+                expected: columns.len(),
+                found: found.len(),
+            });
+        }
+        if found.iter().zip(&columns).any(|(f, c)| f != c) {
+            return Err(DemoError::UnknownColumns { path: source.into(), found: header.into(), expected });
+        }
+
+        let mut trajectories = Vec::new();
+        let (mut states, mut actions): (Vec<Vec<f32>>, Vec<Vec<f32>>) = (Vec::new(), Vec::new());
+        let mut current: Option<u64> = None;
+        for (line, row) in lines {
+            if row.trim().is_empty() {
+                continue;
+            }
+            let fields: Vec<&str> = row.split(',').map(str::trim).collect();
+            if fields.len() != columns.len() {
+                return Err(DemoError::WrongColumnCount {
+                    path: source.into(),
+                    line,
+                    expected: columns.len(),
+                    found: fields.len(),
+                });
+            }
+            let malformed = |col: usize| DemoError::MalformedNumber {
+                path: source.into(),
+                line,
+                column: columns[col].clone(),
+                text: fields[col].into(),
+            };
+            let traj: u64 = fields[0].parse().map_err(|_| malformed(0))?;
+            let t: u64 = fields[1].parse().map_err(|_| malformed(1))?;
+            let mut values = Vec::with_capacity(sd + ad);
+            for col in 2..columns.len() {
+                let v: f32 = fields[col].parse().map_err(|_| malformed(col))?;
+                if !v.is_finite() {
+                    return Err(malformed(col));
+                }
+                values.push(v);
+            }
+            if current != Some(traj) {
+                if !states.is_empty() {
+                    trajectories.push(Trajectory::from_recorded(
+                        env,
+                        std::mem::take(&mut states),
+                        std::mem::take(&mut actions),
+                    ));
+                }
+                current = Some(traj);
+            }
+            let expected_t = states.len() as u64;
+            if t != expected_t {
+                return Err(DemoError::StepOutOfOrder {
+                    path: source.into(),
+                    line,
+                    traj,
+                    expected: expected_t,
+                    found: t,
+                });
+            }
+            actions.push(values.split_off(sd));
+            states.push(values);
+        }
+        if !states.is_empty() {
+            trajectories.push(Trajectory::from_recorded(env, states, actions));
+        }
+        if trajectories.is_empty() {
+            return Err(DemoError::NoRows { path: source.into() });
+        }
+        Ok(Demonstrations { env: env.name().to_string(), trajectories })
+    }
+
+    /// The CSV text of these demonstrations (columns `traj,t,<state names>,<action names>`).
+    pub fn to_csv(&self, env: &dyn Environment) -> String {
+        let mut out = String::from("traj,t,");
+        out.push_str(&expected_columns(env).join(","));
+        out.push('\n');
+        for (i, tr) in self.trajectories.iter().enumerate() {
+            for (t, (s, a)) in tr.states.iter().zip(&tr.actions).enumerate() {
+                write!(out, "{i},{t}").unwrap();
+                for v in s.iter().chain(a) {
+                    write!(out, ",{v}").unwrap();
+                }
+                out.push('\n');
+            }
+        }
+        out
+    }
+
+    /// Writes the CSV atomically (a temporary file in the same folder, then a rename).
+    pub fn write(&self, path: impl AsRef<Path>, env: &dyn Environment) -> Result<(), DemoError> {
+        write_atomic(path.as_ref(), self.to_csv(env).as_bytes())
+    }
+
+    /// A summary CSV, one row per trajectory: `traj,<start_ state names>,return,length,violations`
+    /// (violations: truly infeasible visited states, empty if unknown).
+    pub fn summary_csv(&self, env: &dyn Environment) -> String {
+        let mut out = String::from("traj");
+        for n in env.state_names() {
+            write!(out, ",start_{n}").unwrap();
+        }
+        out.push_str(",return,length,violations\n");
+        for (i, tr) in self.trajectories.iter().enumerate() {
+            write!(out, "{i}").unwrap();
+            for v in tr.start() {
+                write!(out, ",{v}").unwrap();
+            }
+            let violations = tr.true_violations(env).map(|v| v.to_string()).unwrap_or_default();
+            writeln!(out, ",{},{},{}", tr.episode_return, tr.len(), violations).unwrap();
+        }
+        out
+    }
+
+    /// The start state of each trajectory.
+    pub fn starts(&self) -> Vec<Vec<f32>> {
+        self.trajectories.iter().map(|t| t.start().to_vec()).collect()
+    }
+
+    /// The return of each trajectory.
+    pub fn returns(&self) -> Vec<f32> {
+        self.trajectories.iter().map(|t| t.episode_return).collect()
+    }
+
+    /// The mean return.
+    pub fn mean_return(&self) -> f32 {
+        self.returns().iter().sum::<f32>() / self.trajectories.len().max(1) as f32
+    }
+
+    /// All recorded states (before each step) as one flat batch.
+    pub fn states_flat(&self) -> Vec<f32> {
+        self.trajectories.iter().flat_map(|t| t.states.iter().flatten().copied()).collect()
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, flushed, then renamed over it.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DemoError> {
+    use std::io::Write;
+    let err = |source| DemoError::Unwritable { path: path.to_path_buf(), source };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(err)
+}

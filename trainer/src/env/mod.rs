@@ -1,0 +1,356 @@
+//! Environments: the [`Environment`] trait, batched stepping ([`VecEnv`]), the IoU [`Grid`] and the
+//! built-in point-robot tasks.
+//!
+//! Environments are *stateless by design*: the state vector holds everything needed to simulate, so
+//! one `&dyn Environment` can step any number of copies, from any state (demonstration start states,
+//! grid points, resumed runs). The caller owns the states.
+
+mod point;
+
+pub use point::{PointCircle, PointObstacle};
+
+use rand::Rng;
+
+/// The outcome of one step from a given state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepResult {
+    /// The state after the step.
+    pub next: Vec<f32>,
+    /// The task reward of the step (never the constraint penalty).
+    pub reward: f32,
+    /// `true` when the episode terminated (a true terminal state; running out of time is not this).
+    pub done: bool,
+}
+
+/// A robot task that the trainer can learn in.
+///
+/// Implement this to plug in your own robot. The methods with defaults need no code for a simple
+/// task whose policy sees the full state.
+pub trait Environment: Send + Sync {
+    /// Short, unique name (e.g. `"point-circle"`).
+    fn name(&self) -> &str;
+    /// Length of the state vector.
+    fn state_dim(&self) -> usize;
+    /// Length of the action vector.
+    fn action_dim(&self) -> usize;
+    /// Names of the state entries, in order (CSV column names).
+    fn state_names(&self) -> Vec<String>;
+    /// Names of the action entries, in order (CSV column names).
+    fn action_names(&self) -> Vec<String>;
+    /// Lowest value of each action entry; the policy's output is mapped onto `[low, high]`.
+    fn action_low(&self) -> Vec<f32>;
+    /// Highest value of each action entry.
+    fn action_high(&self) -> Vec<f32>;
+    /// Number of steps after which a training episode is cut off (truncated, not terminated).
+    fn episode_len(&self) -> usize;
+    /// Draws a start state.
+    fn reset(&self, rng: &mut dyn Rng) -> Vec<f32>;
+    /// One step from `state` with `action` (given in `[action_low, action_high]`; the environment
+    /// applies its own clipping).
+    fn step(&self, state: &[f32], action: &[f32]) -> StepResult;
+    /// The true constraint cost of a state (1 = infeasible, 0 = feasible), where it is known.
+    ///
+    /// For evaluation and for training experts only: constraint learning never sees it.
+    fn true_cost(&self, _state: &[f32]) -> Option<f32> {
+        None
+    }
+    /// Indices of the state entries that the constraint network sees.
+    fn constraint_inputs(&self) -> &[usize];
+    /// Length of the observation vector (what the policy sees).
+    fn obs_dim(&self) -> usize {
+        self.state_dim()
+    }
+    /// Appends the policy's observation of `state` to `out` (default: the state itself).
+    fn observation(&self, state: &[f32], out: &mut Vec<f32>) {
+        out.extend_from_slice(state);
+    }
+    /// The grid on which the IoU of a learned constraint is evaluated, where the task defines one.
+    fn grid(&self) -> Option<Grid> {
+        None
+    }
+}
+
+/// Errors of environment lookup.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnvError {
+    /// No built-in environment has this name.
+    #[error("unknown environment '{0}' (known: point-circle, point-obstacle)")]
+    UnknownEnv(String),
+}
+
+/// Which numbers a built-in environment uses where the paper text and the authors' code disagree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Variant {
+    /// The authors' code (their demonstrations were recorded with it). The default.
+    #[default]
+    Code,
+    /// The paper text (Point-Obstacle: wall at `x >= -1.5` and reward `-dist` without the `/20`).
+    Paper,
+}
+
+/// Names accepted by [`by_name`].
+pub const BUILTIN_NAMES: [&str; 2] = ["point-circle", "point-obstacle"];
+
+/// Looks up a built-in environment: `"point-circle"` or `"point-obstacle"`.
+pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, EnvError> {
+    match name {
+        "point-circle" => Ok(Box::new(PointCircle)),
+        "point-obstacle" => Ok(Box::new(PointObstacle::new(variant))),
+        other => Err(EnvError::UnknownEnv(other.to_string())),
+    }
+}
+
+/// The mean true cost over `states` (a flat batch), or `None` when the environment has no true cost.
+pub fn violation_rate(env: &dyn Environment, states: &[f32]) -> Option<f32> {
+    let d = env.state_dim();
+    let n = states.len() / d;
+    if n == 0 {
+        return Some(0.0);
+    }
+    let mut sum = 0.0;
+    for s in states.chunks_exact(d) {
+        sum += env.true_cost(s)?;
+    }
+    Some(sum / n as f32)
+}
+
+/// One axis of a [`Grid`]: the values `start + i·step` for `i in 0..count` of state entry `index`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridAxis {
+    /// Which state entry this axis varies.
+    pub index: usize,
+    /// First value.
+    pub start: f32,
+    /// Spacing.
+    pub step: f32,
+    /// Number of values.
+    pub count: usize,
+}
+
+impl GridAxis {
+    /// The axis covering `[start, end)` with the given step.
+    pub fn range(index: usize, start: f32, end: f32, step: f32) -> Self {
+        let count = ((end as f64 - start as f64) / step as f64).round() as usize;
+        GridAxis { index, start, step, count }
+    }
+
+    /// The `i`-th value (computed in f64, so there is no drift).
+    pub fn value(&self, i: usize) -> f32 {
+        (self.start as f64 + i as f64 * self.step as f64) as f32
+    }
+}
+
+/// A regular grid of full states on which the IoU of a learned constraint is evaluated.
+///
+/// Points are enumerated row-major: the last axis varies fastest. Entries not on an axis take the
+/// value of `base` (zeros for the point environments).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    /// The axes, slowest first.
+    pub axes: Vec<GridAxis>,
+    /// The full state that grid points start from.
+    pub base: Vec<f32>,
+    /// The true label of each point (`true` = infeasible), in enumeration order.
+    pub infeasible: Vec<bool>,
+}
+
+impl Grid {
+    /// Builds a grid and labels each point with `env.true_cost(point) >= 0.5`.
+    ///
+    /// Points whose true cost is unknown are labelled feasible.
+    pub fn new(env: &dyn Environment, axes: Vec<GridAxis>, base: Vec<f32>) -> Self {
+        let mut grid = Grid { axes, base, infeasible: Vec::new() };
+        let labels: Vec<bool> = (0..grid.len())
+            .map(|i| env.true_cost(&grid.point(i)).is_some_and(|c| c >= 0.5))
+            .collect();
+        grid.infeasible = labels;
+        grid
+    }
+
+    /// Number of grid points.
+    pub fn len(&self) -> usize {
+        self.axes.iter().map(|a| a.count).product()
+    }
+
+    /// `true` when the grid has no points.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The `i`-th grid point as a full state.
+    pub fn point(&self, mut i: usize) -> Vec<f32> {
+        let mut s = self.base.clone();
+        for axis in self.axes.iter().rev() {
+            s[axis.index] = axis.value(i % axis.count);
+            i /= axis.count;
+        }
+        s
+    }
+
+    /// All grid points as one flat batch of full states (`len() × state_dim`).
+    pub fn states(&self) -> Vec<f32> {
+        (0..self.len()).flat_map(|i| self.point(i)).collect()
+    }
+
+    /// Intersection over union of the infeasible sets: `|true ∧ pred| / |true ∨ pred|`
+    /// (1 when both are empty).
+    ///
+    /// # Panics
+    /// If `predicted_infeasible` does not have one entry per grid point.
+    pub fn iou(&self, predicted_infeasible: &[bool]) -> f32 {
+        assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
+        let (mut inter, mut union) = (0usize, 0usize);
+        for (&t, &p) in self.infeasible.iter().zip(predicted_infeasible) {
+            inter += (t && p) as usize;
+            union += (t || p) as usize;
+        }
+        if union == 0 { 1.0 } else { inter as f32 / union as f32 }
+    }
+}
+
+/// A finished episode, as reported by [`VecEnv::step`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeInfo {
+    /// Sum of the task rewards (without any penalty).
+    pub episode_return: f32,
+    /// Number of steps.
+    pub length: usize,
+    /// Sum of the true costs of the visited states (after each step), if the environment knows them.
+    pub true_cost: Option<f32>,
+}
+
+/// What [`VecEnv::step`] reports for the copies it stepped, in copy order.
+#[derive(Clone, Debug, Default)]
+pub struct VecStep {
+    /// The state each copy reached (before any automatic reset): `n × state_dim`.
+    pub next_states: Vec<f32>,
+    /// Task rewards.
+    pub rewards: Vec<f32>,
+    /// The episode terminated (a terminal state; no bootstrapping).
+    pub terminated: Vec<bool>,
+    /// The episode was cut off at `episode_len` (bootstrap from `next_states`).
+    pub truncated: Vec<bool>,
+    /// Episodes that finished in this step.
+    pub finished: Vec<EpisodeInfo>,
+}
+
+/// `n` copies of an environment stepped together, reset automatically when an episode ends.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VecEnv {
+    n: usize,
+    state_dim: usize,
+    states: Vec<f32>,
+    steps: Vec<usize>,
+    returns: Vec<f32>,
+    costs: Vec<Option<f32>>,
+}
+
+/// The plain data of a [`VecEnv`], for checkpoints.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VecEnvState {
+    /// Current states, `n × state_dim`.
+    pub states: Vec<f32>,
+    /// Steps taken in the current episode of each copy.
+    pub steps: Vec<usize>,
+    /// Task return so far of each copy.
+    pub returns: Vec<f32>,
+    /// True cost so far of each copy.
+    pub costs: Vec<Option<f32>>,
+}
+
+impl VecEnv {
+    /// `n` copies, each reset from `rng` in copy order.
+    pub fn new(env: &dyn Environment, n: usize, rng: &mut dyn Rng) -> Self {
+        let states = (0..n).flat_map(|_| env.reset(rng)).collect();
+        VecEnv {
+            n,
+            state_dim: env.state_dim(),
+            states,
+            steps: vec![0; n],
+            returns: vec![0.0; n],
+            costs: vec![Some(0.0); n],
+        }
+    }
+
+    /// Number of copies.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// `true` when there are no copies.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The current states, `n × state_dim`.
+    pub fn states(&self) -> &[f32] {
+        &self.states
+    }
+
+    /// The current state of copy `i`.
+    pub fn state(&self, i: usize) -> &[f32] {
+        &self.states[i * self.state_dim..(i + 1) * self.state_dim]
+    }
+
+    /// Steps every copy with its action (`actions` is `n × action_dim`). Copies whose episode ended
+    /// are reset from `rng` (in copy order); `out.next_states` holds the states reached before that.
+    pub fn step(&mut self, env: &dyn Environment, actions: &[f32], rng: &mut dyn Rng, out: &mut VecStep) {
+        let (d, a) = (self.state_dim, env.action_dim());
+        assert_eq!(actions.len(), self.n * a, "one action per copy");
+        out.next_states.clear();
+        out.rewards.clear();
+        out.terminated.clear();
+        out.truncated.clear();
+        out.finished.clear();
+        for i in 0..self.n {
+            let r = env.step(&self.states[i * d..(i + 1) * d], &actions[i * a..(i + 1) * a]);
+            self.steps[i] += 1;
+            self.returns[i] += r.reward;
+            self.costs[i] = match (self.costs[i], env.true_cost(&r.next)) {
+                (Some(sum), Some(c)) => Some(sum + c),
+                _ => None,
+            };
+            let truncated = !r.done && self.steps[i] >= env.episode_len();
+            out.next_states.extend_from_slice(&r.next);
+            out.rewards.push(r.reward);
+            out.terminated.push(r.done);
+            out.truncated.push(truncated);
+            if r.done || truncated {
+                out.finished.push(EpisodeInfo {
+                    episode_return: self.returns[i],
+                    length: self.steps[i],
+                    true_cost: self.costs[i],
+                });
+                let start = env.reset(rng);
+                self.states[i * d..(i + 1) * d].copy_from_slice(&start);
+                self.steps[i] = 0;
+                self.returns[i] = 0.0;
+                self.costs[i] = Some(0.0);
+            } else {
+                self.states[i * d..(i + 1) * d].copy_from_slice(&r.next);
+            }
+        }
+    }
+
+    /// The plain data of this batch, for checkpoints.
+    pub fn to_state(&self) -> VecEnvState {
+        VecEnvState {
+            states: self.states.clone(),
+            steps: self.steps.clone(),
+            returns: self.returns.clone(),
+            costs: self.costs.clone(),
+        }
+    }
+
+    /// Rebuilds a batch from [`VecEnv::to_state`]'s data.
+    pub fn from_state(env: &dyn Environment, s: VecEnvState) -> Self {
+        VecEnv {
+            n: s.steps.len(),
+            state_dim: env.state_dim(),
+            states: s.states,
+            steps: s.steps,
+            returns: s.returns,
+            costs: s.costs,
+        }
+    }
+}

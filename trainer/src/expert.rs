@@ -1,0 +1,193 @@
+//! Experts: PPO-penalty trained with the environment's true constraint (entropy-regularised), then
+//! demonstrations recorded from seeded start states.
+//!
+//! One seed drives everything: the agent (weights, training) uses it directly, the demonstration
+//! start states a separate ChaCha8 stream of the same seed.
+
+use crate::cost::TrueCost;
+use crate::demos::Demonstrations;
+use crate::env::Environment;
+use crate::ppo::{Ppo, PpoConfig, PpoStats};
+use crate::trajectory::Trajectory;
+use pucl_core::robot::obstacle;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// How an expert is trained and how its demonstrations are recorded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExpertConfig {
+    /// PPO hyperparameters (the penalty weight applies to the true cost).
+    pub ppo: PpoConfig,
+    /// Training budget in environment steps.
+    pub timesteps: usize,
+    /// Number of demonstrations to record.
+    pub demos: usize,
+    /// Steps per demonstration.
+    pub demo_len: usize,
+    /// Record the policy's mean action (`true`) or samples.
+    pub deterministic: bool,
+    /// Start states drawn at most, in total; trajectories that visit a truly infeasible state are
+    /// rejected and another start is drawn.
+    pub max_starts: usize,
+}
+
+impl ExpertConfig {
+    /// The settings used for the committed demonstrations of a built-in environment: Point-Circle
+    /// 20 × 150 steps, Point-Obstacle 6 × 175 steps.
+    pub fn for_env(name: &str) -> Self {
+        let ppo = PpoConfig::for_env(name);
+        match name {
+            "point-obstacle" => ExpertConfig {
+                ppo,
+                timesteps: 1_000_000,
+                demos: obstacle::DEMO_COUNT,
+                demo_len: obstacle::EPISODE_LEN,
+                deterministic: true,
+                max_starts: 10 * obstacle::DEMO_COUNT,
+            },
+            _ => ExpertConfig {
+                ppo,
+                timesteps: 1_000_000,
+                demos: pucl_core::robot::circle::DEMO_COUNT,
+                demo_len: pucl_core::robot::circle::DEMO_LEN,
+                deterministic: true,
+                max_starts: 10 * pucl_core::robot::circle::DEMO_COUNT,
+            },
+        }
+    }
+}
+
+/// The outcome of [`run`].
+#[derive(Debug)]
+pub struct ExpertReport {
+    /// The trained agent.
+    pub agent: Ppo,
+    /// Statistics of the last training call.
+    pub training: PpoStats,
+    /// The accepted demonstrations.
+    pub demos: Demonstrations,
+    /// Trajectories rejected because they visited a truly infeasible state.
+    pub rejected: usize,
+}
+
+/// Trains an expert on `env` with the true constraint as the penalty.
+pub fn train(env: &dyn Environment, config: &ExpertConfig, seed: u64) -> (Ppo, PpoStats) {
+    train_with_progress(env, config, seed, &mut |_| {})
+}
+
+/// [`train`], calling `progress` after every 50 PPO iterations (the result does not depend on it).
+pub fn train_with_progress(
+    env: &dyn Environment,
+    config: &ExpertConfig,
+    seed: u64,
+    progress: &mut dyn FnMut(&PpoStats),
+) -> (Ppo, PpoStats) {
+    let mut agent = Ppo::new(config.ppo.clone(), env, seed);
+    let chunk = 50 * config.ppo.n_envs * config.ppo.n_steps;
+    let mut stats = PpoStats::default();
+    while agent.total_timesteps() < config.timesteps {
+        let left = config.timesteps - agent.total_timesteps();
+        stats = agent.learn(env, &TrueCost, left.min(chunk));
+        progress(&stats);
+    }
+    (agent, stats)
+}
+
+/// Records `config.demos` demonstrations of `agent` from start states drawn from `seed`'s second
+/// stream, rejecting trajectories that visit a truly infeasible state. Returns the demonstrations
+/// and the number rejected (fewer demonstrations than asked if `max_starts` ran out).
+pub fn record(agent: &Ppo, env: &dyn Environment, config: &ExpertConfig, seed: u64) -> (Demonstrations, usize) {
+    let mut starts_rng = ChaCha8Rng::seed_from_u64(seed);
+    starts_rng.set_stream(1);
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(seed);
+    noise_rng.set_stream(2);
+    let mut accepted: Vec<Trajectory> = Vec::new();
+    let (mut drawn, mut rejected) = (0, 0);
+    while accepted.len() < config.demos && drawn < config.max_starts {
+        let k = (config.demos - accepted.len()).min(config.max_starts - drawn);
+        let starts: Vec<Vec<f32>> = (0..k).map(|_| env.reset(&mut starts_rng)).collect();
+        drawn += k;
+        for t in agent.rollout(env, &starts, config.demo_len, config.deterministic, &mut noise_rng) {
+            if t.true_violations(env).unwrap_or(0) == 0 {
+                accepted.push(t);
+            } else {
+                rejected += 1;
+            }
+        }
+    }
+    (Demonstrations { env: env.name().to_string(), trajectories: accepted }, rejected)
+}
+
+/// Trains an expert and records its demonstrations.
+pub fn run(env: &dyn Environment, config: &ExpertConfig, seed: u64) -> ExpertReport {
+    run_with_progress(env, config, seed, &mut |_| {})
+}
+
+/// [`run`] with a progress callback (see [`train_with_progress`]).
+pub fn run_with_progress(
+    env: &dyn Environment,
+    config: &ExpertConfig,
+    seed: u64,
+    progress: &mut dyn FnMut(&PpoStats),
+) -> ExpertReport {
+    let (agent, training) = train_with_progress(env, config, seed, progress);
+    let (demos, rejected) = record(&agent, env, config, seed);
+    ExpertReport { agent, training, demos, rejected }
+}
+
+/// Summary numbers of a demonstration set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoQuality {
+    /// Number of trajectories.
+    pub count: usize,
+    /// Mean return.
+    pub mean_return: f32,
+    /// Lowest return.
+    pub min_return: f32,
+    /// Truly infeasible visited states, over all trajectories.
+    pub violations: usize,
+    /// Point-Obstacle: the largest final distance to the goal.
+    pub max_goal_distance: Option<f32>,
+}
+
+/// Measures a demonstration set.
+pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
+    let returns = demos.returns();
+    let violations = demos.trajectories.iter().map(|t| t.true_violations(env).unwrap_or(0)).sum();
+    let max_goal_distance = (env.name() == "point-obstacle").then(|| {
+        demos
+            .trajectories
+            .iter()
+            .map(|t| obstacle::distance_to_goal(t.final_state[0], t.final_state[1]))
+            .fold(0.0f32, f32::max)
+    });
+    DemoQuality {
+        count: returns.len(),
+        mean_return: demos.mean_return(),
+        min_return: returns.iter().copied().fold(f32::INFINITY, f32::min),
+        violations,
+        max_goal_distance,
+    }
+}
+
+/// The acceptance criteria of the built-in experts: zero true violations; Point-Circle mean return
+/// ≥ 12 per 150 steps; Point-Obstacle every demonstration ending within 0.3 of the goal.
+/// `Err` says which criterion failed.
+pub fn check_acceptance(env: &dyn Environment, q: &DemoQuality, wanted: usize) -> Result<(), String> {
+    if q.count < wanted {
+        return Err(format!("only {} of {wanted} demonstrations were free of violations", q.count));
+    }
+    if q.violations > 0 {
+        return Err(format!("{} truly infeasible states visited", q.violations));
+    }
+    match env.name() {
+        "point-circle" if q.mean_return < 12.0 => Err(format!("mean return {:.2} < 12", q.mean_return)),
+        "point-obstacle" => match q.max_goal_distance {
+            Some(d) if d > obstacle::GOAL_RADIUS => {
+                Err(format!("a demonstration ends {d:.2} from the goal (> {})", obstacle::GOAL_RADIUS))
+            }
+            _ => Ok(()),
+        },
+        _ => Ok(()),
+    }
+}

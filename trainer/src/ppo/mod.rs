@@ -1,0 +1,732 @@
+//! PPO-penalty: PPO (clipped surrogate) on the penalised reward `r' = r − w_p · c(s')`.
+//!
+//! [`Ppo::learn`] reads top to bottom like CleanRL's `ppo_continuous_action`: collect `n_steps` from
+//! `n_envs` copies, bootstrap, GAE, then `update_epochs` passes of shuffled minibatches with the
+//! clipped surrogate, value loss and entropy bonus, global gradient-norm clipping and Adam.
+//!
+//! Differences from CleanRL, each deliberate: the cost is a parameter ([`Cost`]); episodes cut off
+//! by the time limit are bootstrapped with the value of the state reached (as SB3 does) instead of
+//! being treated as terminal; actions are sampled on the CPU from the trainer's own RNG.
+//!
+//! Determinism: one seed drives the weight initialisation, the environment resets, the action noise
+//! and the minibatch shuffling (one ChaCha8 stream). A checkpoint ([`Ppo::save`]) holds everything
+//! that evolves (weights, Adam state, normalisers, RNG position, the environments' states), so a
+//! resumed run ends bit-identical to an uninterrupted one.
+
+mod gae;
+mod network;
+mod normalize;
+
+pub use gae::gae;
+pub use network::{ActorCritic, SavedParam, LEAKY_SLOPE};
+pub use normalize::RunningMeanStd;
+
+use crate::backend;
+use crate::cost::Cost;
+use crate::env::{Environment, VecEnv, VecEnvState, VecStep};
+use crate::trajectory::Trajectory;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+const LN_2PI: f32 = 1.837_877_1;
+const CHECKPOINT_FILE: &str = "ppo.json";
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// PPO hyperparameters. Defaults: the paper's table (16,16 networks, lr 3e-4, entropy 0.01) and
+/// CleanRL's PPO defaults elsewhere.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PpoConfig {
+    /// Hidden layer sizes of both the policy and the value network.
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub learning_rate: f32,
+    /// Discount factor γ.
+    pub gamma: f32,
+    /// GAE λ.
+    pub gae_lambda: f32,
+    /// Surrogate clipping range ε.
+    pub clip_coef: f32,
+    /// Entropy bonus coefficient.
+    pub ent_coef: f32,
+    /// Value loss coefficient.
+    pub vf_coef: f32,
+    /// Passes over each rollout.
+    pub update_epochs: usize,
+    /// Minibatch size (samples).
+    pub minibatch_size: usize,
+    /// Environment copies stepped together.
+    pub n_envs: usize,
+    /// Steps per copy per rollout (a rollout is `n_envs × n_steps` samples).
+    pub n_steps: usize,
+    /// Global gradient-norm limit.
+    pub max_grad_norm: f32,
+    /// Penalty weight `w_p` in `r' = r − w_p · c(s')`.
+    pub penalty_weight: f32,
+    /// Normalise advantages per minibatch.
+    pub norm_adv: bool,
+    /// Normalise observations with running statistics (updated during `learn` only).
+    pub norm_obs: bool,
+    /// Scale rewards by the running standard deviation of the discounted return.
+    pub norm_reward: bool,
+    /// Clip normalised observations to `±obs_clip`.
+    pub obs_clip: f32,
+    /// Clip scaled rewards to `±reward_clip`.
+    pub reward_clip: f32,
+    /// Initial log standard deviation of the policy (in the policy's `[-1, 1]` action space).
+    pub init_log_std: f32,
+    /// Stop an update's epochs early once the approximate KL exceeds this.
+    pub target_kl: Option<f32>,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            hidden: vec![16, 16],
+            learning_rate: 3e-4,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.2,
+            ent_coef: 0.01,
+            vf_coef: 0.5,
+            update_epochs: 10,
+            minibatch_size: 64,
+            n_envs: 8,
+            n_steps: 256,
+            max_grad_norm: 0.5,
+            penalty_weight: 0.5,
+            norm_adv: true,
+            norm_obs: true,
+            norm_reward: true,
+            obs_clip: 10.0,
+            reward_clip: 10.0,
+            init_log_std: 0.0,
+            target_kl: None,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// The paper's settings for a built-in environment (penalty weight 0.5 for Point-Circle, 1.0 for
+    /// Point-Obstacle); the defaults for any other name.
+    pub fn for_env(name: &str) -> Self {
+        match name {
+            "point-obstacle" => PpoConfig { penalty_weight: 1.0, ..Default::default() },
+            _ => PpoConfig::default(),
+        }
+    }
+}
+
+/// What one call of [`Ppo::learn`] did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PpoStats {
+    /// Environment steps taken in this call.
+    pub timesteps: usize,
+    /// Environment steps taken since [`Ppo::new`].
+    pub total_timesteps: usize,
+    /// Rollout + update iterations in this call.
+    pub iterations: usize,
+    /// Episodes finished in this call.
+    pub episodes: usize,
+    /// Mean task return (no penalty) of the episodes finished in this call's last iteration that
+    /// finished any (`NaN` if none did).
+    pub mean_return: f32,
+    /// Mean true cost per episode (sum over its states) of those episodes, where known.
+    pub mean_true_cost: Option<f32>,
+    /// Mean penalty cost `c(s')` per step over this call's rollouts.
+    pub mean_cost: f32,
+    /// Last iteration's mean policy (surrogate) loss.
+    pub policy_loss: f32,
+    /// Last iteration's mean value loss.
+    pub value_loss: f32,
+    /// Last iteration's entropy of the policy.
+    pub entropy: f32,
+    /// Last iteration's mean approximate KL (`(r − 1) − ln r`).
+    pub approx_kl: f32,
+    /// Last iteration's fraction of samples whose ratio was clipped.
+    pub clip_fraction: f32,
+    /// Last iteration's mean gradient norm before clipping.
+    pub grad_norm: f32,
+    /// The policy's standard deviation per action entry (in its `[-1, 1]` space).
+    pub std: Vec<f32>,
+    /// Wall-clock environment steps per second of this call (rollout + update).
+    pub steps_per_second: f64,
+}
+
+/// The state of a ChaCha8 stream, for checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct RngState {
+    seed: [u8; 32],
+    stream: u64,
+    word_pos_hi: u64,
+    word_pos_lo: u64,
+}
+
+impl RngState {
+    fn of(rng: &ChaCha8Rng) -> Self {
+        let pos = rng.get_word_pos();
+        RngState { seed: rng.get_seed(), stream: rng.get_stream(), word_pos_hi: (pos >> 64) as u64, word_pos_lo: pos as u64 }
+    }
+    fn restore(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(((self.word_pos_hi as u128) << 64) | self.word_pos_lo as u128);
+        rng
+    }
+}
+
+/// Everything [`Ppo::save`] writes.
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    version: u32,
+    env: String,
+    config: PpoConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    params: Vec<SavedParam>,
+    optimizer_hex: String,
+    rng: RngState,
+    obs_rms: RunningMeanStd,
+    ret_rms: RunningMeanStd,
+    discounted: Vec<f32>,
+    venv: VecEnvState,
+    total_steps: usize,
+}
+
+/// Errors of [`Ppo::save`] and [`Ppo::load`].
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// Reading or writing a file failed.
+    #[error("checkpoint '{path}': {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The checkpoint's content is not valid.
+    #[error("checkpoint '{path}': {message}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
+pub struct Ppo {
+    config: PpoConfig,
+    env_name: String,
+    obs_dim: usize,
+    act_dim: usize,
+    model: ActorCritic,
+    optim: ModuleOptimizer,
+    rng: ChaCha8Rng,
+    obs_rms: RunningMeanStd,
+    ret_rms: RunningMeanStd,
+    discounted: Vec<f32>,
+    venv: VecEnv,
+    total_steps: usize,
+}
+
+/// The policy's raw outputs for a batch of states.
+struct Forward {
+    mean: Vec<f32>,
+    value: Vec<f32>,
+}
+
+impl Ppo {
+    /// A fresh agent for `env`; `seed` drives everything random in it.
+    pub fn new(config: PpoConfig, env: &dyn Environment, seed: u64) -> Self {
+        assert!(config.n_envs > 0 && config.n_steps > 0 && config.minibatch_size > 0, "non-empty batches");
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (obs_dim, act_dim) = (env.obs_dim(), env.action_dim());
+        let model = ActorCritic::new(
+            obs_dim,
+            act_dim,
+            &config.hidden,
+            config.init_log_std,
+            &mut rng,
+            &backend::autodiff_device(),
+        );
+        let venv = VecEnv::new(env, config.n_envs, &mut rng);
+        Ppo {
+            env_name: env.name().to_string(),
+            obs_dim,
+            act_dim,
+            model,
+            optim: AdamConfig::new().with_epsilon(1e-5).init(),
+            rng,
+            obs_rms: RunningMeanStd::new(obs_dim),
+            ret_rms: RunningMeanStd::new(1),
+            discounted: vec![0.0; config.n_envs],
+            venv,
+            total_steps: 0,
+            config,
+        }
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
+    /// Changes the penalty weight `w_p` for later calls of [`learn`](Self::learn).
+    pub fn set_penalty_weight(&mut self, w_p: f32) {
+        self.config.penalty_weight = w_p;
+    }
+
+    /// Environment steps taken in training so far.
+    pub fn total_timesteps(&self) -> usize {
+        self.total_steps
+    }
+
+    /// The networks (for inspection).
+    pub fn model(&self) -> &ActorCritic {
+        &self.model
+    }
+
+    /// Trains for at least `timesteps` environment steps (whole rollouts of `n_envs × n_steps`)
+    /// on the reward `r − w_p · cost(s')`. Continues from where the previous call stopped, so it can
+    /// be called repeatedly, with a different cost each time.
+    pub fn learn(&mut self, env: &dyn Environment, cost: &dyn Cost, timesteps: usize) -> PpoStats {
+        assert_eq!(env.name(), self.env_name, "learn in the environment the agent was built for");
+        let c = self.config.clone();
+        let (n, a_dim, o_dim) = (c.n_envs, self.act_dim, self.obs_dim);
+        let batch = n * c.n_steps;
+        let iterations = timesteps.div_ceil(batch);
+        let (low, high) = (env.action_low(), env.action_high());
+        let started = Instant::now();
+        let mut stats = PpoStats::default();
+        let mut cost_sum = 0.0f64;
+
+        // Rollout storage, laid out [step][env].
+        let mut obs_buf = vec![0.0f32; batch * o_dim];
+        let mut act_buf = vec![0.0f32; batch * a_dim];
+        let mut logp_buf = vec![0.0f32; batch];
+        let mut val_buf = vec![0.0f32; batch];
+        let mut rew_buf = vec![0.0f32; batch];
+        let mut done_buf = vec![false; batch];
+        let mut step_out = VecStep::default();
+        let mut env_actions = vec![0.0f32; n * a_dim];
+
+        for _ in 0..iterations {
+            // ---- 1. Rollout: n_steps from each of the n_envs copies with the current policy.
+            let policy = self.model.valid();
+            let log_std = policy.log_std().into_data().try_into_vec::<f32>().expect("f32");
+            let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
+            let mut finished = Vec::new();
+            for step in 0..c.n_steps {
+                let rows = step * n..(step + 1) * n;
+                let mut obs = observations(env, self.venv.states());
+                if c.norm_obs {
+                    self.obs_rms.update(&obs);
+                    self.obs_rms.normalize(&mut obs, c.obs_clip);
+                }
+                let f = forward(&policy, &obs, o_dim, a_dim);
+                for i in 0..n {
+                    let row = step * n + i;
+                    let mut logp = 0.0;
+                    for j in 0..a_dim {
+                        let noise: f32 = StandardNormal.sample(&mut self.rng);
+                        let a = f.mean[i * a_dim + j] + std[j] * noise;
+                        act_buf[row * a_dim + j] = a;
+                        logp += -0.5 * noise * noise - log_std[j] - 0.5 * LN_2PI;
+                        env_actions[i * a_dim + j] = to_env_action(a, low[j], high[j]);
+                    }
+                    logp_buf[row] = logp;
+                }
+                obs_buf[rows.start * o_dim..rows.end * o_dim].copy_from_slice(&obs);
+                val_buf[rows.clone()].copy_from_slice(&f.value);
+
+                self.venv.step(env, &env_actions, &mut self.rng, &mut step_out);
+                let costs = cost.cost(env, &step_out.next_states);
+                for i in 0..n {
+                    let row = step * n + i;
+                    cost_sum += costs[i] as f64;
+                    let r = step_out.rewards[i] - c.penalty_weight * costs[i];
+                    let done = step_out.terminated[i] || step_out.truncated[i];
+                    rew_buf[row] = if c.norm_reward { self.scale_reward(i, r, done) } else { r };
+                    done_buf[row] = done;
+                }
+                // Episodes cut off by the time limit: bootstrap from the value of the state reached.
+                let cut: Vec<usize> = (0..n).filter(|&i| step_out.truncated[i]).collect();
+                if !cut.is_empty() {
+                    let d = env.state_dim();
+                    let states: Vec<f32> =
+                        cut.iter().flat_map(|&i| step_out.next_states[i * d..(i + 1) * d].to_vec()).collect();
+                    let mut obs = observations(env, &states);
+                    if c.norm_obs {
+                        self.obs_rms.normalize(&mut obs, c.obs_clip);
+                    }
+                    let v = forward(&policy, &obs, o_dim, a_dim).value;
+                    for (k, &i) in cut.iter().enumerate() {
+                        rew_buf[step * n + i] += c.gamma * v[k];
+                    }
+                }
+                finished.extend(step_out.finished.iter().cloned());
+            }
+            self.total_steps += batch;
+            stats.timesteps += batch;
+            stats.episodes += finished.len();
+            if !finished.is_empty() {
+                let k = finished.len() as f32;
+                stats.mean_return = finished.iter().map(|e| e.episode_return).sum::<f32>() / k;
+                stats.mean_true_cost =
+                    finished.iter().map(|e| e.true_cost).sum::<Option<f32>>().map(|s| s / k);
+            }
+
+            // ---- 2. Bootstrap and GAE, one sequence per environment copy.
+            let mut obs = observations(env, self.venv.states());
+            if c.norm_obs {
+                self.obs_rms.normalize(&mut obs, c.obs_clip);
+            }
+            let last_values = forward(&policy, &obs, o_dim, a_dim).value;
+            let mut adv_buf = vec![0.0f32; batch];
+            let mut ret_buf = vec![0.0f32; batch];
+            for i in 0..n {
+                let column = |buf: &[f32]| -> Vec<f32> { (0..c.n_steps).map(|t| buf[t * n + i]).collect() };
+                let dones: Vec<bool> = (0..c.n_steps).map(|t| done_buf[t * n + i]).collect();
+                let (adv, ret) =
+                    gae(&column(&rew_buf), &column(&val_buf), &dones, last_values[i], c.gamma, c.gae_lambda);
+                for t in 0..c.n_steps {
+                    adv_buf[t * n + i] = adv[t];
+                    ret_buf[t * n + i] = ret[t];
+                }
+            }
+
+            // ---- 3. Update: epochs of shuffled minibatches.
+            let device = backend::autodiff_device();
+            let mut indices: Vec<usize> = (0..batch).collect();
+            let mut sums = [0.0f64; 6];
+            let mut count = 0usize;
+            'epochs: for _ in 0..c.update_epochs {
+                shuffle(&mut indices, &mut self.rng);
+                let mut epoch_kl = 0.0f64;
+                let mut epoch_batches = 0usize;
+                for mb in indices.chunks(c.minibatch_size) {
+                    let m = mb.len();
+                    let gather = |buf: &[f32], w: usize| -> Vec<f32> {
+                        mb.iter().flat_map(|&k| buf[k * w..(k + 1) * w].iter().copied()).collect()
+                    };
+                    let mut adv = gather(&adv_buf, 1);
+                    if c.norm_adv && m > 1 {
+                        let mean = adv.iter().sum::<f32>() / m as f32;
+                        let var = adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / (m - 1) as f32;
+                        let sd = var.sqrt() + 1e-8;
+                        adv.iter_mut().for_each(|x| *x = (*x - mean) / sd);
+                    }
+                    let t2 = |v: Vec<f32>, w: usize| Tensor::<2>::from_data(TensorData::new(v, [m, w]), &device);
+                    let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [m]), &device);
+                    let obs = t2(gather(&obs_buf, o_dim), o_dim);
+                    let actions = t2(gather(&act_buf, a_dim), a_dim);
+                    let old_logp = t1(gather(&logp_buf, 1));
+                    let adv = t1(adv);
+                    let returns = t1(gather(&ret_buf, 1));
+
+                    // Log-probability of the taken actions under the current policy.
+                    let mean = self.model.mean(obs.clone());
+                    let log_std = self.model.log_std();
+                    let inv_std = log_std.clone().neg().exp().unsqueeze::<2>();
+                    let z = (actions - mean).mul(inv_std);
+                    let logp = z.square().mul_scalar(-0.5).sum_dim(1).reshape([m])
+                        - log_std.clone().sum()
+                        - a_dim as f32 * 0.5 * LN_2PI;
+                    let log_ratio = logp - old_logp;
+                    let ratio = log_ratio.clone().exp();
+
+                    // Clipped surrogate, value loss, entropy bonus.
+                    let pg1 = adv.clone().neg().mul(ratio.clone());
+                    let pg2 = adv.neg().mul(ratio.clone().clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef));
+                    let pg_loss = pg1.max_pair(pg2).mean();
+                    let value = self.model.value(obs).reshape([m]);
+                    let v_loss = (value - returns).square().mean().mul_scalar(0.5);
+                    let entropy = log_std.add_scalar(0.5 * (1.0 + LN_2PI)).sum();
+                    let loss = pg_loss.clone() - entropy.clone().mul_scalar(c.ent_coef)
+                        + v_loss.clone().mul_scalar(c.vf_coef);
+
+                    // Backward, global gradient-norm clipping, Adam step.
+                    let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                    let grad_norm = self.model.clip_grad_norm(&mut grads, c.max_grad_norm);
+                    self.model = self.optim.step(c.learning_rate as f64, self.model.clone(), grads);
+
+                    // Diagnostics.
+                    let scalars = Tensor::cat(vec![pg_loss, v_loss, entropy], 0).detach().into_data();
+                    let scalars = scalars.try_into_vec::<f32>().expect("f32");
+                    let lr = log_ratio.detach().into_data().try_into_vec::<f32>().expect("f32");
+                    let kl = lr.iter().map(|&l| (l.exp() - 1.0 - l) as f64).sum::<f64>() / m as f64;
+                    let clipped = lr.iter().filter(|&&l| (l.exp() - 1.0).abs() > c.clip_coef).count();
+                    sums[0] += scalars[0] as f64;
+                    sums[1] += scalars[1] as f64;
+                    sums[2] += scalars[2] as f64;
+                    sums[3] += kl;
+                    sums[4] += clipped as f64 / m as f64;
+                    sums[5] += grad_norm as f64;
+                    count += 1;
+                    epoch_kl += kl;
+                    epoch_batches += 1;
+                }
+                if let Some(target) = c.target_kl {
+                    if epoch_kl / epoch_batches.max(1) as f64 > target as f64 {
+                        break 'epochs;
+                    }
+                }
+            }
+            let k = count.max(1) as f64;
+            stats.policy_loss = (sums[0] / k) as f32;
+            stats.value_loss = (sums[1] / k) as f32;
+            stats.entropy = (sums[2] / k) as f32;
+            stats.approx_kl = (sums[3] / k) as f32;
+            stats.clip_fraction = (sums[4] / k) as f32;
+            stats.grad_norm = (sums[5] / k) as f32;
+            stats.iterations += 1;
+        }
+        if stats.episodes == 0 {
+            stats.mean_return = f32::NAN;
+        }
+        stats.total_timesteps = self.total_steps;
+        stats.mean_cost = (cost_sum / stats.timesteps.max(1) as f64) as f32;
+        stats.std = self.std();
+        stats.steps_per_second = stats.timesteps as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        stats
+    }
+
+    /// Reward scaling: divide by the running standard deviation of the discounted return.
+    fn scale_reward(&mut self, i: usize, r: f32, done: bool) -> f32 {
+        self.discounted[i] = self.discounted[i] * self.config.gamma + r;
+        self.ret_rms.update(&[self.discounted[i]]);
+        if done {
+            self.discounted[i] = 0.0;
+        }
+        let scaled = r as f64 / (self.ret_rms.var[0] + 1e-8).sqrt();
+        (scaled as f32).clamp(-self.config.reward_clip, self.config.reward_clip)
+    }
+
+    /// The policy's standard deviation per action entry (in its `[-1, 1]` space).
+    pub fn std(&self) -> Vec<f32> {
+        let l = self.model.log_std().into_data().try_into_vec::<f32>().expect("f32");
+        l.into_iter().map(f32::exp).collect()
+    }
+
+    /// The policy's action for each state of a flat batch (`n × state_dim`), in the environment's
+    /// action space: the mean if `deterministic`, else a sample drawn from `rng`.
+    pub fn act(&self, env: &dyn Environment, states: &[f32], deterministic: bool, rng: &mut dyn Rng) -> Vec<f32> {
+        let policy = self.model.valid();
+        self.act_with(&policy, env, states, deterministic, rng)
+    }
+
+    fn act_with(
+        &self,
+        policy: &ActorCritic,
+        env: &dyn Environment,
+        states: &[f32],
+        deterministic: bool,
+        rng: &mut dyn Rng,
+    ) -> Vec<f32> {
+        let (o_dim, a_dim) = (self.obs_dim, self.act_dim);
+        let (low, high) = (env.action_low(), env.action_high());
+        let mut obs = observations(env, states);
+        if self.config.norm_obs {
+            self.obs_rms.normalize(&mut obs, self.config.obs_clip);
+        }
+        let std = self.std();
+        let mut actions = forward(policy, &obs, o_dim, a_dim).mean;
+        for (k, a) in actions.iter_mut().enumerate() {
+            let j = k % a_dim;
+            let noise: f32 = if deterministic { 0.0 } else { StandardNormal.sample(rng) };
+            *a = to_env_action(*a + std[j] * noise, low[j], high[j]);
+        }
+        actions
+    }
+
+    /// Runs the current policy for `len` steps from each of `starts` (all in one batch), without
+    /// training and without touching the agent's state. Stochastic actions come from `rng`.
+    ///
+    /// Trajectories stop early if the environment terminates. Rewards are the task rewards.
+    pub fn rollout(
+        &self,
+        env: &dyn Environment,
+        starts: &[Vec<f32>],
+        len: usize,
+        deterministic: bool,
+        rng: &mut dyn Rng,
+    ) -> Vec<Trajectory> {
+        let policy = self.model.valid();
+        let (d, a_dim) = (env.state_dim(), env.action_dim());
+        let mut out: Vec<Trajectory> = starts
+            .iter()
+            .map(|s| Trajectory {
+                states: Vec::with_capacity(len),
+                actions: Vec::with_capacity(len),
+                rewards: Vec::with_capacity(len),
+                episode_return: 0.0,
+                final_state: s.clone(),
+            })
+            .collect();
+        let mut live: Vec<usize> = (0..starts.len()).collect();
+        for _ in 0..len {
+            if live.is_empty() {
+                break;
+            }
+            let states: Vec<f32> = live.iter().flat_map(|&i| out[i].final_state.clone()).collect();
+            let actions = self.act_with(&policy, env, &states, deterministic, rng);
+            let mut still = Vec::with_capacity(live.len());
+            for (k, &i) in live.iter().enumerate() {
+                let a = &actions[k * a_dim..(k + 1) * a_dim];
+                let r = env.step(&states[k * d..(k + 1) * d], a);
+                let t = &mut out[i];
+                t.states.push(std::mem::replace(&mut t.final_state, r.next));
+                t.actions.push(a.to_vec());
+                t.rewards.push(r.reward);
+                t.episode_return += r.reward;
+                if !r.done {
+                    still.push(i);
+                }
+            }
+            live = still;
+        }
+        out
+    }
+
+    /// Writes a checkpoint to `dir/ppo.json` (atomically): weights, Adam state, normalisers, RNG
+    /// position and the training environments' states.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), CheckpointError> {
+        let dir = dir.as_ref();
+        let path = dir.join(CHECKPOINT_FILE);
+        let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let optimizer = self.optim.into_bytes().map_err(|e| CheckpointError::Invalid {
+            path: path.display().to_string(),
+            message: format!("cannot serialise the optimiser: {e:?}"),
+        })?;
+        let ck = Checkpoint {
+            version: CHECKPOINT_VERSION,
+            env: self.env_name.clone(),
+            config: self.config.clone(),
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            params: self.model.to_saved(),
+            optimizer_hex: to_hex(&optimizer),
+            rng: RngState::of(&self.rng),
+            obs_rms: self.obs_rms.clone(),
+            ret_rms: self.ret_rms.clone(),
+            discounted: self.discounted.clone(),
+            venv: self.venv.to_state(),
+            total_steps: self.total_steps,
+        };
+        let json = serde_json::to_vec(&ck).expect("checkpoints serialise");
+        crate::demos::write_atomic(&path, &json).map_err(|e| match e {
+            crate::demos::DemoError::Unwritable { source, .. } => io(source),
+            other => CheckpointError::Invalid { path: path.display().to_string(), message: other.to_string() },
+        })
+    }
+
+    /// Reads a checkpoint written by [`save`](Self::save) for `env`.
+    pub fn load(dir: impl AsRef<Path>, env: &dyn Environment) -> Result<Self, CheckpointError> {
+        let path = dir.as_ref().join(CHECKPOINT_FILE);
+        let p = path.display().to_string();
+        let invalid = |message: String| CheckpointError::Invalid { path: p.clone(), message };
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: p.clone(), source })?;
+        let ck: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| invalid(e.to_string()))?;
+        if ck.version != CHECKPOINT_VERSION {
+            return Err(invalid(format!("version {} (expected {CHECKPOINT_VERSION})", ck.version)));
+        }
+        if ck.env != env.name() || ck.obs_dim != env.obs_dim() || ck.act_dim != env.action_dim() {
+            return Err(invalid(format!("written for environment '{}', not '{}'", ck.env, env.name())));
+        }
+        let n_params = 2 * 2 * (ck.config.hidden.len() + 1) + 1;
+        if ck.params.len() != n_params || ck.venv.steps.len() != ck.config.n_envs {
+            return Err(invalid("does not match its configuration".into()));
+        }
+        // Build the architecture, then replace every parameter (values and ids) by the saved one.
+        let device = backend::autodiff_device();
+        let mut scratch = ChaCha8Rng::seed_from_u64(0);
+        let model = ActorCritic::new(ck.obs_dim, ck.act_dim, &ck.config.hidden, 0.0, &mut scratch, &device)
+            .load_saved(&ck.params, &device);
+        let optimizer = from_hex(&ck.optimizer_hex).ok_or_else(|| invalid("optimiser state is not hex".into()))?;
+        let optim = AdamConfig::new()
+            .with_epsilon(1e-5)
+            .init()
+            .from_bytes(Bytes::from_bytes_vec(optimizer))
+            .map_err(|e| invalid(format!("optimiser state: {e:?}")))?;
+        Ok(Ppo {
+            env_name: ck.env,
+            obs_dim: ck.obs_dim,
+            act_dim: ck.act_dim,
+            model,
+            optim,
+            rng: ck.rng.restore(),
+            obs_rms: ck.obs_rms,
+            ret_rms: ck.ret_rms,
+            discounted: ck.discounted,
+            venv: VecEnv::from_state(env, ck.venv),
+            total_steps: ck.total_steps,
+            config: ck.config,
+        })
+    }
+}
+
+impl std::fmt::Debug for Ppo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ppo").field("total_timesteps", &self.total_timesteps()).finish_non_exhaustive()
+    }
+}
+
+/// The policy's observations of a flat batch of states.
+fn observations(env: &dyn Environment, states: &[f32]) -> Vec<f32> {
+    let d = env.state_dim();
+    let mut obs = Vec::with_capacity(states.len() / d * env.obs_dim());
+    for s in states.chunks_exact(d) {
+        env.observation(s, &mut obs);
+    }
+    obs
+}
+
+/// One batched forward pass of both networks on the inference device.
+fn forward(policy: &ActorCritic, obs: &[f32], o_dim: usize, a_dim: usize) -> Forward {
+    let n = obs.len() / o_dim;
+    let device = backend::device();
+    let x = Tensor::<2>::from_data(TensorData::new(obs.to_vec(), [n, o_dim]), &device);
+    let both = Tensor::cat(vec![policy.mean(x.clone()), policy.value(x)], 1);
+    let data = both.into_data().try_into_vec::<f32>().expect("f32");
+    let w = a_dim + 1;
+    let mut f = Forward { mean: Vec::with_capacity(n * a_dim), value: Vec::with_capacity(n) };
+    for row in data.chunks_exact(w) {
+        f.mean.extend_from_slice(&row[..a_dim]);
+        f.value.push(row[a_dim]);
+    }
+    f
+}
+
+/// Maps a policy action in `[-1, 1]` (clipped) onto `[low, high]`.
+fn to_env_action(a: f32, low: f32, high: f32) -> f32 {
+    low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
+}
+
+/// Fisher-Yates shuffle from our own RNG (stable across rand versions' `shuffle` changes).
+fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
+    use rand::RngExt;
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+fn to_hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn from_hex(s: &str) -> Option<Vec<u8>> {
+    if s.len() % 2 != 0 {
+        return None;
+    }
+    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok()).collect()
+}

@@ -1,0 +1,247 @@
+//! The actor-critic networks: a Gaussian policy (tanh mean, state-independent log-std) and a value
+//! network, both MLPs with LeakyReLU hidden activations (as in the paper's appendix).
+//!
+//! Parameters are initialised from the trainer's own seeded RNG (orthogonal, as CleanRL does:
+//! gain √2 for hidden layers, 0.01 for the policy's output, 1 for the value's), never from the
+//! backend's global RNG, so that runs in parallel threads stay deterministic.
+
+use burn::module::{Module, Param, ParamId};
+use burn::nn::Linear;
+use burn::optim::GradientsParams;
+use burn::tensor::activation::{leaky_relu, tanh};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// Negative slope of the hidden LeakyReLU activations (PyTorch's default).
+pub const LEAKY_SLOPE: f64 = 0.01;
+
+/// Policy mean network, value network and the policy's log standard deviation.
+#[derive(Module, Debug)]
+pub struct ActorCritic {
+    actor: Vec<Linear>,
+    critic: Vec<Linear>,
+    log_std: Param<Tensor<1>>,
+}
+
+/// One parameter tensor as plain data (for checkpoints).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SavedParam {
+    /// burn's parameter id (the optimiser's state is keyed by it).
+    pub id: u64,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Values, row-major.
+    pub values: Vec<f32>,
+}
+
+/// A `rows × cols` matrix with orthonormal rows or columns (whichever are fewer), times `gain`.
+fn orthogonal(rows: usize, cols: usize, gain: f32, rng: &mut dyn Rng) -> Vec<f32> {
+    // Gram-Schmidt on the columns of a tall Gaussian matrix (long × short), then transpose if needed.
+    let (long, short) = (rows.max(cols), rows.min(cols));
+    let mut q: Vec<Vec<f64>> = (0..short)
+        .map(|_| (0..long).map(|_| StandardNormal.sample(rng)).collect::<Vec<f64>>())
+        .collect();
+    for j in 0..short {
+        for k in 0..j {
+            let dot: f64 = q[j].iter().zip(&q[k]).map(|(a, b)| a * b).sum();
+            let qk = q[k].clone();
+            q[j].iter_mut().zip(&qk).for_each(|(a, b)| *a -= dot * b);
+        }
+        let norm = q[j].iter().map(|a| a * a).sum::<f64>().sqrt().max(1e-12);
+        q[j].iter_mut().for_each(|a| *a /= norm);
+    }
+    let mut out = vec![0.0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            // Column j of the tall matrix is q[j]; entry (i, j) is q[j][i].
+            let v = if rows >= cols { q[c][r] } else { q[r][c] };
+            out[r * cols + c] = (v * gain as f64) as f32;
+        }
+    }
+    out
+}
+
+fn linear(d_in: usize, d_out: usize, gain: f32, rng: &mut dyn Rng, device: &Device) -> Linear {
+    // burn stores the weight as [d_input, d_output].
+    let w = orthogonal(d_in, d_out, gain, rng);
+    Linear {
+        weight: Param::from_data(TensorData::new(w, [d_in, d_out]), device),
+        bias: Some(Param::from_data(TensorData::new(vec![0.0f32; d_out], [d_out]), device)),
+    }
+}
+
+fn mlp(layers: &[Linear], input: Tensor<2>) -> Tensor<2> {
+    let last = layers.len() - 1;
+    layers.iter().enumerate().fold(input, |x, (i, layer)| {
+        let y = layer.forward(x);
+        if i < last { leaky_relu(y, LEAKY_SLOPE) } else { y }
+    })
+}
+
+fn sizes(input: usize, hidden: &[usize], output: usize) -> Vec<(usize, usize)> {
+    let dims: Vec<usize> = std::iter::once(input).chain(hidden.iter().copied()).chain([output]).collect();
+    dims.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+impl ActorCritic {
+    /// New networks `obs_dim → hidden… → act_dim` (policy) and `obs_dim → hidden… → 1` (value).
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        init_log_std: f32,
+        rng: &mut dyn Rng,
+        device: &Device,
+    ) -> Self {
+        let build = |out: usize, out_gain: f32, rng: &mut dyn Rng| -> Vec<Linear> {
+            let layers = sizes(obs_dim, hidden, out);
+            let last = layers.len() - 1;
+            layers
+                .into_iter()
+                .enumerate()
+                .map(|(i, (a, b))| linear(a, b, if i < last { 2f32.sqrt() } else { out_gain }, rng, device))
+                .collect()
+        };
+        let actor = build(act_dim, 0.01, rng);
+        let critic = build(1, 1.0, rng);
+        let log_std = Param::from_data(TensorData::new(vec![init_log_std; act_dim], [act_dim]), device);
+        ActorCritic { actor, critic, log_std }
+    }
+
+    /// The policy mean, `tanh(actor(obs))`: `[batch, act_dim]` in `[-1, 1]`.
+    pub fn mean(&self, obs: Tensor<2>) -> Tensor<2> {
+        tanh(mlp(&self.actor, obs))
+    }
+
+    /// The value estimate: `[batch, 1]`.
+    pub fn value(&self, obs: Tensor<2>) -> Tensor<2> {
+        mlp(&self.critic, obs)
+    }
+
+    /// The policy's log standard deviation: `[act_dim]`.
+    pub fn log_std(&self) -> Tensor<1> {
+        self.log_std.val()
+    }
+
+    fn linears(&self) -> impl Iterator<Item = &Linear> {
+        self.actor.iter().chain(&self.critic)
+    }
+
+    /// Every parameter as plain data, in a fixed order.
+    pub fn to_saved(&self) -> Vec<SavedParam> {
+        let mut out = Vec::new();
+        let mut push = |id: ParamId, data: TensorData| {
+            out.push(SavedParam {
+                id: id.val(),
+                shape: data.shape().to_vec(),
+                values: data.try_into_vec::<f32>().expect("f32 parameters"),
+            })
+        };
+        for l in self.linears() {
+            push(l.weight.id, l.weight.val().into_data());
+            let b = l.bias.as_ref().expect("layers have biases");
+            push(b.id, b.val().into_data());
+        }
+        push(self.log_std.id, self.log_std.val().into_data());
+        out
+    }
+
+    /// These networks with every parameter (values and ids) replaced by `saved`, in
+    /// [`to_saved`](Self::to_saved)'s order.
+    ///
+    /// # Panics
+    /// If `saved` does not match the architecture.
+    pub fn load_saved(self, saved: &[SavedParam], device: &Device) -> Self {
+        fn load<const D: usize>(p: Param<Tensor<D>>, s: &SavedParam, device: &Device) -> Param<Tensor<D>> {
+            assert_eq!(p.shape().dims::<D>().to_vec(), s.shape, "checkpoint matches the architecture");
+            let t = Tensor::<D>::from_data(TensorData::new(s.values.clone(), s.shape.clone()), device);
+            p.transform_for_load(t, ParamId::from(s.id))
+        }
+        let mut it = saved.iter();
+        let mut layers = |ls: Vec<Linear>| -> Vec<Linear> {
+            ls.into_iter()
+                .map(|l| {
+                    let weight = load(l.weight, it.next().expect("checkpoint has every parameter"), device);
+                    let b = l.bias.expect("layers have biases");
+                    let bias = Some(load(b, it.next().expect("checkpoint has every parameter"), device));
+                    Linear { weight, bias }
+                })
+                .collect()
+        };
+        let ActorCritic { actor, critic, log_std } = self;
+        let actor = layers(actor);
+        let critic = layers(critic);
+        let log_std = load(log_std, it.next().expect("checkpoint has every parameter"), device);
+        ActorCritic { actor, critic, log_std }
+    }
+
+    /// Scales all gradients together so that their global L2 norm is at most `max_norm` (PyTorch's
+    /// `clip_grad_norm_`; burn's own `GradientClipping::Norm` clips each tensor separately).
+    /// Returns the norm before clipping.
+    pub fn clip_grad_norm(&self, grads: &mut GradientsParams, max_norm: f32) -> f32 {
+        let mut ids2 = Vec::new();
+        let mut ids1 = vec![self.log_std.id];
+        for l in self.linears() {
+            ids2.push(l.weight.id);
+            ids1.push(l.bias.as_ref().expect("layers have biases").id);
+        }
+        let mut squares: Vec<Tensor<1>> = Vec::new();
+        for &id in &ids2 {
+            if let Some(g) = grads.get::<2>(id) {
+                squares.push(g.square().sum());
+            }
+        }
+        for &id in &ids1 {
+            if let Some(g) = grads.get::<1>(id) {
+                squares.push(g.square().sum());
+            }
+        }
+        if squares.is_empty() {
+            return 0.0;
+        }
+        let total: f32 = Tensor::cat(squares, 0).sum().into_scalar::<f32>();
+        let norm = total.sqrt();
+        if norm > max_norm && norm.is_finite() {
+            let scale = max_norm / (norm + 1e-6);
+            for &id in &ids2 {
+                if let Some(g) = grads.remove::<2>(id) {
+                    grads.register(id, g.mul_scalar(scale));
+                }
+            }
+            for &id in &ids1 {
+                if let Some(g) = grads.remove::<1>(id) {
+                    grads.register(id, g.mul_scalar(scale));
+                }
+            }
+        }
+        norm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::orthogonal;
+    use rand::SeedableRng;
+
+    #[test]
+    fn orthogonal_has_orthonormal_columns_or_rows() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for (r, c) in [(5, 3), (3, 5), (4, 4)] {
+            let m = orthogonal(r, c, 1.0, &mut rng);
+            let (short, by_col) = if r >= c { (c, true) } else { (r, false) };
+            for i in 0..short {
+                for j in 0..short {
+                    let dot: f32 = if by_col {
+                        (0..r).map(|k| m[k * c + i] * m[k * c + j]).sum()
+                    } else {
+                        (0..c).map(|k| m[i * c + k] * m[j * c + k]).sum()
+                    };
+                    let want = if i == j { 1.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-5, "{r}x{c} ({i},{j}) = {dot}");
+                }
+            }
+        }
+    }
+}
