@@ -1,0 +1,199 @@
+//! pucl firmware example: the constraint models in flash, checked every control cycle.
+//!
+//! At boot the firmware verifies both embedded `.pucl` models with `ConstraintModel::from_bytes` and prints
+//! their metadata, makes the measured `is_feasible` calls on the Point-Obstacle model (the larger one,
+//! 2→16→16→1), then runs the two closed loops of [`loops`] and exits through semihosting: status 0 when
+//! everything loaded and no loop violated the true constraint, 1 otherwise.
+//!
+//! With the semihosting argument `measure` it stops after the measured calls (`run.sh` traces that run
+//! instruction by instruction). The same source builds for the Cortex-M4F (`thumbv7em-none-eabihf`,
+//! QEMU `mps2-an386`) and the Cortex-M0 (`thumbv6m-none-eabi`, QEMU `lm3s6965evb -cpu cortex-m0`).
+//! Which model files are embedded is chosen in `build.rs`.
+#![no_std]
+#![no_main]
+
+mod host;
+mod loops;
+mod stack;
+
+use core::hint::black_box;
+
+
+use cortex_m_rt::entry;
+use pucl_core::ConstraintModel;
+
+use host::outln;
+use loops::Scenario;
+
+mod models {
+    include!(concat!(env!("OUT_DIR"), "/models.rs"));
+}
+
+/// Name of the QEMU board this build is for (set by build.rs).
+const BOARD: &str = env!("PUCL_BOARD");
+/// The Rust target of this build (set by build.rs).
+const TARGET: &str = env!("PUCL_TARGET");
+
+/// Stack bytes painted below the caller for each measured call.
+const CALL_PAINT_BYTES: usize = 1024;
+/// Stack bytes painted at boot for the whole-firmware high-water mark.
+const PEAK_PAINT_BYTES: usize = 16 * 1024;
+
+/// One `is_feasible` call, kept out of line so that `run.sh` can count the instructions executed between
+/// its entry and the return to its caller (the symbol name is fixed for that).
+#[inline(never)]
+#[no_mangle]
+pub fn pucl_bench_is_feasible(model: &ConstraintModel<'_>, state: &[f32]) -> bool {
+    model.is_feasible(state)
+}
+
+/// Results of the measured calls.
+struct Bench {
+    /// Bit k set: `loops::BENCH_STATES[k]` is feasible.
+    verdicts: u32,
+    /// Deepest stack use of one call, in bytes below the caller's stack pointer.
+    stack_bytes: usize,
+}
+
+#[inline(never)]
+fn bench(model: &ConstraintModel<'_>) -> Bench {
+    let mut result = Bench { verdicts: 0, stack_bytes: 0 };
+    for (k, state) in loops::BENCH_STATES.iter().enumerate() {
+        let sp = stack::sp();
+        let lo = sp - CALL_PAINT_BYTES;
+        stack::paint(lo, sp);
+        let feasible = pucl_bench_is_feasible(black_box(model), black_box(state));
+        let low = stack::lowest_touched(lo, sp);
+        result.stack_bytes = result.stack_bytes.max(sp - low);
+        if feasible {
+            result.verdicts |= 1 << k;
+        }
+    }
+    result
+}
+
+/// Loads and describes one embedded model; `None` (after printing why) when it does not load or does not
+/// fit the point robot.
+fn load<'a>(name: &str, path: &str, bytes: &'a [u8]) -> Option<ConstraintModel<'a>> {
+    let model = match ConstraintModel::from_bytes(bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            outln!("FAIL: model {} ({}, {} bytes) does not load: {}", name, path, bytes.len(), e);
+            return None;
+        }
+    };
+    outln!(
+        "MODEL {} path={} bytes={} kind={:?} env={} seed={} state_dim={} inputs={:?} threshold={} float_iou={} quant_iou={} agreement={}",
+        name,
+        path,
+        bytes.len(),
+        model.kind(),
+        model.env(),
+        model.seed(),
+        model.state_dim(),
+        model.inputs(),
+        model.threshold(),
+        model.float_iou(),
+        model.quant_iou(),
+        model.agreement()
+    );
+    cortex_m_semihosting::hprint!("MODEL {} state_names=", name);
+    for (i, n) in model.state_names().enumerate() {
+        cortex_m_semihosting::hprint!("{}{}", if i == 0 { "" } else { "," }, n);
+    }
+    cortex_m_semihosting::hprint!(" layers={}", model.layer_shape(0).map_or(0, |l| l.0));
+    for i in 0..model.layer_count() {
+        if let Some((_, out, act)) = model.layer_shape(i) {
+            cortex_m_semihosting::hprint!("->{}({:?})", out, act);
+        }
+    }
+    outln!(" logit_error_bound={:?}", model.logit_error_bound());
+    if model.state_dim() != pucl_core::robot::STATE_DIM {
+        outln!("FAIL: model {} reads {}-dimensional states, the point robot has {}", name, model.state_dim(), pucl_core::robot::STATE_DIM);
+        return None;
+    }
+    Some(model)
+}
+
+/// Runs one closed loop, filtered and unfiltered, and prints both. Returns whether the filtered loop kept
+/// the true constraint, and its number of violations.
+fn closed_loop(name: &str, scenario: Scenario, model: &ConstraintModel<'_>) -> (bool, u32) {
+    let filtered = loops::run(scenario, Some(model));
+    let unfiltered = loops::run(scenario, None);
+    let r = &filtered;
+    outln!("{}", loops::LoopLine { name, filtered: &filtered, unfiltered: &unfiltered });
+    match scenario {
+        Scenario::Circle => outln!(
+            "  Point-Circle: {} steps, filter intervened {} times ({} stops), {} true violations, {:.2} clockwise laps: circle {}",
+            r.steps, r.interventions, r.fallbacks, r.violations, r.progress, if r.success { "kept" } else { "NOT kept" }
+        ),
+        Scenario::Obstacle => outln!(
+            "  Point-Obstacle: {} steps, filter intervened {} times ({} stops), {} true violations, goal {} (distance {:.2})",
+            r.steps, r.interventions, r.fallbacks, r.violations, if r.success { "reached" } else { "NOT reached" }, r.progress
+        ),
+    }
+    if r.violations > 0 {
+        outln!("FAIL: the filter let the {} robot violate the true constraint {} times", name, r.violations);
+    }
+    (r.violations == 0, r.violations)
+}
+
+/// Everything after boot; `true` when all went well.
+fn run(measure_only: bool) -> bool {
+    let circle = load("circle", models::CIRCLE_PATH, models::CIRCLE_BYTES);
+    let obstacle = load("obstacle", models::OBSTACLE_PATH, models::OBSTACLE_BYTES);
+    let (Some(circle), Some(obstacle)) = (circle, obstacle) else {
+        return false;
+    };
+
+    let b = bench(&obstacle);
+    outln!(
+        "BENCH obstacle_model_bytes={} bench_calls={} bench_verdicts={:#06x} bench_stack_bytes={}",
+        models::OBSTACLE_BYTES.len(),
+        loops::BENCH_STATES.len(),
+        b.verdicts,
+        b.stack_bytes
+    );
+    if b.stack_bytes >= CALL_PAINT_BYTES {
+        outln!("FAIL: one is_feasible call used the whole painted stack window ({} bytes)", CALL_PAINT_BYTES);
+        return false;
+    }
+    if measure_only {
+        return true;
+    }
+
+    let (circle_ok, circle_violations) = closed_loop("circle", Scenario::Circle, &circle);
+    let (obstacle_ok, obstacle_violations) = closed_loop("obstacle", Scenario::Obstacle, &obstacle);
+    outln!("LOOPS violations={}", circle_violations + obstacle_violations);
+    circle_ok && obstacle_ok
+}
+
+#[entry]
+fn main() -> ! {
+    // Paint the free stack below this frame, to find the whole firmware's high-water mark at the end.
+    let top = stack::top();
+    let paint_lo = stack::statics_end().max(top - PEAK_PAINT_BYTES);
+    let paint_hi = stack::sp() - 64;
+    stack::paint(paint_lo, paint_hi);
+
+    let mut buf = [0u8; 128];
+    let measure_only = host::command_line(&mut buf).split_ascii_whitespace().any(|a| a == "measure");
+    outln!(
+        "pucl firmware-example: target={} board={} mode={}",
+        TARGET,
+        BOARD,
+        if measure_only { "measure" } else { "run" }
+    );
+
+    let ok = run(measure_only);
+
+    let low = stack::lowest_touched(paint_lo, paint_hi);
+    outln!("STACK peak_stack_bytes={} (whole firmware, window {} bytes)", top - low, top - paint_lo);
+    let stack_ok = low > paint_lo;
+    if !stack_ok {
+        outln!("FAIL: the stack reached the bottom of the painted window");
+    }
+    let ok = ok && stack_ok;
+    outln!("RESULT {}", if ok { "ok" } else { "fail" });
+    host::exit(ok)
+}

@@ -1,0 +1,217 @@
+//! The firmware example (issue 5): its test model, its closed loops on the host, and the firmware itself
+//! built for the Cortex-M4F and the Cortex-M0 and run under QEMU by `firmware-example/run.sh`.
+//!
+//! The firmware test needs `qemu-system-arm` and the rustup targets `thumbv7em-none-eabihf` and
+//! `thumbv6m-none-eabi` (`.ci/firmware-deps.sh` installs them). Without them it FAILS; set
+//! `PUCL_SKIP_FIRMWARE=1` to skip it deliberately.
+
+#[path = "../../firmware-example/src/loops.rs"]
+#[allow(dead_code)]
+mod loops;
+#[path = "../../firmware-example/tools/obstacle_test_model.rs"]
+#[allow(dead_code)]
+mod obstacle_test_model;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use loops::{LoopLine, Scenario};
+use pucl_core::robot::{circle, obstacle};
+use pucl_core::ConstraintModel;
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ lives in the repository root").to_path_buf()
+}
+
+fn read(rel: &str) -> Vec<u8> {
+    let path = repo_root().join(rel);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The models the firmware embeds by default (see firmware-example/build.rs).
+const CIRCLE_MODEL: &str = "core/tests/data/circle-handmade.pucl";
+
+#[test]
+fn obstacle_test_model_is_up_to_date() {
+    let fresh = obstacle_test_model::encode();
+    let path = repo_root().join(obstacle_test_model::PATH);
+    if std::env::var_os("PUCL_REGENERATE_TEST_MODELS").is_some_and(|v| v == "1") {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, &fresh).unwrap();
+        eprintln!("wrote {} ({} bytes)", path.display(), fresh.len());
+    }
+    let committed = std::fs::read(&path).unwrap_or_else(|e| {
+        panic!("{}: {e} (regenerate with PUCL_REGENERATE_TEST_MODELS=1 cargo test -p pucl-tests --test firmware obstacle_test_model)", path.display())
+    });
+    assert!(
+        committed == fresh,
+        "{} differs from a fresh encoding of firmware-example/tools/obstacle_test_model.rs; regenerate with \
+         PUCL_REGENERATE_TEST_MODELS=1 cargo test -p pucl-tests --test firmware obstacle_test_model",
+        path.display()
+    );
+}
+
+#[test]
+fn obstacle_test_model_approximates_the_obstacle_conservatively() {
+    let bytes = obstacle_test_model::encode();
+    let model = ConstraintModel::from_bytes(&bytes).expect("loads");
+    assert_eq!(model.env(), "point-obstacle");
+    assert_eq!(model.inputs(), &[0, 1]);
+    let shapes: Vec<_> = (0..model.layer_count()).map(|i| model.layer_shape(i).unwrap()).map(|(i, o, _)| (i, o)).collect();
+    assert_eq!(shapes, [(2, 16), (16, 16), (16, 1)], "the paper's Point-Obstacle shape 2→16→16→1");
+    // The IoU recorded in the file is the one measured here.
+    let iou = obstacle_test_model::iou(&model);
+    assert!(iou >= 0.85, "int8 IoU {iou} on the Point-Obstacle grid");
+    assert_eq!(model.quant_iou(), iou);
+    assert!(model.float_iou() >= 0.85 && model.agreement() >= 0.99, "{} {}", model.float_iou(), model.agreement());
+    // Conservative: no truly infeasible state is called feasible, on a grid finer than the IoU grid over
+    // the whole calibrated region.
+    for i in 0..=900 {
+        for j in 0..=450 {
+            let s = [-2.0 + 0.01 * i as f32, -7.0 + 0.04 * j as f32, 0.3];
+            if obstacle::infeasible(s[0], s[1]) {
+                assert!(!model.is_feasible(&s), "truly infeasible {s:?} is feasible for the model");
+            }
+        }
+    }
+    // Far from the obstacle everything is feasible.
+    for s in [[0.0, 10.0, 0.0], [6.0, -5.0, 0.0], [-1.5, -6.0, 0.0], [6.5, 3.0, 0.0]] {
+        assert!(model.is_feasible(&s), "{s:?}");
+    }
+}
+
+/// The loops the firmware runs, run here on the host with the same code and models.
+fn host_loops() -> Vec<String> {
+    let circle_bytes = read(CIRCLE_MODEL);
+    let obstacle_bytes = obstacle_test_model::encode();
+    let circle = ConstraintModel::from_bytes(&circle_bytes).expect("circle model loads");
+    let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).expect("obstacle model loads");
+    [("circle", Scenario::Circle, &circle), ("obstacle", Scenario::Obstacle, &obstacle)]
+        .into_iter()
+        .map(|(name, scenario, model)| {
+            let filtered = loops::run(scenario, Some(model));
+            let unfiltered = loops::run(scenario, None);
+            LoopLine { name, filtered: &filtered, unfiltered: &unfiltered }.to_string()
+        })
+        .collect()
+}
+
+#[test]
+fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_it() {
+    let circle_bytes = read(CIRCLE_MODEL);
+    let circle = ConstraintModel::from_bytes(&circle_bytes).unwrap();
+    let obstacle_bytes = obstacle_test_model::encode();
+    let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
+
+    let nominal = loops::run(Scenario::Circle, None);
+    assert!(nominal.violations > 0, "the nominal circle follower must cross x = ±6: {nominal:?}");
+    let r = loops::run(Scenario::Circle, Some(&circle));
+    assert_eq!(r.violations, 0, "{r:?}");
+    assert!(r.success && r.progress >= 1.0, "the filtered robot keeps circling: {r:?}");
+    assert!(r.interventions > 0 && r.steps == loops::CIRCLE_STEPS, "{r:?}");
+    assert!(r.model_calls >= r.steps, "{r:?}");
+
+    let nominal = loops::run(Scenario::Obstacle, None);
+    assert!(nominal.violations > 0, "the straight-to-goal controller must cross the obstacle: {nominal:?}");
+    let r = loops::run(Scenario::Obstacle, Some(&obstacle));
+    assert_eq!(r.violations, 0, "{r:?}");
+    assert!(r.success, "the filtered robot reaches the goal: {r:?}");
+    assert!(r.interventions > 0, "{r:?}");
+
+    // Re-check every visited state against the truth, independently of the loop's own count.
+    let mut s = loops::OBSTACLE_START;
+    for _ in 0..r.steps {
+        let nominal = Scenario::Obstacle.nominal(s);
+        let cands = loops::candidates(nominal[1]);
+        let d = pucl_core::SafetyFilter::new(|st: &[f32]| obstacle.is_feasible(st)).choose(&s, &nominal, &cands, &loops::FALLBACK, |st: &[f32], a: &[f32]| {
+            pucl_core::robot::step([st[0], st[1], st[2]], [a[0], a[1]], &obstacle::ARENA).next
+        });
+        s = pucl_core::robot::step(s, *d.action, &obstacle::ARENA).next;
+        assert!(!obstacle::infeasible(s[0], s[1]), "{s:?}");
+    }
+    assert!(obstacle::distance_to_goal(s[0], s[1]) <= obstacle::GOAL_RADIUS);
+    assert!(!circle::infeasible(0.0, 0.0));
+}
+
+#[test]
+fn candidates_are_ordered_by_distance_to_the_nominal_turn() {
+    let c = loops::candidates(0.1);
+    assert_eq!(c.len(), 26);
+    assert_eq!(c[0], [0.25, 0.125]);
+    assert_eq!(c[1], [0.25, 0.0625]);
+    assert_eq!(c[8], [0.25, -0.25]);
+    assert_eq!(c[9], [0.125, 0.125]);
+    assert_eq!(c[18], [0.0, 0.125]);
+    assert!(!c.contains(&loops::FALLBACK), "stop is the fallback, not a candidate");
+}
+
+/// `key=value` from a line of tokens.
+fn field<'a>(line: &'a str, key: &str) -> &'a str {
+    line.split_whitespace()
+        .find_map(|t| t.strip_prefix(key).and_then(|r| r.strip_prefix('=')))
+        .unwrap_or_else(|| panic!("no {key}= in {line:?}"))
+}
+
+#[test]
+fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
+    if std::env::var_os("PUCL_SKIP_FIRMWARE").is_some_and(|v| v == "1") {
+        eprintln!("PUCL_SKIP_FIRMWARE=1: firmware test skipped on request");
+        return;
+    }
+    let qemu = Command::new("qemu-system-arm").arg("--version").output();
+    assert!(
+        qemu.as_ref().is_ok_and(|o| o.status.success()),
+        "qemu-system-arm is not available: run .ci/firmware-deps.sh (apt-get install -y qemu-system-arm; \
+         rustup target add thumbv7em-none-eabihf thumbv6m-none-eabi), or set PUCL_SKIP_FIRMWARE=1 to skip \
+         this test deliberately"
+    );
+
+    let script = repo_root().join("firmware-example/run.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        // The firmware's own flags come from firmware-example/.cargo/config.toml and build.rs.
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .output()
+        .expect("run firmware-example/run.sh");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    println!("{stdout}");
+    eprintln!("{stderr}");
+    assert!(out.status.success(), "run.sh failed ({}):\n{stderr}", out.status);
+
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert!(lines.len() >= 2, "run.sh printed too little");
+    let model_bytes = obstacle_test_model::encode().len();
+    for (line, core) in lines[lines.len() - 2..].iter().zip(["m4", "m0"]) {
+        let keys: Vec<&str> = line.split_whitespace().skip(1).map(|t| t.split('=').next().unwrap()).collect();
+        assert_eq!(line.split_whitespace().next(), Some(&*format!("{core}:")), "{line}");
+        assert_eq!(keys, ["instructions_per_call", "inference_flash_bytes", "model_bytes", "stack_bytes", "violations"], "{line}");
+        for k in &keys {
+            field(line, k).parse::<u64>().unwrap_or_else(|_| panic!("{k} is not a number in {line}"));
+        }
+        assert_eq!(field(line, "violations"), "0", "{line}");
+        assert_eq!(field(line, "model_bytes").parse::<usize>().unwrap(), model_bytes, "{line}");
+        let instr: u64 = field(line, "instructions_per_call").parse().unwrap();
+        assert!(instr > 100, "an is_feasible call on a 2→16→16→1 net takes more than 100 instructions: {line}");
+        let stack: u64 = field(line, "stack_bytes").parse().unwrap();
+        assert!(stack > 0 && stack < 1024, "{line}");
+    }
+
+    // The device ran the same loops as the host, with the same verdicts, bit for bit.
+    let host = host_loops();
+    let obstacle_bytes = obstacle_test_model::encode();
+    let model = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
+    let verdicts = loops::BENCH_STATES.iter().enumerate().fold(0u32, |v, (k, s)| v | (u32::from(model.is_feasible(s)) << k));
+    for core in ["m4", "m0"] {
+        let prefix = format!("  {core} | ");
+        let device: Vec<&str> =
+            lines.iter().filter_map(|l| l.strip_prefix(&prefix)).filter(|l| l.starts_with("LOOP ")).collect();
+        assert_eq!(device, host, "{core}: the device's closed loops differ from the host's");
+        let bench = lines.iter().filter_map(|l| l.strip_prefix(&prefix)).find(|l| l.starts_with("BENCH ")).expect("BENCH line");
+        assert_eq!(field(bench, "bench_verdicts"), format!("{verdicts:#06x}"), "{core}");
+        assert!(lines.iter().any(|l| l.strip_prefix(&prefix) == Some("RESULT ok")), "{core}: no RESULT ok");
+    }
+}
