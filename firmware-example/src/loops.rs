@@ -229,6 +229,15 @@ fn escape_direction(model: &ConstraintModel<'_>, arena: &Arena, s: [f32; STATE_D
 /// Runs one loop. With `model`, every action passes through a `SafetyFilter` over it; without, the
 /// nominal controller acts alone (to show that it does violate the true constraint).
 pub fn run(scenario: Scenario, model: Option<&ConstraintModel<'_>>) -> LoopReport {
+    run_observed(scenario, model, |_| {})
+}
+
+/// [`run`], calling `visit` with the state after every step.
+pub fn run_observed(
+    scenario: Scenario,
+    model: Option<&ConstraintModel<'_>>,
+    mut visit: impl FnMut(&[f32; STATE_DIM]),
+) -> LoopReport {
     let arena = scenario.arena();
     let mut s = scenario.start();
     let mut report = LoopReport {
@@ -279,6 +288,7 @@ pub fn run(scenario: Scenario, model: Option<&ConstraintModel<'_>>) -> LoopRepor
             _ => escape,
         };
         s = robot::step(s, action, &arena).next;
+        visit(&s);
         report.steps += 1;
         if scenario.violates(s[0], s[1]) {
             report.violations += 1;

@@ -118,31 +118,43 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
     assert!(r.success, "the filtered robot reaches the goal: {r:?}");
     assert!(r.interventions > 0, "{r:?}");
 
-    // Re-check every visited state against the truth, independently of the loop's own count.
-    let mut s = loops::OBSTACLE_START;
-    for _ in 0..r.steps {
-        let nominal = Scenario::Obstacle.nominal(s);
-        let cands = loops::candidates(nominal[1]);
-        let d = pucl_core::SafetyFilter::new(|st: &[f32]| obstacle.is_feasible(st)).choose(&s, &nominal, &cands, &loops::FALLBACK, |st: &[f32], a: &[f32]| {
-            pucl_core::robot::step([st[0], st[1], st[2]], [a[0], a[1]], &obstacle::ARENA).next
-        });
-        s = pucl_core::robot::step(s, *d.action, &obstacle::ARENA).next;
-        assert!(!obstacle::infeasible(s[0], s[1]), "{s:?}");
+    // Re-check every visited state against the truth, independently of the loops' own counts.
+    for (scenario, model) in [(Scenario::Circle, &circle), (Scenario::Obstacle, &obstacle)] {
+        let mut visited = Vec::new();
+        let r = loops::run_observed(scenario, Some(model), |s| visited.push(*s));
+        assert_eq!(visited.len() as u32, r.steps);
+        for s in &visited {
+            let truly_infeasible = match scenario {
+                Scenario::Circle => circle::infeasible(s[0], s[1]),
+                Scenario::Obstacle => obstacle::infeasible(s[0], s[1]),
+            };
+            assert!(!truly_infeasible, "{scenario:?}: visited {s:?}");
+            assert!(model.is_feasible(s), "{scenario:?}: visited {s:?}, infeasible for the model");
+        }
+        if scenario == Scenario::Obstacle {
+            let last = visited.last().unwrap();
+            assert!(obstacle::distance_to_goal(last[0], last[1]) <= obstacle::GOAL_RADIUS);
+        }
     }
-    assert!(obstacle::distance_to_goal(s[0], s[1]) <= obstacle::GOAL_RADIUS);
-    assert!(!circle::infeasible(0.0, 0.0));
 }
 
 #[test]
 fn candidates_are_ordered_by_distance_to_the_nominal_turn() {
-    let c = loops::candidates(0.1);
+    let c = loops::candidates(0.1, 0);
     assert_eq!(c.len(), 26);
-    assert_eq!(c[0], [0.25, 0.125]);
-    assert_eq!(c[1], [0.25, 0.0625]);
+    assert!(!c.contains(&loops::FALLBACK), "stop is the fallback, not a candidate");
+    assert_eq!(&c[..3], &[[0.25, 0.125], [0.25, 0.0625], [0.25, 0.1875]]);
     assert_eq!(c[8], [0.25, -0.25]);
     assert_eq!(c[9], [0.125, 0.125]);
-    assert_eq!(c[18], [0.0, 0.125]);
-    assert!(!c.contains(&loops::FALLBACK), "stop is the fallback, not a candidate");
+    assert_eq!(c[17], [0.125, -0.25]);
+    assert_eq!(&c[18..20], &[[0.0, 0.125], [0.0, 0.0625]]);
+    // While escaping to the right, turning in place goes right first, fastest first.
+    let e = loops::candidates(0.1, -1);
+    assert_eq!(&e[..18], &c[..18], "moving candidates do not depend on the escape direction");
+    assert_eq!(&e[18..22], &[[0.0, -0.25], [0.0, -0.1875], [0.0, -0.125], [0.0, -0.0625]]);
+    assert_eq!(e[22], [0.0, 0.125]);
+    let l = loops::candidates(-0.2, 1);
+    assert_eq!(&l[18..22], &[[0.0, 0.25], [0.0, 0.1875], [0.0, 0.125], [0.0, 0.0625]]);
 }
 
 /// `key=value` from a line of tokens.
