@@ -35,7 +35,7 @@ const BOARD: &str = env!("PUCL_BOARD");
 const TARGET: &str = env!("PUCL_TARGET");
 
 /// Stack bytes painted below the caller for each measured call.
-const CALL_PAINT_BYTES: usize = 1024;
+const CALL_PAINT_BYTES: usize = 4096;
 /// Stack bytes painted at boot for the whole-firmware high-water mark.
 const PEAK_PAINT_BYTES: usize = 16 * 1024;
 
