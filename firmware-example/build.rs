@@ -17,8 +17,7 @@ const USE_TRAINED_MODELS: bool = false;
 
 /// (Point-Circle, Point-Obstacle) model paths, relative to the repository root.
 const TRAINED_MODELS: (&str, &str) = ("models/point-circle.pucl", "models/point-obstacle.pucl");
-const TEST_MODELS: (&str, &str) =
-    ("core/tests/data/circle-handmade.pucl", "models/test/point-obstacle-test.pucl");
+const TEST_MODELS: (&str, &str) = ("core/tests/data/circle-handmade.pucl", "models/test/point-obstacle-test.pucl");
 
 fn main() {
     let manifest_dir = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("CARGO_MANIFEST_DIR"));

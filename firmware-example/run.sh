@@ -22,6 +22,7 @@ TARGET_DIR="$HERE/target"
 OUT="$TARGET_DIR/run"
 TIMEOUT="${PUCL_RUN_TIMEOUT:-600}"
 MEASURED_FN="pucl_bench_is_feasible"
+LOADER_FN="pucl_bench_from_bytes"
 
 fail() {
     echo "run.sh: FAIL: $*" >&2
@@ -93,6 +94,8 @@ for core in m4 m0; do
     grep -q '^RESULT ok' "$mlog" || fail "$core: measurement run did not report 'RESULT ok' (log: $mlog)"
     calls="$OUT/$core-calls.txt"
     "$MEASURE" calls "$elf" "$trace" "$MEASURED_FN" >"$calls" || fail "$core: instruction count failed"
+    loader="$OUT/$core-loader.txt"
+    "$MEASURE" calls "$elf" "$trace" "$LOADER_FN" >"$loader" || fail "$core: loader instruction count failed"
     [ "${PUCL_KEEP_TRACE:-0}" = 1 ] || rm -f "$trace"
     sizes="$OUT/$core-sizes.txt"
     "$MEASURE" sizes "$elf" >"$sizes" || fail "$core: ELF size measurement failed"
@@ -117,6 +120,9 @@ for core in m4 m0; do
     echo "  $core | instructions per is_feasible call: max $instr, min $instr_min, mean $instr_mean over $expected_calls states"
     echo "  $core | code executed by the calls ($code_bytes B):"
     grep '^function ' "$calls" | sed "s/^/  $core |   /"
+    loader_each="$(value instructions_each "$loader")"
+    loader_bytes="$(value inference_flash_bytes "$loader")"
+    echo "  $core | from_bytes (circle, obstacle model): $loader_each instructions; code executed by it: $loader_bytes B"
     echo "  $core | ELF: flash $flash B, static RAM $ram B, no heap; peak stack of the whole firmware $peak_stack B"
     echo "  $core | sections: $(grep '^section_' "$sizes" | tr '\n' ' ')"
     SUMMARY[$core]="$core: instructions_per_call=$instr inference_flash_bytes=$code_bytes model_bytes=$model_bytes stack_bytes=$stack_bytes violations=$violations"

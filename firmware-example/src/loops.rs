@@ -3,15 +3,25 @@
 //! kinematics. Plain `no_std` code without I/O, so that the host test (`tests/tests/firmware.rs`) runs
 //! the very same loops and compares them with the device's figures.
 //!
-//! Candidate actions, tried in this order when the nominal action's predicted next state is infeasible:
-//! the 9 turn rates `-0.25, -0.1875, …, 0.25` sorted by their distance to the nominal turn rate, first at
-//! full speed, then at half speed, then turning in place (speed 0). The fallback is "stop" `[0, 0]`.
+//! - Point-Circle: the nominal controller follows the radius-10 circle clockwise (it crosses x = ±6).
+//! - Point-Obstacle: the nominal controller heads straight for the goal (0, 10) from below the obstacle
+//!   (it crosses the obstacle).
+//!
+//! Each step the filter keeps the nominal action if the model calls its predicted next state feasible,
+//! else takes the first feasible candidate, else stops. Candidates, in order: the 9 turn rates
+//! `-0.25, -0.1875, …, 0.25` sorted by distance to the nominal turn rate, at full speed, then at half
+//! speed, then turning in place (speed 0). The fallback is "stop" `[0, 0]`.
+//!
+//! A one-step filter can dither at a boundary: when only turning in place is feasible, the nominal turn
+//! rate may flip sign from step to step. So when the filter first picks an in-place turn, the loop decides
+//! once which way round gets a moving candidate feasible after fewer turns (a look-ahead over the model),
+//! then lets the filter choose again with that direction first, and keeps it until the robot moves again.
+//! Every applied action is one the filter chose.
 
 use core::f32::consts::{FRAC_PI_2, PI};
 
 use pucl_core::robot::{self, circle, obstacle, Arena, ACTION_DIM, ACTION_LIMIT, STATE_DIM};
 use pucl_core::{Choice, ConstraintModel, SafetyFilter};
-
 
 /// Turn rates of the candidate fan.
 pub const TURNS: [f32; 9] = [-0.25, -0.1875, -0.125, -0.0625, 0.0, 0.0625, 0.125, 0.1875, 0.25];

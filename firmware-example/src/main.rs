@@ -18,7 +18,6 @@ mod stack;
 
 use core::hint::black_box;
 
-
 use cortex_m_rt::entry;
 use pucl_core::ConstraintModel;
 
@@ -45,6 +44,14 @@ const PEAK_PAINT_BYTES: usize = 16 * 1024;
 #[no_mangle]
 pub fn pucl_bench_is_feasible(model: &ConstraintModel<'_>, state: &[f32]) -> bool {
     model.is_feasible(state)
+}
+
+/// Model loading (`ConstraintModel::from_bytes`: frame, CRC-32, decoding, validation), kept out of line
+/// like [`pucl_bench_is_feasible`] so that `run.sh` can measure the loader too.
+#[inline(never)]
+#[no_mangle]
+pub fn pucl_bench_from_bytes(bytes: &[u8]) -> Result<ConstraintModel<'_>, pucl_core::ModelError> {
+    ConstraintModel::from_bytes(bytes)
 }
 
 /// Results of the measured calls.
@@ -75,7 +82,7 @@ fn bench(model: &ConstraintModel<'_>) -> Bench {
 /// Loads and describes one embedded model; `None` (after printing why) when it does not load or does not
 /// fit the point robot.
 fn load<'a>(name: &str, path: &str, bytes: &'a [u8]) -> Option<ConstraintModel<'a>> {
-    let model = match ConstraintModel::from_bytes(bytes) {
+    let model = match pucl_bench_from_bytes(black_box(bytes)) {
         Ok(m) => m,
         Err(e) => {
             outln!("FAIL: model {} ({}, {} bytes) does not load: {}", name, path, bytes.len(), e);
@@ -109,7 +116,12 @@ fn load<'a>(name: &str, path: &str, bytes: &'a [u8]) -> Option<ConstraintModel<'
     }
     outln!(" logit_error_bound={:?}", model.logit_error_bound());
     if model.state_dim() != pucl_core::robot::STATE_DIM {
-        outln!("FAIL: model {} reads {}-dimensional states, the point robot has {}", name, model.state_dim(), pucl_core::robot::STATE_DIM);
+        outln!(
+            "FAIL: model {} reads {}-dimensional states, the point robot has {}",
+            name,
+            model.state_dim(),
+            pucl_core::robot::STATE_DIM
+        );
         return None;
     }
     Some(model)

@@ -54,9 +54,7 @@ fn u16_at(b: &[u8], o: usize) -> Result<u16, String> {
 }
 
 fn u32_at(b: &[u8], o: usize) -> Result<u32, String> {
-    b.get(o..o + 4)
-        .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
-        .ok_or_else(|| format!("ELF truncated at {o}"))
+    b.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]])).ok_or_else(|| format!("ELF truncated at {o}"))
 }
 
 fn c_str(b: &[u8], o: usize) -> Result<String, String> {
@@ -103,7 +101,12 @@ impl Elf {
         let shstr = raw.get(shstrndx).ok_or("bad section name table index")?.offset as usize;
         let mut sections = Vec::new();
         for r in &raw {
-            sections.push(Section { name: c_str(b, shstr + r.name as usize)?, kind: r.kind, flags: r.flags, size: r.size });
+            sections.push(Section {
+                name: c_str(b, shstr + r.name as usize)?,
+                kind: r.kind,
+                flags: r.flags,
+                size: r.size,
+            });
         }
         let mut symbols = Vec::new();
         for r in raw.iter().filter(|r| r.kind == SHT_SYMTAB) {
@@ -190,12 +193,14 @@ fn sizes(elf: &Elf) {
                 flash += s.size as u64;
             }
         }
-        let key: String = s.name.trim_start_matches('.').chars().map(|c| if c.is_alphanumeric() { c } else { '_' }).collect();
+        let key: String =
+            s.name.trim_start_matches('.').chars().map(|c| if c.is_alphanumeric() { c } else { '_' }).collect();
         println!("section_{key}_bytes={}", s.size);
     }
     println!("flash_bytes={flash}");
     // A heap would show up as the global allocator's entry points.
-    let allocator = elf.symbols.iter().filter(|s| s.name.contains("__rust_alloc") || s.name.contains("__rg_alloc")).count();
+    let allocator =
+        elf.symbols.iter().filter(|s| s.name.contains("__rust_alloc") || s.name.contains("__rg_alloc")).count();
     println!("allocator_symbols={allocator}");
     println!("static_ram_bytes={ram}");
 }

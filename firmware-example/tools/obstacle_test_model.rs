@@ -22,8 +22,10 @@
 //!   the concave corners where both are close).
 
 use pucl_core::robot::obstacle;
-use pucl_core::{encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
-    FloatModelSpec, Metadata, WeightLayout};
+use pucl_core::{
+    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer, FloatModelSpec, Metadata,
+    WeightLayout,
+};
 
 /// The threshold d (the paper's Point-Obstacle value).
 pub const D: f32 = 0.2;
@@ -107,9 +109,30 @@ impl Net {
     fn layers(&self) -> [FloatLayer<'_>; 3] {
         let relu = Activation::LeakyRelu { slope: 0.0 };
         [
-            FloatLayer { in_dim: 2, out_dim: HIDDEN, weights: &self.w1, layout: WeightLayout::OutIn, bias: &self.b1, activation: relu },
-            FloatLayer { in_dim: HIDDEN, out_dim: HIDDEN, weights: &self.w2, layout: WeightLayout::OutIn, bias: &self.b2, activation: relu },
-            FloatLayer { in_dim: HIDDEN, out_dim: 1, weights: &self.w3, layout: WeightLayout::OutIn, bias: &self.b3, activation: Activation::Identity },
+            FloatLayer {
+                in_dim: 2,
+                out_dim: HIDDEN,
+                weights: &self.w1,
+                layout: WeightLayout::OutIn,
+                bias: &self.b1,
+                activation: relu,
+            },
+            FloatLayer {
+                in_dim: HIDDEN,
+                out_dim: HIDDEN,
+                weights: &self.w2,
+                layout: WeightLayout::OutIn,
+                bias: &self.b2,
+                activation: relu,
+            },
+            FloatLayer {
+                in_dim: HIDDEN,
+                out_dim: 1,
+                weights: &self.w3,
+                layout: WeightLayout::OutIn,
+                bias: &self.b3,
+                activation: Activation::Identity,
+            },
         ]
     }
 }
@@ -146,14 +169,11 @@ pub fn iou(model: &ConstraintModel<'_>) -> f32 {
 fn encode_with(meta: &Metadata<'_>, int8: bool) -> Vec<u8> {
     let net = Net::new();
     let layers = net.layers();
-    let spec = FloatModelSpec { state_dim: 3, inputs: &INPUTS, mean: &MEAN, scale: &SCALE, layers: &layers, threshold: D };
+    let spec =
+        FloatModelSpec { state_dim: 3, inputs: &INPUTS, mean: &MEAN, scale: &SCALE, layers: &layers, threshold: D };
     let mut buf = vec![0u8; encoded_len_bound(&spec, meta)];
-    let n = if int8 {
-        encode_int8(&spec, calibration(), meta, &mut buf)
-    } else {
-        encode_f32(&spec, meta, &mut buf)
-    }
-    .expect("the obstacle test model encodes");
+    let n = if int8 { encode_int8(&spec, calibration(), meta, &mut buf) } else { encode_f32(&spec, meta, &mut buf) }
+        .expect("the obstacle test model encodes");
     buf.truncate(n);
     buf
 }
@@ -171,11 +191,7 @@ pub fn encode() -> Vec<u8> {
         agree += u32::from(float.is_feasible(&s) == quant.is_feasible(&s));
         total += 1;
     }
-    let meta = Metadata {
-        float_iou: iou(&float),
-        quant_iou: iou(&quant),
-        agreement: agree as f32 / total as f32,
-        ..plain
-    };
+    let meta =
+        Metadata { float_iou: iou(&float), quant_iou: iou(&quant), agreement: agree as f32 / total as f32, ..plain };
     encode_with(&meta, true)
 }

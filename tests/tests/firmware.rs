@@ -28,7 +28,7 @@ fn read(rel: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The models the firmware embeds by default (see firmware-example/build.rs).
+/// pucl-core's hand-made Point-Circle test model (what the firmware embeds until a trained one exists).
 const CIRCLE_MODEL: &str = "core/tests/data/circle-handmade.pucl";
 
 #[test]
@@ -57,7 +57,8 @@ fn obstacle_test_model_approximates_the_obstacle_conservatively() {
     let model = ConstraintModel::from_bytes(&bytes).expect("loads");
     assert_eq!(model.env(), "point-obstacle");
     assert_eq!(model.inputs(), &[0, 1]);
-    let shapes: Vec<_> = (0..model.layer_count()).map(|i| model.layer_shape(i).unwrap()).map(|(i, o, _)| (i, o)).collect();
+    let shapes: Vec<_> =
+        (0..model.layer_count()).map(|i| model.layer_shape(i).unwrap()).map(|(i, o, _)| (i, o)).collect();
     assert_eq!(shapes, [(2, 16), (16, 16), (16, 1)], "the paper's Point-Obstacle shape 2→16→16→1");
     // The IoU recorded in the file is the one measured here.
     let iou = obstacle_test_model::iou(&model);
@@ -81,11 +82,9 @@ fn obstacle_test_model_approximates_the_obstacle_conservatively() {
 }
 
 /// The loops the firmware runs, run here on the host with the same code and models.
-fn host_loops() -> Vec<String> {
-    let circle_bytes = read(CIRCLE_MODEL);
-    let obstacle_bytes = obstacle_test_model::encode();
-    let circle = ConstraintModel::from_bytes(&circle_bytes).expect("circle model loads");
-    let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).expect("obstacle model loads");
+fn host_loops(circle_bytes: &[u8], obstacle_bytes: &[u8]) -> Vec<String> {
+    let circle = ConstraintModel::from_bytes(circle_bytes).expect("circle model loads");
+    let obstacle = ConstraintModel::from_bytes(obstacle_bytes).expect("obstacle model loads");
     [("circle", Scenario::Circle, &circle), ("obstacle", Scenario::Obstacle, &obstacle)]
         .into_iter()
         .map(|(name, scenario, model)| {
@@ -196,11 +195,24 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
 
     let lines: Vec<&str> = stdout.lines().collect();
     assert!(lines.len() >= 2, "run.sh printed too little");
-    let model_bytes = obstacle_test_model::encode().len();
+    // The models the firmware embedded (build.rs chooses them), as it reports them at boot.
+    let model_file = |name: &str| {
+        let tag = format!("  m4 | MODEL {name} path=");
+        let line = lines.iter().find(|l| l.starts_with(&tag)).unwrap_or_else(|| panic!("no {tag:?} line"));
+        let bytes = read(field(line, "path"));
+        assert_eq!(field(line, "bytes").parse::<usize>().unwrap(), bytes.len(), "{line}");
+        bytes
+    };
+    let (circle_bytes, obstacle_bytes) = (model_file("circle"), model_file("obstacle"));
+    let model_bytes = obstacle_bytes.len();
     for (line, core) in lines[lines.len() - 2..].iter().zip(["m4", "m0"]) {
         let keys: Vec<&str> = line.split_whitespace().skip(1).map(|t| t.split('=').next().unwrap()).collect();
         assert_eq!(line.split_whitespace().next(), Some(&*format!("{core}:")), "{line}");
-        assert_eq!(keys, ["instructions_per_call", "inference_flash_bytes", "model_bytes", "stack_bytes", "violations"], "{line}");
+        assert_eq!(
+            keys,
+            ["instructions_per_call", "inference_flash_bytes", "model_bytes", "stack_bytes", "violations"],
+            "{line}"
+        );
         for k in &keys {
             field(line, k).parse::<u64>().unwrap_or_else(|_| panic!("{k} is not a number in {line}"));
         }
@@ -213,16 +225,17 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     }
 
     // The device ran the same loops as the host, with the same verdicts, bit for bit.
-    let host = host_loops();
-    let obstacle_bytes = obstacle_test_model::encode();
+    let host = host_loops(&circle_bytes, &obstacle_bytes);
     let model = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
-    let verdicts = loops::BENCH_STATES.iter().enumerate().fold(0u32, |v, (k, s)| v | (u32::from(model.is_feasible(s)) << k));
+    let verdicts =
+        loops::BENCH_STATES.iter().enumerate().fold(0u32, |v, (k, s)| v | (u32::from(model.is_feasible(s)) << k));
     for core in ["m4", "m0"] {
         let prefix = format!("  {core} | ");
         let device: Vec<&str> =
             lines.iter().filter_map(|l| l.strip_prefix(&prefix)).filter(|l| l.starts_with("LOOP ")).collect();
         assert_eq!(device, host, "{core}: the device's closed loops differ from the host's");
-        let bench = lines.iter().filter_map(|l| l.strip_prefix(&prefix)).find(|l| l.starts_with("BENCH ")).expect("BENCH line");
+        let bench =
+            lines.iter().filter_map(|l| l.strip_prefix(&prefix)).find(|l| l.starts_with("BENCH ")).expect("BENCH line");
         assert_eq!(field(bench, "bench_verdicts"), format!("{verdicts:#06x}"), "{core}");
         assert!(lines.iter().any(|l| l.strip_prefix(&prefix) == Some("RESULT ok")), "{core}: no RESULT ok");
     }
