@@ -102,7 +102,8 @@ const EMPTY_LAYER: LayerView<'static> = LayerView {
 ///
 /// The model reads the state entries [`inputs`](Self::inputs) of a state of length
 /// [`state_dim`](Self::state_dim), normalises them, runs the MLP to one logit and calls the state feasible
-/// when `logit ≥ logit(d)`, i.e. `ζθ(s) = sigmoid(logit) ≥ d` with `d` = [`threshold`](Self::threshold).
+/// when `logit > logit(d)`, i.e. `ζθ(s) = sigmoid(logit) > d` with `d` = [`threshold`](Self::threshold)
+/// (a state is infeasible when `ζθ(s) ≤ d`).
 #[derive(Clone, Debug)]
 pub struct ConstraintModel<'a> {
     kind: ModelKind,
@@ -300,7 +301,7 @@ impl<'a> ConstraintModel<'a> {
                 if !(logit_scale.is_finite() && logit_scale > 0.0) {
                     return Err(ModelError::Malformed);
                 }
-                let expected = libm::ceilf(logit_threshold / logit_scale);
+                let expected = libm::floorf(logit_threshold / logit_scale) + 1.0;
                 let t = threshold_int as f32;
                 if !(libm::fabsf(t - expected) <= 1.0 + 1e-5 * libm::fabsf(expected)) {
                     return Err(ModelError::Malformed);
@@ -369,7 +370,7 @@ impl<'a> ConstraintModel<'a> {
     // Evaluation
     // ----------------------------------------------------------------------------------------------
 
-    /// `true` when `state` is feasible: `ζθ(state) ≥ d`.
+    /// `true` when `state` is feasible: `ζθ(state) > d`.
     ///
     /// Fail-safe: a state of the wrong length or with a NaN/infinite entry is **infeasible**.
     /// For int8 models the verdict is an integer comparison of the output accumulator with the integer
@@ -385,7 +386,7 @@ impl<'a> ConstraintModel<'a> {
         self.validate_state(state)?;
         Ok(match self.kind {
             ModelKind::Int8 => self.int8_accumulator(state) >= self.threshold_int,
-            ModelKind::F32 => self.f32_logit(state) >= self.logit_threshold,
+            ModelKind::F32 => self.f32_logit(state) > self.logit_threshold,
         })
     }
 
@@ -533,7 +534,7 @@ impl<'a> ConstraintModel<'a> {
         Some((l.in_dim, l.out_dim, l.activation))
     }
 
-    /// The threshold `d`: a state is feasible when `ζθ(s) ≥ d`.
+    /// The threshold `d`: a state is feasible when `ζθ(s) > d`, infeasible when `ζθ(s) ≤ d`.
     pub fn threshold(&self) -> f32 {
         self.threshold
     }

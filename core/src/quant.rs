@@ -150,7 +150,7 @@ pub struct FloatModelSpec<'a> {
     pub scale: &'a [f32],
     /// The layers; the last has one output and [`Activation::Identity`].
     pub layers: &'a [FloatLayer<'a>],
-    /// The threshold `d ∈ (0, 1)`: feasible iff `sigmoid(logit) ≥ d`.
+    /// The threshold `d ∈ (0, 1)`: feasible iff `sigmoid(logit) > d`.
     pub threshold: f32,
 }
 
@@ -495,7 +495,7 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             let ls = s_in * s_w[0] as f64;
             let d = spec.threshold as f64;
             let ld = libm::log(d / (1.0 - d));
-            let t = libm::ceil(ld / ls);
+            let t = libm::floor(ld / ls) + 1.0; // acc ≥ t  ⇔  acc · ls > logit(d)
             if !(t.abs() < 2147483647.0) {
                 return Err(ModelError::LimitsExceeded);
             }
