@@ -1,0 +1,290 @@
+//! Format stability and robustness: golden bytes, round trips, bit flips, truncations, random bytes.
+
+mod common;
+
+use common::circle;
+use common::random_mlp::RandomMlp;
+use proptest::prelude::*;
+use pucl_core::format::{crc32, FORMAT_VERSION, HEADER_LEN, MAGIC};
+use pucl_core::{
+    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer, FloatModelSpec, Metadata,
+    ModelError, ModelKind, WeightLayout,
+};
+
+fn frame(body: &[u8]) -> Vec<u8> {
+    let mut v = MAGIC.to_vec();
+    v.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    v.extend_from_slice(&(body.len() as u32).to_le_bytes());
+    v.extend_from_slice(body);
+    let crc = crc32(&v);
+    v.extend_from_slice(&crc.to_le_bytes());
+    v
+}
+
+fn body(file: &[u8]) -> &[u8] {
+    &file[HEADER_LEN..file.len() - 4]
+}
+
+fn exercise(m: &ConstraintModel<'_>) {
+    let n = m.state_dim();
+    for v in [-1e30f32, -3.0, 0.0, 0.5, 7.0, 1e30] {
+        let s = vec![v; n];
+        let verdict = m.is_feasible(&s);
+        assert_eq!(Ok(verdict), m.check(&s));
+        let z = m.feasibility(&s).unwrap();
+        assert!(z.is_nan() || (0.0..=1.0).contains(&z));
+    }
+    assert!(!m.is_feasible(&vec![0.0; n + 1]));
+}
+
+fn sample_files() -> Vec<Vec<u8>> {
+    let mlp = RandomMlp::new(5, 3, &[4, 3], 0.1, 0.4);
+    let (a, b) = mlp.encode(&mlp.calibration(1, 50));
+    vec![circle::encode_int8(), circle::encode_f32(), a, b]
+}
+
+#[test]
+fn golden_bytes_are_stable() {
+    for (path, now) in [(circle::INT8_PATH, circle::encode_int8()), (circle::F32_PATH, circle::encode_f32())] {
+        let golden = std::fs::read(path).expect("golden file exists (cargo run --example make_test_models)");
+        assert_eq!(golden, now, "{path}: the encoder output changed; a format change needs a new FORMAT_VERSION");
+        ConstraintModel::from_bytes(&golden).expect("golden file loads");
+    }
+    // The header of the golden file, spelled out.
+    let g = std::fs::read(circle::INT8_PATH).unwrap();
+    assert_eq!(&g[..6], b"PUCL\x01\x00");
+    assert_eq!(u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize, g.len() - 14);
+    assert_eq!(g[10], 0, "kind int8");
+}
+
+#[test]
+fn round_trip_of_fields() {
+    let names = ["x", "y", "psi"];
+    let meta = Metadata { env: "point-circle", state_names: &names, seed: 1 << 40, float_iou: 0.93, quant_iou: 0.91, agreement: 0.998 };
+    let spec = circle::spec();
+    let mut buf = vec![0u8; encoded_len_bound(&spec, &meta)];
+    for kind in [ModelKind::Int8, ModelKind::F32] {
+        let n = match kind {
+            ModelKind::Int8 => encode_int8(&spec, circle::calibration(), &meta, &mut buf).unwrap(),
+            _ => encode_f32(&spec, &meta, &mut buf).unwrap(),
+        };
+        let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
+        assert_eq!(m.kind(), kind);
+        assert_eq!(m.state_dim(), 3);
+        assert_eq!(m.inputs(), &[0, 1]);
+        assert_eq!(m.normalisation(0), Some((0.0, 1.0 / 13.0)));
+        assert_eq!(m.normalisation(2), None);
+        assert_eq!(m.threshold(), circle::D);
+        assert!((m.logit_threshold() - (1.0f32 / 3.0).ln()).abs() < 1e-6);
+        assert_eq!(m.layer_count(), 2);
+        assert_eq!(m.layer_shape(0), Some((2, 2, Activation::LeakyRelu { slope: 0.1 })));
+        assert_eq!(m.layer_shape(1), Some((2, 1, Activation::Identity)));
+        assert_eq!(m.layer_shape(2), None);
+        assert_eq!(m.env(), "point-circle");
+        assert_eq!(m.state_names().collect::<Vec<_>>(), names);
+        assert_eq!(m.seed(), 1 << 40);
+        assert_eq!((m.float_iou(), m.quant_iou(), m.agreement()), (0.93, 0.91, 0.998));
+        match kind {
+            ModelKind::Int8 => {
+                assert_eq!(m.input_range(0), Some((-13.0, 13.0)));
+                assert_eq!(m.input_range(1), Some((-13.0, 13.0)));
+                assert!(m.logit_error_bound().unwrap() > 0.0);
+                assert!(m.threshold_int().is_some() && m.logit_scale().unwrap() > 0.0);
+                assert!(m.input_scale().unwrap() > 0.0);
+                assert!(m.in_calibrated_range(&[12.0, -13.0, 99.0]));
+                assert!(!m.in_calibrated_range(&[13.5, 0.0, 0.0]));
+            }
+            _ => {
+                assert_eq!(m.input_range(0), Some((f32::NEG_INFINITY, f32::INFINITY)));
+                assert_eq!((m.logit_error_bound(), m.threshold_int(), m.logit_scale(), m.input_scale()), (None, None, None, None));
+                assert!(m.in_calibrated_range(&[1e30, 0.0, 0.0]));
+            }
+        }
+    }
+    // Unknown figures are NaN; no state names is allowed.
+    let n = encode_f32(&spec, &Metadata::new("", &[], 0), &mut buf).unwrap();
+    let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
+    assert!(m.float_iou().is_nan() && m.quant_iou().is_nan() && m.agreement().is_nan());
+    assert_eq!(m.state_names().count(), 0);
+}
+
+#[test]
+fn every_single_bit_flip_is_rejected() {
+    for file in sample_files() {
+        ConstraintModel::from_bytes(&file).unwrap();
+        let mut f = file.clone();
+        for byte in 0..f.len() {
+            for bit in 0..8 {
+                f[byte] ^= 1 << bit;
+                let err = ConstraintModel::from_bytes(&f).err();
+                assert!(err.is_some(), "flip of bit {bit} of byte {byte} accepted");
+                if byte < 4 {
+                    assert_eq!(err, Some(ModelError::BadMagic));
+                } else if byte >= HEADER_LEN {
+                    assert_eq!(err, Some(ModelError::ChecksumMismatch));
+                }
+                f[byte] ^= 1 << bit;
+            }
+        }
+        assert_eq!(f, file);
+    }
+}
+
+#[test]
+fn every_truncation_and_extension_is_rejected() {
+    for file in sample_files() {
+        for len in 0..file.len() {
+            let err = ConstraintModel::from_bytes(&file[..len]).err();
+            assert_eq!(err, Some(ModelError::Truncated), "truncation to {len} bytes");
+        }
+        let mut longer = file.clone();
+        longer.push(0);
+        assert_eq!(ConstraintModel::from_bytes(&longer).err(), Some(ModelError::TrailingBytes));
+    }
+}
+
+#[test]
+fn wrong_version_and_magic() {
+    let mut f = circle::encode_int8();
+    f[4] = 2;
+    assert_eq!(ConstraintModel::from_bytes(&f).err(), Some(ModelError::UnsupportedVersion));
+    f[0] = b'X';
+    assert_eq!(ConstraintModel::from_bytes(&f).err(), Some(ModelError::BadMagic));
+    assert_eq!(ModelError::UnsupportedVersion.to_string(), "unsupported .pucl format version");
+}
+
+/// With a valid CRC, every single-byte change of the body either loads (and then evaluates without
+/// panicking) or is rejected; the structural checks catch what the CRC no longer does.
+#[test]
+fn body_mutations_with_valid_crc_never_panic() {
+    let mut rejected = 0;
+    let mut total = 0;
+    for file in sample_files() {
+        let b = body(&file).to_vec();
+        for pos in 0..b.len() {
+            for v in [0u8, 1, 2, 0x7F, 0x80, 0xFF, b[pos] ^ 0x40] {
+                let mut m = b.clone();
+                m[pos] = v;
+                let f = frame(&m);
+                total += 1;
+                match ConstraintModel::from_bytes(&f) {
+                    Ok(model) => exercise(&model),
+                    Err(e) => {
+                        rejected += 1;
+                        assert!(matches!(e, ModelError::Malformed | ModelError::LimitsExceeded), "{e:?}");
+                    }
+                }
+            }
+        }
+        // Dropping or adding a body byte (re-framed) is rejected.
+        assert!(ConstraintModel::from_bytes(&frame(&b[..b.len() - 1])).is_err());
+        let mut extra = b.clone();
+        extra.push(0);
+        assert_eq!(ConstraintModel::from_bytes(&frame(&extra)).err(), Some(ModelError::Malformed));
+    }
+    // Weight bytes accept any value, so only part of the mutations can be invalid.
+    eprintln!("body mutations rejected by validation: {rejected}/{total}");
+    assert!(rejected * 5 > total, "validation must catch structural mutations ({rejected}/{total})");
+}
+
+#[test]
+fn specific_body_fields_are_validated() {
+    let file = circle::encode_int8();
+    let b = body(&file).to_vec();
+    let reject = |pos: usize, v: u8| {
+        let mut m = b.clone();
+        m[pos] = v;
+        ConstraintModel::from_bytes(&frame(&m)).err()
+    };
+    assert_eq!(reject(0, 2), Some(ModelError::Malformed), "unknown kind");
+    assert_eq!(reject(1, 0), Some(ModelError::Malformed), "state_dim 0");
+    assert_eq!(reject(3, 3), Some(ModelError::Malformed), "input index 3 >= state_dim 3");
+    // f32 kind byte on an int8 body.
+    assert!(reject(0, 1).is_some());
+}
+
+#[test]
+fn encoder_rejects_bad_specs() {
+    let spec = circle::spec();
+    let meta = circle::meta();
+    let mut buf = vec![0u8; 4096];
+    let mut small = [0u8; 40];
+    assert_eq!(encode_f32(&spec, &meta, &mut small), Err(ModelError::BufferTooSmall));
+    assert_eq!(encode_int8(&spec, circle::calibration(), &meta, &mut small), Err(ModelError::BufferTooSmall));
+    assert_eq!(encode_int8(&spec, Vec::<[f32; 3]>::new(), &meta, &mut buf), Err(ModelError::InvalidCalibration));
+    assert_eq!(encode_int8(&spec, [[0.0f32, 0.0]], &meta, &mut buf), Err(ModelError::InvalidCalibration));
+    assert_eq!(encode_int8(&spec, [[0.0f32, f32::NAN, 0.0]], &meta, &mut buf), Err(ModelError::InvalidCalibration));
+
+    let bad_threshold = FloatModelSpec { threshold: 1.0, ..spec };
+    assert_eq!(encode_f32(&bad_threshold, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let bad_input = FloatModelSpec { inputs: &[0, 3], ..spec };
+    assert_eq!(encode_f32(&bad_input, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let bad_scale = FloatModelSpec { scale: &[0.0, 1.0], ..spec };
+    assert_eq!(encode_f32(&bad_scale, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    // The output layer must be 1-wide and Identity; layers must chain.
+    let l = circle::LAYERS;
+    let relu_out = [l[0], FloatLayer { activation: Activation::LeakyRelu { slope: 0.0 }, ..l[1] }];
+    assert_eq!(encode_f32(&FloatModelSpec { layers: &relu_out, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let unchained = [l[0], l[1], l[1]]; // 2→2, 2→1, then 2→1 fed by 1 output
+    assert_eq!(encode_f32(&FloatModelSpec { layers: &unchained, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let nan_w = [FloatLayer { weights: &[f32::NAN, 0.0, 0.0, 0.0], ..l[0] }, l[1]];
+    assert_eq!(encode_f32(&FloatModelSpec { layers: &nan_w, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    // Limits.
+    let square = [0.0f32; 4];
+    let mid = FloatLayer { in_dim: 2, out_dim: 2, weights: &square, layout: WeightLayout::OutIn, bias: &[0.0, 0.0], activation: Activation::Identity };
+    let deep: Vec<FloatLayer> = std::iter::repeat(mid).take(8).chain([l[1]]).collect();
+    assert_eq!(encode_f32(&FloatModelSpec { layers: &deep, ..spec }, &meta, &mut buf), Err(ModelError::LimitsExceeded));
+    let wide_w = vec![0.0f32; 2 * 65];
+    let wide_b = vec![0.0f32; 65];
+    let wide = [FloatLayer { in_dim: 2, out_dim: 65, weights: &wide_w, layout: WeightLayout::OutIn, bias: &wide_b, activation: Activation::Identity }];
+    assert_eq!(encode_f32(&FloatModelSpec { layers: &wide, ..spec }, &meta, &mut buf), Err(ModelError::LimitsExceeded));
+    let long_env = "e".repeat(65);
+    assert_eq!(encode_f32(&spec, &Metadata::new(&long_env, &[], 0), &mut buf), Err(ModelError::LimitsExceeded));
+    assert_eq!(encode_f32(&spec, &Metadata::new("e", &["x"], 0), &mut buf), Err(ModelError::InvalidSpec));
+    assert_eq!(encode_f32(&spec, &Metadata { float_iou: 1.5, ..meta }, &mut buf), Err(ModelError::InvalidSpec));
+    // Widest and deepest permitted models encode and load.
+    let w64 = vec![0.01f32; 64 * 64];
+    let b64 = vec![0.1f32; 64];
+    let w_in = vec![0.5f32; 2 * 64];
+    let w_out = vec![-0.2f32; 64];
+    let mut layers = vec![FloatLayer { in_dim: 2, out_dim: 64, weights: &w_in, layout: WeightLayout::OutIn, bias: &b64, activation: Activation::LeakyRelu { slope: 0.01 } }];
+    layers.extend(std::iter::repeat(FloatLayer { in_dim: 64, out_dim: 64, weights: &w64, layout: WeightLayout::InOut, bias: &b64, activation: Activation::LeakyRelu { slope: 0.2 } }).take(6));
+    layers.push(FloatLayer { in_dim: 64, out_dim: 1, weights: &w_out, layout: WeightLayout::OutIn, bias: &[0.3], activation: Activation::Identity });
+    let big = FloatModelSpec { layers: &layers, ..spec };
+    let mut buf = vec![0u8; encoded_len_bound(&big, &meta)];
+    let n = encode_int8(&big, circle::calibration(), &meta, &mut buf).unwrap();
+    let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
+    assert_eq!(m.layer_count(), 8);
+    exercise(&m);
+    let n = encode_f32(&big, &meta, &mut buf).unwrap();
+    exercise(&ConstraintModel::from_bytes(&buf[..n]).unwrap());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(4000))]
+
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+        let _ = ConstraintModel::from_bytes(&bytes);
+        // The same bytes as a body behind a valid frame reach the body validation.
+        if let Ok(m) = ConstraintModel::from_bytes(&frame(&bytes)) {
+            exercise(&m);
+        }
+    }
+
+    #[test]
+    fn random_edits_of_valid_bodies_never_panic(
+        which in 0usize..4,
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
+    ) {
+        let file = &sample_files()[which];
+        let mut b = body(file).to_vec();
+        for (i, v) in edits {
+            let k = i.index(b.len());
+            b[k] = v;
+        }
+        if let Ok(m) = ConstraintModel::from_bytes(&frame(&b)) {
+            exercise(&m);
+        }
+    }
+}
