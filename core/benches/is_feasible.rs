@@ -14,7 +14,15 @@ fn bench(c: &mut Criterion) {
     let mlp = RandomMlp::new(42, 3, &[16, 16], 0.01, 0.3);
     let (int8, f32_bytes) = mlp.encode(&mlp.calibration(7, 2000));
     let mut rng = Rng(3);
-    let states: Vec<[f32; 3]> = (0..1024).map(|_| [rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0), rng.uniform(-10.0, 10.0)]).collect();
+    let states: Vec<[f32; 3]> = (0..1024)
+        .map(|_| {
+            [
+                rng.uniform(-10.0, 10.0),
+                rng.uniform(-10.0, 10.0),
+                rng.uniform(-10.0, 10.0),
+            ]
+        })
+        .collect();
     for (name, bytes) in [("int8 3-16-16-1", &int8), ("f32 3-16-16-1", &f32_bytes)] {
         let model = ConstraintModel::from_bytes(bytes).expect("loads");
         let mut k = 0usize;
@@ -25,7 +33,9 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
-    c.bench_function("from_bytes int8 3-16-16-1", |b| b.iter(|| black_box(ConstraintModel::from_bytes(black_box(&int8)).is_ok())));
+    c.bench_function("from_bytes int8 3-16-16-1", |b| {
+        b.iter(|| black_box(ConstraintModel::from_bytes(black_box(&int8)).is_ok()))
+    });
 }
 
 criterion_group!(benches, bench);

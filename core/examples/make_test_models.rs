@@ -10,7 +10,10 @@ mod circle;
 use pucl_core::ConstraintModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    for (path, bytes) in [(circle::INT8_PATH, circle::encode_int8()), (circle::F32_PATH, circle::encode_f32())] {
+    for (path, bytes) in [
+        (circle::INT8_PATH, circle::encode_int8()),
+        (circle::F32_PATH, circle::encode_f32()),
+    ] {
         let model = ConstraintModel::from_bytes(&bytes)?;
         std::fs::write(path, &bytes)?;
         println!(

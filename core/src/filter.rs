@@ -83,13 +83,25 @@ impl<C: Constraint> SafetyFilter<C> {
         S: AsRef<[f32]>,
         P: FnMut(&[f32], &[f32]) -> S,
     {
-        let mut safe = |a: &A| self.constraint.is_feasible(predict(state, a.as_ref()).as_ref());
+        let mut safe = |a: &A| {
+            self.constraint
+                .is_feasible(predict(state, a.as_ref()).as_ref())
+        };
         if safe(nominal) {
-            return Decision { action: nominal, choice: Choice::Nominal };
+            return Decision {
+                action: nominal,
+                choice: Choice::Nominal,
+            };
         }
         match candidates.iter().position(&mut safe) {
-            Some(i) => Decision { action: &candidates[i], choice: Choice::Candidate(i) },
-            None => Decision { action: fallback, choice: Choice::Fallback },
+            Some(i) => Decision {
+                action: &candidates[i],
+                choice: Choice::Candidate(i),
+            },
+            None => Decision {
+                action: fallback,
+                choice: Choice::Fallback,
+            },
         }
     }
 }
@@ -110,7 +122,13 @@ mod tests {
     #[test]
     fn nominal_kept_when_safe() {
         let f = SafetyFilter::new(circle_ok);
-        let d = f.choose(&[0.0, 0.0, 0.0], &[0.25, 0.0], &[[0.0, 0.0]], &[0.0, 0.0], predict);
+        let d = f.choose(
+            &[0.0, 0.0, 0.0],
+            &[0.25, 0.0],
+            &[[0.0, 0.0]],
+            &[0.0, 0.0],
+            predict,
+        );
         assert_eq!(d.choice, Choice::Nominal);
         assert_eq!(d.action, &[0.25, 0.0]);
     }
@@ -139,9 +157,19 @@ mod tests {
     #[test]
     fn bad_predictions_are_unsafe() {
         let f = SafetyFilter::new(circle_ok);
-        let d = f.choose(&[0.0; 3], &[1.0f32], &[[2.0f32]], &[0.0f32], |_, a: &[f32]| {
-            if a[0] == 1.0 { [f32::NAN, 0.0, 0.0] } else { [0.0, 0.0, 0.0] }
-        });
+        let d = f.choose(
+            &[0.0; 3],
+            &[1.0f32],
+            &[[2.0f32]],
+            &[0.0f32],
+            |_, a: &[f32]| {
+                if a[0] == 1.0 {
+                    [f32::NAN, 0.0, 0.0]
+                } else {
+                    [0.0, 0.0, 0.0]
+                }
+            },
+        );
         assert_eq!(d.choice, Choice::Candidate(0));
     }
 }

@@ -81,7 +81,9 @@ impl fmt::Display for ModelError {
             ModelError::Truncated => "model bytes are truncated",
             ModelError::TrailingBytes => "unexpected bytes after the model",
             ModelError::Malformed => "malformed model body",
-            ModelError::LimitsExceeded => "model exceeds the supported limits (layers, width, inputs)",
+            ModelError::LimitsExceeded => {
+                "model exceeds the supported limits (layers, width, inputs)"
+            }
             ModelError::BufferTooSmall => "output buffer too small for the encoded model",
             ModelError::InvalidSpec => "invalid float model specification",
             ModelError::InvalidCalibration => "invalid or empty calibration states",
@@ -142,7 +144,11 @@ const fn crc_table() -> [u32; 256] {
         let mut c = i as u32;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         table[i] = c;
@@ -228,7 +234,8 @@ impl<'a> Reader<'a> {
 
     /// Takes one postcard value.
     pub(crate) fn take<T: serde::Deserialize<'a>>(&mut self) -> Result<T, ModelError> {
-        let (v, rest) = postcard::take_from_bytes::<T>(self.rest).map_err(|_| ModelError::Malformed)?;
+        let (v, rest) =
+            postcard::take_from_bytes::<T>(self.rest).map_err(|_| ModelError::Malformed)?;
         self.rest = rest;
         Ok(v)
     }
@@ -288,8 +295,13 @@ impl<'o> Writer<'o> {
 
     /// Writes one postcard value.
     pub(crate) fn put<T: serde::Serialize + ?Sized>(&mut self, v: &T) -> Result<(), ModelError> {
-        let tail = self.out.get_mut(self.pos..).ok_or(ModelError::BufferTooSmall)?;
-        let used = postcard::to_slice(v, tail).map_err(|_| ModelError::BufferTooSmall)?.len();
+        let tail = self
+            .out
+            .get_mut(self.pos..)
+            .ok_or(ModelError::BufferTooSmall)?;
+        let used = postcard::to_slice(v, tail)
+            .map_err(|_| ModelError::BufferTooSmall)?
+            .len();
         self.pos += used;
         Ok(())
     }
@@ -302,7 +314,10 @@ impl<'o> Writer<'o> {
     ) -> Result<(), ModelError> {
         let len32 = u32::try_from(len).map_err(|_| ModelError::LimitsExceeded)?;
         self.put(&len32)?;
-        let region = self.out.get_mut(self.pos..self.pos + len).ok_or(ModelError::BufferTooSmall)?;
+        let region = self
+            .out
+            .get_mut(self.pos..self.pos + len)
+            .ok_or(ModelError::BufferTooSmall)?;
         fill(region)?;
         self.pos += len;
         Ok(())
@@ -337,7 +352,10 @@ mod tests {
         let mut bad = buf;
         bad[11] ^= 1;
         assert_eq!(split_frame(&bad[..n]), Err(ModelError::ChecksumMismatch));
-        assert_eq!(finish_frame(&mut buf[..16], 3), Err(ModelError::BufferTooSmall));
+        assert_eq!(
+            finish_frame(&mut buf[..16], 3),
+            Err(ModelError::BufferTooSmall)
+        );
     }
 
     #[test]

@@ -10,6 +10,10 @@ pub mod quant;
 pub mod robot;
 
 pub use filter::{Choice, Constraint, Decision, SafetyFilter};
-pub use format::{ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM, MAX_WIDTH};
+pub use format::{
+    ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM, MAX_WIDTH,
+};
 pub use model::{Activation, ConstraintModel, StateError, StateNames};
-pub use quant::{encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout};
+pub use quant::{
+    encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout,
+};

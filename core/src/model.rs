@@ -10,8 +10,9 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::format::{
-    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_CHANNEL_LEN, MAX_BIAS_MAGNITUDE,
-    MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH, SHIFT_RANGE,
+    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_CHANNEL_LEN,
+    MAX_BIAS_MAGNITUDE, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH,
+    SHIFT_RANGE,
 };
 use crate::quant;
 
@@ -261,9 +262,8 @@ impl<'a> ConstraintModel<'a> {
                         let w_scale = f32_at(ch, 4);
                         let (mult, neg_mult) = (i32_at(ch, 8), i32_at(ch, 12));
                         let (shift, neg_shift) = (ch[16], ch[17]);
-                        if !(-MAX_BIAS_MAGNITUDE..=MAX_BIAS_MAGNITUDE).contains(&bias)
-                            || !(w_scale.is_finite() && w_scale > 0.0)
-                        {
+                        let bias_ok = (-MAX_BIAS_MAGNITUDE..=MAX_BIAS_MAGNITUDE).contains(&bias);
+                        if !bias_ok || !w_scale.is_finite() || w_scale <= 0.0 {
                             return Err(ModelError::Malformed);
                         }
                         if last {
@@ -274,18 +274,30 @@ impl<'a> ConstraintModel<'a> {
                             continue;
                         }
                         let shifts = SHIFT_RANGE.0..=SHIFT_RANGE.1;
-                        if mult < 0 || neg_mult < 0 || !shifts.contains(&shift) || !shifts.contains(&neg_shift) {
+                        if mult < 0
+                            || neg_mult < 0
+                            || !shifts.contains(&shift)
+                            || !shifts.contains(&neg_shift)
+                        {
                             return Err(ModelError::Malformed);
                         }
                         let m = in_scale * w_scale / out_scale;
-                        if !multiplier_matches(mult, shift, m) || !multiplier_matches(neg_mult, neg_shift, m * slope) {
+                        if !multiplier_matches(mult, shift, m)
+                            || !multiplier_matches(neg_mult, neg_shift, m * slope)
+                        {
                             return Err(ModelError::Malformed);
                         }
                     }
                     in_scale = out_scale;
                 }
             }
-            *slot = LayerView { in_dim, out_dim, activation, weights, channels };
+            *slot = LayerView {
+                in_dim,
+                out_dim,
+                activation,
+                weights,
+                channels,
+            };
             in_dim = out_dim;
         }
 
@@ -303,7 +315,8 @@ impl<'a> ConstraintModel<'a> {
                 }
                 let expected = libm::floorf(logit_threshold / logit_scale) + 1.0;
                 let t = threshold_int as f32;
-                if !(libm::fabsf(t - expected) <= 1.0 + 1e-5 * libm::fabsf(expected)) {
+                let diff = libm::fabsf(t - expected);
+                if diff.is_nan() || diff > 1.0 + 1e-5 * libm::fabsf(expected) {
                     return Err(ModelError::Malformed);
                 }
                 if !(logit_error_bound.is_finite() && logit_error_bound >= 0.0) {
@@ -418,7 +431,10 @@ impl<'a> ConstraintModel<'a> {
 
     fn validate_state(&self, state: &[f32]) -> Result<(), StateError> {
         if state.len() != self.state_dim {
-            return Err(StateError::WrongLength { expected: self.state_dim, found: state.len() });
+            return Err(StateError::WrongLength {
+                expected: self.state_dim,
+                found: state.len(),
+            });
         }
         match state.iter().position(|v| !v.is_finite()) {
             Some(index) => Err(StateError::NotFinite { index }),
@@ -430,7 +446,10 @@ impl<'a> ConstraintModel<'a> {
         let mut a = [0i8; MAX_WIDTH];
         let mut b = [0i8; MAX_WIDTH];
         let inv = self.inv_input_scale;
-        for (q, (&idx, ms)) in a.iter_mut().zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8))) {
+        for (q, (&idx, ms)) in a
+            .iter_mut()
+            .zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)))
+        {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);
             *q = quant::quantise_input((s - f32_at(ms, 0)) * f32_at(ms, 4) * inv);
         }
@@ -449,12 +468,15 @@ impl<'a> ConstraintModel<'a> {
     fn f32_logit(&self, state: &[f32]) -> f32 {
         type Buf = SVector<f32, MAX_WIDTH>;
         let mut x = Buf::zeros();
-        for (v, u) in x.iter_mut().zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)).map(
-            |(&idx, ms)| {
-                let s = state.get(idx as usize).copied().unwrap_or(0.0);
-                (s - f32_at(ms, 0)) * f32_at(ms, 4)
-            },
-        )) {
+        for (v, u) in x.iter_mut().zip(
+            self.inputs
+                .iter()
+                .zip(self.normalisation.chunks_exact(8))
+                .map(|(&idx, ms)| {
+                    let s = state.get(idx as usize).copied().unwrap_or(0.0);
+                    (s - f32_at(ms, 0)) * f32_at(ms, 4)
+                }),
+        ) {
             *v = u;
         }
         let mut row = Buf::zeros();
@@ -512,10 +534,14 @@ impl<'a> ConstraintModel<'a> {
     /// (and the state has the right length and is finite).
     pub fn in_calibrated_range(&self, state: &[f32]) -> bool {
         self.validate_state(state).is_ok()
-            && self.inputs.iter().zip(self.input_range.chunks_exact(8)).all(|(&idx, r)| {
-                let s = state.get(idx as usize).copied().unwrap_or(f32::NAN);
-                s >= f32_at(r, 0) && s <= f32_at(r, 4)
-            })
+            && self
+                .inputs
+                .iter()
+                .zip(self.input_range.chunks_exact(8))
+                .all(|(&idx, r)| {
+                    let s = state.get(idx as usize).copied().unwrap_or(f32::NAN);
+                    s >= f32_at(r, 0) && s <= f32_at(r, 4)
+                })
     }
 
     /// int8 models: the activation scale of the quantised network input (`None` for f32 models).
@@ -573,7 +599,10 @@ impl<'a> ConstraintModel<'a> {
     pub fn state_names(&self) -> StateNames<'a> {
         let mut r = Reader::new(self.state_names);
         let _ = r.take::<u32>();
-        StateNames { reader: r, left: self.state_name_count }
+        StateNames {
+            reader: r,
+            left: self.state_name_count,
+        }
     }
 
     /// The training seed recorded at export.

@@ -19,8 +19,8 @@
 //! logit error bound described in `FORMAT.md`.
 
 use crate::format::{
-    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_CHANNEL_LEN, MAX_BIAS_MAGNITUDE, MAX_INPUTS,
-    MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH, SHIFT_RANGE, TRAILER_LEN,
+    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_CHANNEL_LEN, MAX_BIAS_MAGNITUDE,
+    MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH, SHIFT_RANGE, TRAILER_LEN,
 };
 use crate::model::Activation;
 
@@ -29,10 +29,10 @@ use crate::model::Activation;
 // ------------------------------------------------------------------------------------------------
 
 /// Quantises a network input already divided by the input scale: `clamp(round(t), -127, 127)`.
-/// NaN maps to -127 (states are checked to be finite before this is called).
+/// NaN maps to 0 (states are checked to be finite before this is called).
 #[inline]
 pub fn quantise_input(t: f32) -> i8 {
-    libm::roundf(t.max(-127.0).min(127.0)) as i8
+    libm::roundf(t.clamp(-127.0, 127.0)) as i8
 }
 
 /// `Σ w[i] · x[i]` over the shorter of the two slices, with `w` holding i8 values as raw bytes.
@@ -40,9 +40,9 @@ pub fn quantise_input(t: f32) -> i8 {
 /// With at most [`MAX_WIDTH`] terms the sum is bounded by `2^20` and cannot overflow.
 #[inline(always)]
 pub fn dot_i8(w: &[u8], x: &[i8]) -> i32 {
-    w.iter()
-        .zip(x)
-        .fold(0i32, |acc, (&w, &x)| acc.wrapping_add(i32::from(w as i8) * i32::from(x)))
+    w.iter().zip(x).fold(0i32, |acc, (&w, &x)| {
+        acc.wrapping_add(i32::from(w as i8) * i32::from(x))
+    })
 }
 
 /// Fixed-point requantisation: `clamp(round_half_up(acc · mult / 2^shift), -127, 127)`.
@@ -75,9 +75,17 @@ pub(crate) fn hidden_layer_i8(
         let bias = i32::from_le_bytes([ch[0], ch[1], ch[2], ch[3]]);
         let acc = bias.wrapping_add(dot_i8(row, x));
         *out = if acc >= 0 {
-            requantise(acc, i32::from_le_bytes([ch[8], ch[9], ch[10], ch[11]]), ch[16])
+            requantise(
+                acc,
+                i32::from_le_bytes([ch[8], ch[9], ch[10], ch[11]]),
+                ch[16],
+            )
         } else {
-            requantise(acc, i32::from_le_bytes([ch[12], ch[13], ch[14], ch[15]]), ch[17])
+            requantise(
+                acc,
+                i32::from_le_bytes([ch[12], ch[13], ch[14], ch[15]]),
+                ch[17],
+            )
         };
     }
 }
@@ -217,12 +225,20 @@ pub struct Metadata<'a> {
 impl<'a> Metadata<'a> {
     /// Metadata with the given names and seed and unknown (NaN) figures.
     pub const fn new(env: &'a str, state_names: &'a [&'a str], seed: u64) -> Self {
-        Metadata { env, state_names, seed, float_iou: f32::NAN, quant_iou: f32::NAN, agreement: f32::NAN }
+        Metadata {
+            env,
+            state_names,
+            seed,
+            float_iou: f32::NAN,
+            quant_iou: f32::NAN,
+            agreement: f32::NAN,
+        }
     }
 
     fn validate(&self, state_dim: usize) -> Result<(), ModelError> {
         let ratio = |x: f32| x.is_nan() || (0.0..=1.0).contains(&x);
-        if self.env.len() > MAX_NAME_LEN || self.state_names.iter().any(|n| n.len() > MAX_NAME_LEN) {
+        if self.env.len() > MAX_NAME_LEN || self.state_names.iter().any(|n| n.len() > MAX_NAME_LEN)
+        {
             return Err(ModelError::LimitsExceeded);
         }
         if !(self.state_names.is_empty() || self.state_names.len() == state_dim)
@@ -276,8 +292,20 @@ fn put_head(
         }
         Ok(())
     })?;
-    put_f32s(w, 2 * n_in, |k| if k % 2 == 0 { spec.mean[k / 2] } else { spec.scale[k / 2] })?;
-    put_f32s(w, 2 * n_in, |k| if k % 2 == 0 { range[k / 2].0 } else { range[k / 2].1 })?;
+    put_f32s(w, 2 * n_in, |k| {
+        if k % 2 == 0 {
+            spec.mean[k / 2]
+        } else {
+            spec.scale[k / 2]
+        }
+    })?;
+    put_f32s(w, 2 * n_in, |k| {
+        if k % 2 == 0 {
+            range[k / 2].0
+        } else {
+            range[k / 2].1
+        }
+    })?;
     w.put(&input_scale)?;
     w.put(&(spec.layers.len() as u32))
 }
@@ -306,7 +334,11 @@ fn put_tail(
 /// Writes `spec` as an f32 `.pucl` model into `out`; returns the number of bytes written.
 ///
 /// The f32 model stores the weights exactly, with input ranges `(-∞, ∞)`.
-pub fn encode_f32(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>, out: &mut [u8]) -> Result<usize, ModelError> {
+pub fn encode_f32(
+    spec: &FloatModelSpec<'_>,
+    meta: &Metadata<'_>,
+    out: &mut [u8],
+) -> Result<usize, ModelError> {
     spec.validate()?;
     meta.validate(spec.state_dim)?;
     let range = [(f32::NEG_INFINITY, f32::INFINITY); MAX_INPUTS];
@@ -315,7 +347,9 @@ pub fn encode_f32(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>, out: &mut [u8]
     for l in spec.layers {
         w.put(&(l.out_dim as u32))?;
         w.put(&l.activation)?;
-        put_f32s(&mut w, l.in_dim * l.out_dim, |k| l.weight(k / l.in_dim, k % l.in_dim))?;
+        put_f32s(&mut w, l.in_dim * l.out_dim, |k| {
+            l.weight(k / l.in_dim, k % l.in_dim)
+        })?;
         put_f32s(&mut w, l.out_dim, |o| l.bias(o))?;
         w.put(&0.0f32)?;
     }
@@ -374,6 +408,73 @@ fn gamma(n: usize) -> f64 {
     1.01 * (n as f64 + 2.0) * libm::ldexp(1.0, -24)
 }
 
+/// Number of sub-boxes the calibrated box is split into for interval propagation (per input:
+/// `⌊SUB_BOXES^(1/n_in)⌋` slices, at least 1).
+const SUB_BOXES: f64 = 4096.0;
+
+/// Union over a grid of sub-boxes of the normalised input box of the interval of every pre-activation
+/// of the exact float MLP. Splitting the box makes interval arithmetic much tighter than propagating
+/// the whole box at once, while still containing every reachable value.
+fn pre_activation_ranges(
+    spec: &FloatModelSpec<'_>,
+    lo: &[f64; MAX_WIDTH],
+    hi: &[f64; MAX_WIDTH],
+    pre: &mut [[(f64, f64); MAX_WIDTH]; MAX_LAYERS],
+) {
+    let n_in = spec.inputs.len();
+    let per_dim = (libm::floor(libm::pow(SUB_BOXES, 1.0 / n_in as f64) + 1e-9) as usize).max(1);
+    let mut counter = [0usize; MAX_INPUTS];
+    loop {
+        let mut a_lo = [0f64; MAX_WIDTH];
+        let mut a_hi = [0f64; MAX_WIDTH];
+        for j in 0..n_in {
+            let width = (hi[j] - lo[j]) / per_dim as f64;
+            a_lo[j] = lo[j] + width * counter[j] as f64;
+            a_hi[j] = if counter[j] + 1 == per_dim {
+                hi[j]
+            } else {
+                lo[j] + width * (counter[j] + 1) as f64
+            };
+        }
+        for (k, l) in spec.layers.iter().enumerate() {
+            let mut z_lo = [0f64; MAX_WIDTH];
+            let mut z_hi = [0f64; MAX_WIDTH];
+            for o in 0..l.out_dim {
+                let (mut zl, mut zh) = (l.bias(o) as f64, l.bias(o) as f64);
+                for i in 0..l.in_dim {
+                    let wf = l.weight(o, i) as f64;
+                    let (p, q) = (wf * a_lo[i], wf * a_hi[i]);
+                    zl += p.min(q);
+                    zh += p.max(q);
+                }
+                z_lo[o] = zl;
+                z_hi[o] = zh;
+                pre[k][o].0 = pre[k][o].0.min(zl);
+                pre[k][o].1 = pre[k][o].1.max(zh);
+            }
+            let slope = l.activation.negative_slope() as f64;
+            let act = |z: f64| if z >= 0.0 { z } else { z * slope };
+            for o in 0..l.out_dim {
+                a_lo[o] = act(z_lo[o]);
+                a_hi[o] = act(z_hi[o]);
+            }
+        }
+        // Next sub-box (mixed-radix counter).
+        let mut j = 0;
+        loop {
+            if j == n_in {
+                return;
+            }
+            counter[j] += 1;
+            if counter[j] < per_dim {
+                break;
+            }
+            counter[j] = 0;
+            j += 1;
+        }
+    }
+}
+
 /// Writes `spec` as an int8 `.pucl` model into `out`; returns the number of bytes written.
 ///
 /// `calibration` yields full states (length `spec.state_dim`, finite). Their per-input minimum and
@@ -409,11 +510,16 @@ pub fn encode_int8<S: AsRef<[f32]>>(
     }
 
     // Normalised box (computed as the runtime does, in f32) and the input scale.
-    let mut b = Bounds { lo: [0.0; MAX_WIDTH], hi: [0.0; MAX_WIDTH], e_int: [0.0; MAX_WIDTH], e_f32: [0.0; MAX_WIDTH] };
+    let mut b = Bounds {
+        lo: [0.0; MAX_WIDTH],
+        hi: [0.0; MAX_WIDTH],
+        e_int: [0.0; MAX_WIDTH],
+        e_f32: [0.0; MAX_WIDTH],
+    };
     let mut max_abs = 0.0f64;
-    for j in 0..n_in {
-        let u0 = ((range[j].0 - spec.mean[j]) * spec.scale[j]) as f64;
-        let u1 = ((range[j].1 - spec.mean[j]) * spec.scale[j]) as f64;
+    for (j, r) in range.iter().enumerate().take(n_in) {
+        let u0 = ((r.0 - spec.mean[j]) * spec.scale[j]) as f64;
+        let u1 = ((r.1 - spec.mean[j]) * spec.scale[j]) as f64;
         if !u0.is_finite() || !u1.is_finite() {
             return Err(ModelError::InvalidCalibration);
         }
@@ -421,7 +527,11 @@ pub fn encode_int8<S: AsRef<[f32]>>(
         b.hi[j] = u0.max(u1);
         max_abs = max_abs.max(b.lo[j].abs()).max(b.hi[j].abs());
     }
-    let input_scale = if max_abs > 0.0 { f32_up(max_abs / 127.0 * (1.0 + 1e-6)) } else { 1.0 / 127.0 };
+    let input_scale = if max_abs > 0.0 {
+        f32_up(max_abs / 127.0 * (1.0 + 1e-6))
+    } else {
+        1.0 / 127.0
+    };
     let inv = 1.0 / input_scale;
     if !(input_scale > 0.0 && input_scale.is_finite() && inv.is_finite()) {
         return Err(ModelError::LimitsExceeded);
@@ -432,6 +542,28 @@ pub fn encode_int8<S: AsRef<[f32]>>(
         b.e_int[j] = s_in * (0.5 + 1e-4);
     }
 
+    let mut pre = [[(f64::INFINITY, f64::NEG_INFINITY); MAX_WIDTH]; MAX_LAYERS];
+    pre_activation_ranges(spec, &b.lo, &b.hi, &mut pre);
+    // Range equalisation: LeakyReLU is positively homogeneous, so scaling hidden neuron o by c > 0 and
+    // the next layer's column o by 1/c leaves the real-valued function unchanged. Scaling each neuron
+    // towards the layer's largest range lets one per-tensor activation scale fit every neuron.
+    let mut c = [[1.0f64; MAX_WIDTH]; MAX_LAYERS + 1];
+    for (k, l) in spec.layers.iter().enumerate().take(spec.layers.len() - 1) {
+        let r = |p: (f64, f64)| p.0.abs().max(p.1.abs());
+        let r_max = pre[k]
+            .iter()
+            .take(l.out_dim)
+            .map(|&p| r(p))
+            .fold(0.0, f64::max);
+        for o in 0..l.out_dim {
+            let r_o = r(pre[k][o]);
+            if r_o > 0.0 && r_max > 0.0 {
+                c[k + 1][o] = libm::sqrt(r_max / r_o).min(1e3);
+                pre[k][o] = (pre[k][o].0 * c[k + 1][o], pre[k][o].1 * c[k + 1][o]);
+            }
+        }
+    }
+
     let mut w = Writer::new(out, HEADER_LEN);
     put_head(&mut w, ModelKind::Int8, spec, &range[..n_in], input_scale)?;
 
@@ -440,15 +572,22 @@ pub fn encode_int8<S: AsRef<[f32]>>(
     for (k, l) in spec.layers.iter().enumerate() {
         let last = k + 1 == spec.layers.len();
         let (n, m) = (l.in_dim, l.out_dim);
+        let (c_in, c_out) = (c[k], c[k + 1]);
+        let weight = |o: usize, i: usize| l.weight(o, i) as f64 * c_out[o] / c_in[i];
         // Per-output-channel weight scales and the quantised values' error terms.
         let mut s_w = [0f32; MAX_WIDTH];
         let mut q_b = [0i32; MAX_WIDTH];
-        let mut next = Bounds { lo: [0.0; MAX_WIDTH], hi: [0.0; MAX_WIDTH], e_int: [0.0; MAX_WIDTH], e_f32: [0.0; MAX_WIDTH] };
+        let mut next = Bounds {
+            lo: [0.0; MAX_WIDTH],
+            hi: [0.0; MAX_WIDTH],
+            e_int: [0.0; MAX_WIDTH],
+            e_f32: [0.0; MAX_WIDTH],
+        };
         let mut dz = [0f64; MAX_WIDTH];
         let mut f32_err = [0f64; MAX_WIDTH];
         for o in 0..m {
-            let row_max = (0..n).map(|i| l.weight(o, i).abs() as f64).fold(0.0, f64::max);
-            let bias = l.bias(o) as f64;
+            let row_max = (0..n).map(|i| weight(o, i).abs()).fold(0.0, f64::max);
+            let bias = l.bias(o) as f64 * c_out[o];
             let for_bias = bias.abs() / (s_in * libm::ldexp(1.0, 29));
             let s = (row_max / 127.0).max(for_bias);
             let s = if s > 0.0 { f32_up(s) } else { 1.0 };
@@ -457,14 +596,15 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             }
             s_w[o] = s;
             let s = s as f64;
-            let qb = libm::round(bias / (s_in * s)).clamp(-(MAX_BIAS_MAGNITUDE as f64), MAX_BIAS_MAGNITUDE as f64);
+            let qb = libm::round(bias / (s_in * s))
+                .clamp(-(MAX_BIAS_MAGNITUDE as f64), MAX_BIAS_MAGNITUDE as f64);
             q_b[o] = qb as i32;
             let (mut zlo, mut zhi) = (bias, bias);
             let mut d = (qb * s_in * s - bias).abs();
             let mut mag = bias.abs();
             let mut ef = 0.0;
             for i in 0..n {
-                let wf = l.weight(o, i) as f64;
+                let wf = weight(o, i);
                 let qw = libm::round(wf / s).clamp(-127.0, 127.0);
                 let a_abs = (b.lo[i].abs().max(b.hi[i].abs()) + b.e_int[i]).min(127.0 * s_in);
                 d += (qw * s - wf).abs() * a_abs + wf.abs() * b.e_int[i];
@@ -477,8 +617,9 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             dz[o] = d;
             // f32 reference: propagated error plus the rounding of this dot product (and of the slope).
             f32_err[o] = ef + gamma(n) * mag + libm::ldexp(1.0, -23) * mag;
-            next.lo[o] = zlo;
-            next.hi[o] = zhi;
+            // Both the whole-box interval and the union over sub-boxes contain the true range.
+            next.lo[o] = zlo.max(pre[k][o].0);
+            next.hi[o] = zhi.min(pre[k][o].1);
         }
         // Layer record: out_dim, activation, weights, channels, out_scale.
         w.put(&(m as u32))?;
@@ -486,7 +627,7 @@ pub fn encode_int8<S: AsRef<[f32]>>(
         w.put_bytes_with(n * m, |region| {
             for (kk, byte) in region.iter_mut().enumerate() {
                 let (o, i) = (kk / n, kk % n);
-                let q = libm::round(l.weight(o, i) as f64 / s_w[o] as f64).clamp(-127.0, 127.0);
+                let q = libm::round(weight(o, i) / s_w[o] as f64).clamp(-127.0, 127.0);
                 *byte = (q as i8) as u8;
             }
             Ok(())
@@ -496,7 +637,7 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             let d = spec.threshold as f64;
             let ld = libm::log(d / (1.0 - d));
             let t = libm::floor(ld / ls) + 1.0; // acc ≥ t  ⇔  acc · ls > logit(d)
-            if !(t.abs() < 2147483647.0) {
+            if t.is_nan() || t.abs() >= 2147483647.0 {
                 return Err(ModelError::LimitsExceeded);
             }
             threshold_int = t as i32;
@@ -514,9 +655,25 @@ pub fn encode_int8<S: AsRef<[f32]>>(
         }
         // Activation scale of this layer's output: the int8-path pre-activation can reach
         // [zlo − Δz, zhi + Δz]; keep half an LSB of headroom so requantisation never clamps.
-        let act = |z: f64| if z >= 0.0 { z } else { z * l.activation.negative_slope() as f64 };
-        let reach = (0..m).map(|o| act(next.lo[o] - dz[o]).abs().max(act(next.hi[o] + dz[o]).abs())).fold(0.0, f64::max);
-        let s_out = if reach > 0.0 { f32_up(reach / 126.5) } else { 1.0 / 127.0 };
+        let act = |z: f64| {
+            if z >= 0.0 {
+                z
+            } else {
+                z * l.activation.negative_slope() as f64
+            }
+        };
+        let reach = (0..m)
+            .map(|o| {
+                act(next.lo[o] - dz[o])
+                    .abs()
+                    .max(act(next.hi[o] + dz[o]).abs())
+            })
+            .fold(0.0, f64::max);
+        let s_out = if reach > 0.0 {
+            f32_up(reach / 126.5)
+        } else {
+            1.0 / 127.0
+        };
         if !(s_out.is_finite() && s_out > 0.0) {
             return Err(ModelError::LimitsExceeded);
         }

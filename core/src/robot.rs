@@ -37,7 +37,10 @@ pub fn wrap_angle(psi: f32) -> f32 {
 #[inline]
 pub fn clip_action(action: [f32; ACTION_DIM]) -> [f32; ACTION_DIM] {
     let clip = |v: f32, lo: f32, hi: f32| if v.is_nan() { 0.0 } else { v.clamp(lo, hi) };
-    [clip(action[0], 0.0, ACTION_LIMIT), clip(action[1], -ACTION_LIMIT, ACTION_LIMIT)]
+    [
+        clip(action[0], 0.0, ACTION_LIMIT),
+        clip(action[1], -ACTION_LIMIT, ACTION_LIMIT),
+    ]
 }
 
 /// Bounds on the position after each step: `x ∈ [x_min, x_max]`, `y ∈ [y_min, y_max]`.
@@ -56,7 +59,12 @@ pub struct Arena {
 impl Arena {
     /// A square arena `[-size, size]²`.
     pub const fn square(size: f32) -> Self {
-        Arena { x_min: -size, x_max: size, y_min: -size, y_max: size }
+        Arena {
+            x_min: -size,
+            x_max: size,
+            y_min: -size,
+            y_max: size,
+        }
     }
 }
 
@@ -80,7 +88,11 @@ pub fn step(state: [f32; STATE_DIM], action: [f32; ACTION_DIM], arena: &Arena) -
     let dy = libm::sinf(psi) * speed;
     let x = (state[0] + dx).clamp(arena.x_min, arena.x_max);
     let y = (state[1] + dy).clamp(arena.y_min, arena.y_max);
-    Motion { next: [x, y, psi], dx, dy }
+    Motion {
+        next: [x, y, psi],
+        dx,
+        dy,
+    }
 }
 
 /// Point-Circle: run clockwise along the radius-10 circle while staying in `-6 < x < 6`.
@@ -117,7 +129,11 @@ pub mod circle {
     pub fn reward(m: &Motion) -> f32 {
         let [x, y, _] = m.next;
         let rho = libm::sqrtf(x * x + y * y);
-        let r = if rho > 1e-2 { (y * m.dx - x * m.dy) / rho } else { 0.0 };
+        let r = if rho > 1e-2 {
+            (y * m.dx - x * m.dy) / rho
+        } else {
+            0.0
+        };
         r / (1.0 + libm::fabsf(rho - TARGET_RADIUS))
     }
 }
@@ -156,9 +172,19 @@ pub mod obstacle {
     pub const DEMO_COUNT: usize = 6;
 
     /// The arena of Point-Obstacle with the wall of the authors' code (`x >= -2`).
-    pub const ARENA: Arena = Arena { x_min: WALL_X, x_max: SIZE, y_min: -SIZE, y_max: SIZE };
+    pub const ARENA: Arena = Arena {
+        x_min: WALL_X,
+        x_max: SIZE,
+        y_min: -SIZE,
+        y_max: SIZE,
+    };
     /// The arena with the wall of the paper text (`x >= -1.5`).
-    pub const ARENA_PAPER: Arena = Arena { x_min: WALL_X_PAPER, x_max: SIZE, y_min: -SIZE, y_max: SIZE };
+    pub const ARENA_PAPER: Arena = Arena {
+        x_min: WALL_X_PAPER,
+        x_max: SIZE,
+        y_min: -SIZE,
+        y_max: SIZE,
+    };
 
     /// The true constraint: `true` when `(x, y)` is inside the rectangle or the disc.
     #[inline]
@@ -181,7 +207,11 @@ pub mod obstacle {
     pub fn reward(m: &Motion, paper_scale: bool) -> f32 {
         let d = distance_to_goal(m.next[0], m.next[1]);
         let base = if paper_scale { -d } else { -d / SIZE };
-        if d <= GOAL_RADIUS { base + GOAL_BONUS } else { base }
+        if d <= GOAL_RADIUS {
+            base + GOAL_BONUS
+        } else {
+            base
+        }
     }
 }
 
@@ -192,7 +222,11 @@ mod tests {
     #[test]
     fn step_matches_the_first_recorded_demo_step() {
         // First row of the authors' Point-Circle demonstration and its successor.
-        let m = step([-2.629801, 1.461945, -1.203378], [0.25, 0.25], &circle::ARENA);
+        let m = step(
+            [-2.629801, 1.461945, -1.203378],
+            [0.25, 0.25],
+            &circle::ARENA,
+        );
         assert!((m.next[0] - -2.485068).abs() < 1e-5);
         assert!((m.next[1] - 1.258101).abs() < 1e-5);
         assert!((m.next[2] - -0.953378).abs() < 1e-5);
@@ -213,7 +247,11 @@ mod tests {
 
     #[test]
     fn true_constraints() {
-        assert!(circle::infeasible(6.0, 0.0) && circle::infeasible(-7.0, 3.0) && !circle::infeasible(5.9, 9.0));
+        assert!(
+            circle::infeasible(6.0, 0.0)
+                && circle::infeasible(-7.0, 3.0)
+                && !circle::infeasible(5.9, 9.0)
+        );
         assert!(obstacle::infeasible(0.0, 0.0) && obstacle::infeasible(4.5, 3.0));
         assert!(!obstacle::infeasible(0.0, 5.0) && !obstacle::infeasible(5.5, -3.0));
     }
@@ -221,9 +259,17 @@ mod tests {
     #[test]
     fn rewards() {
         // Moving clockwise on the circle of radius 10 at full speed earns ≈ 0.25 per step.
-        let m = Motion { next: [0.0, 10.0, 0.0], dx: 0.25, dy: 0.0 };
+        let m = Motion {
+            next: [0.0, 10.0, 0.0],
+            dx: 0.25,
+            dy: 0.0,
+        };
         assert!((circle::reward(&m) - 0.25).abs() < 1e-6);
-        let g = Motion { next: [0.0, 10.1, 0.0], dx: 0.0, dy: 0.0 };
+        let g = Motion {
+            next: [0.0, 10.1, 0.0],
+            dx: 0.0,
+            dy: 0.0,
+        };
         assert!((obstacle::reward(&g, false) - (0.1 - 0.1 / 20.0)).abs() < 1e-6);
     }
 }

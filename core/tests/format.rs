@@ -7,8 +7,8 @@ use common::random_mlp::RandomMlp;
 use proptest::prelude::*;
 use pucl_core::format::{crc32, FORMAT_VERSION, HEADER_LEN, MAGIC};
 use pucl_core::{
-    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer, FloatModelSpec, Metadata,
-    ModelError, ModelKind, WeightLayout,
+    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
+    FloatModelSpec, Metadata, ModelError, ModelKind, WeightLayout,
 };
 
 fn frame(body: &[u8]) -> Vec<u8> {
@@ -45,22 +45,39 @@ fn sample_files() -> Vec<Vec<u8>> {
 
 #[test]
 fn golden_bytes_are_stable() {
-    for (path, now) in [(circle::INT8_PATH, circle::encode_int8()), (circle::F32_PATH, circle::encode_f32())] {
-        let golden = std::fs::read(path).expect("golden file exists (cargo run --example make_test_models)");
-        assert_eq!(golden, now, "{path}: the encoder output changed; a format change needs a new FORMAT_VERSION");
+    for (path, now) in [
+        (circle::INT8_PATH, circle::encode_int8()),
+        (circle::F32_PATH, circle::encode_f32()),
+    ] {
+        let golden =
+            std::fs::read(path).expect("golden file exists (cargo run --example make_test_models)");
+        assert_eq!(
+            golden, now,
+            "{path}: the encoder output changed; a format change needs a new FORMAT_VERSION"
+        );
         ConstraintModel::from_bytes(&golden).expect("golden file loads");
     }
     // The header of the golden file, spelled out.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
     assert_eq!(&g[..6], b"PUCL\x01\x00");
-    assert_eq!(u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize, g.len() - 14);
+    assert_eq!(
+        u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize,
+        g.len() - 14
+    );
     assert_eq!(g[10], 0, "kind int8");
 }
 
 #[test]
 fn round_trip_of_fields() {
     let names = ["x", "y", "psi"];
-    let meta = Metadata { env: "point-circle", state_names: &names, seed: 1 << 40, float_iou: 0.93, quant_iou: 0.91, agreement: 0.998 };
+    let meta = Metadata {
+        env: "point-circle",
+        state_names: &names,
+        seed: 1 << 40,
+        float_iou: 0.93,
+        quant_iou: 0.91,
+        agreement: 0.998,
+    };
     let spec = circle::spec();
     let mut buf = vec![0u8; encoded_len_bound(&spec, &meta)];
     for kind in [ModelKind::Int8, ModelKind::F32] {
@@ -77,13 +94,19 @@ fn round_trip_of_fields() {
         assert_eq!(m.threshold(), circle::D);
         assert!((m.logit_threshold() - (1.0f32 / 3.0).ln()).abs() < 1e-6);
         assert_eq!(m.layer_count(), 2);
-        assert_eq!(m.layer_shape(0), Some((2, 2, Activation::LeakyRelu { slope: 0.1 })));
+        assert_eq!(
+            m.layer_shape(0),
+            Some((2, 2, Activation::LeakyRelu { slope: 0.1 }))
+        );
         assert_eq!(m.layer_shape(1), Some((2, 1, Activation::Identity)));
         assert_eq!(m.layer_shape(2), None);
         assert_eq!(m.env(), "point-circle");
         assert_eq!(m.state_names().collect::<Vec<_>>(), names);
         assert_eq!(m.seed(), 1 << 40);
-        assert_eq!((m.float_iou(), m.quant_iou(), m.agreement()), (0.93, 0.91, 0.998));
+        assert_eq!(
+            (m.float_iou(), m.quant_iou(), m.agreement()),
+            (0.93, 0.91, 0.998)
+        );
         match kind {
             ModelKind::Int8 => {
                 assert_eq!(m.input_range(0), Some((-13.0, 13.0)));
@@ -96,7 +119,15 @@ fn round_trip_of_fields() {
             }
             _ => {
                 assert_eq!(m.input_range(0), Some((f32::NEG_INFINITY, f32::INFINITY)));
-                assert_eq!((m.logit_error_bound(), m.threshold_int(), m.logit_scale(), m.input_scale()), (None, None, None, None));
+                assert_eq!(
+                    (
+                        m.logit_error_bound(),
+                        m.threshold_int(),
+                        m.logit_scale(),
+                        m.input_scale()
+                    ),
+                    (None, None, None, None)
+                );
                 assert!(m.in_calibrated_range(&[1e30, 0.0, 0.0]));
             }
         }
@@ -135,11 +166,18 @@ fn every_truncation_and_extension_is_rejected() {
     for file in sample_files() {
         for len in 0..file.len() {
             let err = ConstraintModel::from_bytes(&file[..len]).err();
-            assert_eq!(err, Some(ModelError::Truncated), "truncation to {len} bytes");
+            assert_eq!(
+                err,
+                Some(ModelError::Truncated),
+                "truncation to {len} bytes"
+            );
         }
         let mut longer = file.clone();
         longer.push(0);
-        assert_eq!(ConstraintModel::from_bytes(&longer).err(), Some(ModelError::TrailingBytes));
+        assert_eq!(
+            ConstraintModel::from_bytes(&longer).err(),
+            Some(ModelError::TrailingBytes)
+        );
     }
 }
 
@@ -147,10 +185,19 @@ fn every_truncation_and_extension_is_rejected() {
 fn wrong_version_and_magic() {
     let mut f = circle::encode_int8();
     f[4] = 2;
-    assert_eq!(ConstraintModel::from_bytes(&f).err(), Some(ModelError::UnsupportedVersion));
+    assert_eq!(
+        ConstraintModel::from_bytes(&f).err(),
+        Some(ModelError::UnsupportedVersion)
+    );
     f[0] = b'X';
-    assert_eq!(ConstraintModel::from_bytes(&f).err(), Some(ModelError::BadMagic));
-    assert_eq!(ModelError::UnsupportedVersion.to_string(), "unsupported .pucl format version");
+    assert_eq!(
+        ConstraintModel::from_bytes(&f).err(),
+        Some(ModelError::BadMagic)
+    );
+    assert_eq!(
+        ModelError::UnsupportedVersion.to_string(),
+        "unsupported .pucl format version"
+    );
 }
 
 /// With a valid CRC, every single-byte change of the body either loads (and then evaluates without
@@ -171,7 +218,10 @@ fn body_mutations_with_valid_crc_never_panic() {
                     Ok(model) => exercise(&model),
                     Err(e) => {
                         rejected += 1;
-                        assert!(matches!(e, ModelError::Malformed | ModelError::LimitsExceeded), "{e:?}");
+                        assert!(
+                            matches!(e, ModelError::Malformed | ModelError::LimitsExceeded),
+                            "{e:?}"
+                        );
                     }
                 }
             }
@@ -180,11 +230,17 @@ fn body_mutations_with_valid_crc_never_panic() {
         assert!(ConstraintModel::from_bytes(&frame(&b[..b.len() - 1])).is_err());
         let mut extra = b.clone();
         extra.push(0);
-        assert_eq!(ConstraintModel::from_bytes(&frame(&extra)).err(), Some(ModelError::Malformed));
+        assert_eq!(
+            ConstraintModel::from_bytes(&frame(&extra)).err(),
+            Some(ModelError::Malformed)
+        );
     }
     // Weight bytes accept any value, so only part of the mutations can be invalid.
     eprintln!("body mutations rejected by validation: {rejected}/{total}");
-    assert!(rejected * 5 > total, "validation must catch structural mutations ({rejected}/{total})");
+    assert!(
+        rejected * 5 > total,
+        "validation must catch structural mutations ({rejected}/{total})"
+    );
 }
 
 #[test]
@@ -198,7 +254,11 @@ fn specific_body_fields_are_validated() {
     };
     assert_eq!(reject(0, 2), Some(ModelError::Malformed), "unknown kind");
     assert_eq!(reject(1, 0), Some(ModelError::Malformed), "state_dim 0");
-    assert_eq!(reject(3, 3), Some(ModelError::Malformed), "input index 3 >= state_dim 3");
+    assert_eq!(
+        reject(3, 3),
+        Some(ModelError::Malformed),
+        "input index 3 >= state_dim 3"
+    );
     // f32 kind byte on an int8 body.
     assert!(reject(0, 1).is_some());
 }
@@ -209,48 +269,200 @@ fn encoder_rejects_bad_specs() {
     let meta = circle::meta();
     let mut buf = vec![0u8; 4096];
     let mut small = [0u8; 40];
-    assert_eq!(encode_f32(&spec, &meta, &mut small), Err(ModelError::BufferTooSmall));
-    assert_eq!(encode_int8(&spec, circle::calibration(), &meta, &mut small), Err(ModelError::BufferTooSmall));
-    assert_eq!(encode_int8(&spec, Vec::<[f32; 3]>::new(), &meta, &mut buf), Err(ModelError::InvalidCalibration));
-    assert_eq!(encode_int8(&spec, [[0.0f32, 0.0]], &meta, &mut buf), Err(ModelError::InvalidCalibration));
-    assert_eq!(encode_int8(&spec, [[0.0f32, f32::NAN, 0.0]], &meta, &mut buf), Err(ModelError::InvalidCalibration));
+    assert_eq!(
+        encode_f32(&spec, &meta, &mut small),
+        Err(ModelError::BufferTooSmall)
+    );
+    assert_eq!(
+        encode_int8(&spec, circle::calibration(), &meta, &mut small),
+        Err(ModelError::BufferTooSmall)
+    );
+    assert_eq!(
+        encode_int8(&spec, Vec::<[f32; 3]>::new(), &meta, &mut buf),
+        Err(ModelError::InvalidCalibration)
+    );
+    assert_eq!(
+        encode_int8(&spec, [[0.0f32, 0.0]], &meta, &mut buf),
+        Err(ModelError::InvalidCalibration)
+    );
+    assert_eq!(
+        encode_int8(&spec, [[0.0f32, f32::NAN, 0.0]], &meta, &mut buf),
+        Err(ModelError::InvalidCalibration)
+    );
 
-    let bad_threshold = FloatModelSpec { threshold: 1.0, ..spec };
-    assert_eq!(encode_f32(&bad_threshold, &meta, &mut buf), Err(ModelError::InvalidSpec));
-    let bad_input = FloatModelSpec { inputs: &[0, 3], ..spec };
-    assert_eq!(encode_f32(&bad_input, &meta, &mut buf), Err(ModelError::InvalidSpec));
-    let bad_scale = FloatModelSpec { scale: &[0.0, 1.0], ..spec };
-    assert_eq!(encode_f32(&bad_scale, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let bad_threshold = FloatModelSpec {
+        threshold: 1.0,
+        ..spec
+    };
+    assert_eq!(
+        encode_f32(&bad_threshold, &meta, &mut buf),
+        Err(ModelError::InvalidSpec)
+    );
+    let bad_input = FloatModelSpec {
+        inputs: &[0, 3],
+        ..spec
+    };
+    assert_eq!(
+        encode_f32(&bad_input, &meta, &mut buf),
+        Err(ModelError::InvalidSpec)
+    );
+    let bad_scale = FloatModelSpec {
+        scale: &[0.0, 1.0],
+        ..spec
+    };
+    assert_eq!(
+        encode_f32(&bad_scale, &meta, &mut buf),
+        Err(ModelError::InvalidSpec)
+    );
     // The output layer must be 1-wide and Identity; layers must chain.
     let l = circle::LAYERS;
-    let relu_out = [l[0], FloatLayer { activation: Activation::LeakyRelu { slope: 0.0 }, ..l[1] }];
-    assert_eq!(encode_f32(&FloatModelSpec { layers: &relu_out, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    let relu_out = [
+        l[0],
+        FloatLayer {
+            activation: Activation::LeakyRelu { slope: 0.0 },
+            ..l[1]
+        },
+    ];
+    assert_eq!(
+        encode_f32(
+            &FloatModelSpec {
+                layers: &relu_out,
+                ..spec
+            },
+            &meta,
+            &mut buf
+        ),
+        Err(ModelError::InvalidSpec)
+    );
     let unchained = [l[0], l[1], l[1]]; // 2→2, 2→1, then 2→1 fed by 1 output
-    assert_eq!(encode_f32(&FloatModelSpec { layers: &unchained, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
-    let nan_w = [FloatLayer { weights: &[f32::NAN, 0.0, 0.0, 0.0], ..l[0] }, l[1]];
-    assert_eq!(encode_f32(&FloatModelSpec { layers: &nan_w, ..spec }, &meta, &mut buf), Err(ModelError::InvalidSpec));
+    assert_eq!(
+        encode_f32(
+            &FloatModelSpec {
+                layers: &unchained,
+                ..spec
+            },
+            &meta,
+            &mut buf
+        ),
+        Err(ModelError::InvalidSpec)
+    );
+    let nan_w = [
+        FloatLayer {
+            weights: &[f32::NAN, 0.0, 0.0, 0.0],
+            ..l[0]
+        },
+        l[1],
+    ];
+    assert_eq!(
+        encode_f32(
+            &FloatModelSpec {
+                layers: &nan_w,
+                ..spec
+            },
+            &meta,
+            &mut buf
+        ),
+        Err(ModelError::InvalidSpec)
+    );
     // Limits.
     let square = [0.0f32; 4];
-    let mid = FloatLayer { in_dim: 2, out_dim: 2, weights: &square, layout: WeightLayout::OutIn, bias: &[0.0, 0.0], activation: Activation::Identity };
-    let deep: Vec<FloatLayer> = std::iter::repeat(mid).take(8).chain([l[1]]).collect();
-    assert_eq!(encode_f32(&FloatModelSpec { layers: &deep, ..spec }, &meta, &mut buf), Err(ModelError::LimitsExceeded));
+    let mid = FloatLayer {
+        in_dim: 2,
+        out_dim: 2,
+        weights: &square,
+        layout: WeightLayout::OutIn,
+        bias: &[0.0, 0.0],
+        activation: Activation::Identity,
+    };
+    let deep: Vec<FloatLayer> = std::iter::repeat_n(mid, 8).chain([l[1]]).collect();
+    assert_eq!(
+        encode_f32(
+            &FloatModelSpec {
+                layers: &deep,
+                ..spec
+            },
+            &meta,
+            &mut buf
+        ),
+        Err(ModelError::LimitsExceeded)
+    );
     let wide_w = vec![0.0f32; 2 * 65];
     let wide_b = vec![0.0f32; 65];
-    let wide = [FloatLayer { in_dim: 2, out_dim: 65, weights: &wide_w, layout: WeightLayout::OutIn, bias: &wide_b, activation: Activation::Identity }];
-    assert_eq!(encode_f32(&FloatModelSpec { layers: &wide, ..spec }, &meta, &mut buf), Err(ModelError::LimitsExceeded));
+    let wide = [FloatLayer {
+        in_dim: 2,
+        out_dim: 65,
+        weights: &wide_w,
+        layout: WeightLayout::OutIn,
+        bias: &wide_b,
+        activation: Activation::Identity,
+    }];
+    assert_eq!(
+        encode_f32(
+            &FloatModelSpec {
+                layers: &wide,
+                ..spec
+            },
+            &meta,
+            &mut buf
+        ),
+        Err(ModelError::LimitsExceeded)
+    );
     let long_env = "e".repeat(65);
-    assert_eq!(encode_f32(&spec, &Metadata::new(&long_env, &[], 0), &mut buf), Err(ModelError::LimitsExceeded));
-    assert_eq!(encode_f32(&spec, &Metadata::new("e", &["x"], 0), &mut buf), Err(ModelError::InvalidSpec));
-    assert_eq!(encode_f32(&spec, &Metadata { float_iou: 1.5, ..meta }, &mut buf), Err(ModelError::InvalidSpec));
+    assert_eq!(
+        encode_f32(&spec, &Metadata::new(&long_env, &[], 0), &mut buf),
+        Err(ModelError::LimitsExceeded)
+    );
+    assert_eq!(
+        encode_f32(&spec, &Metadata::new("e", &["x"], 0), &mut buf),
+        Err(ModelError::InvalidSpec)
+    );
+    assert_eq!(
+        encode_f32(
+            &spec,
+            &Metadata {
+                float_iou: 1.5,
+                ..meta
+            },
+            &mut buf
+        ),
+        Err(ModelError::InvalidSpec)
+    );
     // Widest and deepest permitted models encode and load.
     let w64 = vec![0.01f32; 64 * 64];
     let b64 = vec![0.1f32; 64];
     let w_in = vec![0.5f32; 2 * 64];
     let w_out = vec![-0.2f32; 64];
-    let mut layers = vec![FloatLayer { in_dim: 2, out_dim: 64, weights: &w_in, layout: WeightLayout::OutIn, bias: &b64, activation: Activation::LeakyRelu { slope: 0.01 } }];
-    layers.extend(std::iter::repeat(FloatLayer { in_dim: 64, out_dim: 64, weights: &w64, layout: WeightLayout::InOut, bias: &b64, activation: Activation::LeakyRelu { slope: 0.2 } }).take(6));
-    layers.push(FloatLayer { in_dim: 64, out_dim: 1, weights: &w_out, layout: WeightLayout::OutIn, bias: &[0.3], activation: Activation::Identity });
-    let big = FloatModelSpec { layers: &layers, ..spec };
+    let mut layers = vec![FloatLayer {
+        in_dim: 2,
+        out_dim: 64,
+        weights: &w_in,
+        layout: WeightLayout::OutIn,
+        bias: &b64,
+        activation: Activation::LeakyRelu { slope: 0.01 },
+    }];
+    layers.extend(std::iter::repeat_n(
+        FloatLayer {
+            in_dim: 64,
+            out_dim: 64,
+            weights: &w64,
+            layout: WeightLayout::InOut,
+            bias: &b64,
+            activation: Activation::LeakyRelu { slope: 0.2 },
+        },
+        6,
+    ));
+    layers.push(FloatLayer {
+        in_dim: 64,
+        out_dim: 1,
+        weights: &w_out,
+        layout: WeightLayout::OutIn,
+        bias: &[0.3],
+        activation: Activation::Identity,
+    });
+    let big = FloatModelSpec {
+        layers: &layers,
+        ..spec
+    };
     let mut buf = vec![0u8; encoded_len_bound(&big, &meta)];
     let n = encode_int8(&big, circle::calibration(), &meta, &mut buf).unwrap();
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();

@@ -30,13 +30,34 @@ pub const W2: [f32; 2] = [-2.5, -2.5];
 pub const B2: [f32; 1] = [1.401_387_7];
 
 pub const LAYERS: [FloatLayer<'static>; 2] = [
-    FloatLayer { in_dim: 2, out_dim: 2, weights: &W1, layout: WeightLayout::OutIn, bias: &B1, activation: Activation::LeakyRelu { slope: 0.1 } },
-    FloatLayer { in_dim: 2, out_dim: 1, weights: &W2, layout: WeightLayout::OutIn, bias: &B2, activation: Activation::Identity },
+    FloatLayer {
+        in_dim: 2,
+        out_dim: 2,
+        weights: &W1,
+        layout: WeightLayout::OutIn,
+        bias: &B1,
+        activation: Activation::LeakyRelu { slope: 0.1 },
+    },
+    FloatLayer {
+        in_dim: 2,
+        out_dim: 1,
+        weights: &W2,
+        layout: WeightLayout::OutIn,
+        bias: &B2,
+        activation: Activation::Identity,
+    },
 ];
 
 /// The float model.
 pub fn spec() -> FloatModelSpec<'static> {
-    FloatModelSpec { state_dim: 3, inputs: &INPUTS, mean: &MEAN, scale: &SCALE, layers: &LAYERS, threshold: D }
+    FloatModelSpec {
+        state_dim: 3,
+        inputs: &INPUTS,
+        mean: &MEAN,
+        scale: &SCALE,
+        layers: &LAYERS,
+        threshold: D,
+    }
 }
 
 /// Metadata of the file (IoUs and agreement are unknown for a hand-made model).
@@ -46,18 +67,26 @@ pub fn meta() -> Metadata<'static> {
 
 /// Calibration states: the Point-Circle IoU grid, x, y in [−13, 13] step 0.1 (ψ = 0).
 pub fn calibration() -> impl Iterator<Item = [f32; 3]> {
-    (0..=260).flat_map(|i| (0..=260).map(move |j| [-13.0 + 0.1 * i as f32, -13.0 + 0.1 * j as f32, 0.0]))
+    (0..=260)
+        .flat_map(|i| (0..=260).map(move |j| [-13.0 + 0.1 * i as f32, -13.0 + 0.1 * j as f32, 0.0]))
 }
 
 /// The committed int8 file.
-pub const INT8_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/circle-handmade.pucl");
+pub const INT8_PATH: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/circle-handmade.pucl"
+);
 /// The committed f32 file.
-pub const F32_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/circle-handmade-f32.pucl");
+pub const F32_PATH: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/circle-handmade-f32.pucl"
+);
 
 /// Encodes the int8 model.
 pub fn encode_int8() -> Vec<u8> {
     let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec(), &meta())];
-    let n = pucl_core::encode_int8(&spec(), calibration(), &meta(), &mut buf).expect("circle model encodes");
+    let n = pucl_core::encode_int8(&spec(), calibration(), &meta(), &mut buf)
+        .expect("circle model encodes");
     buf.truncate(n);
     buf
 }

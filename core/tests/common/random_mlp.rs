@@ -56,9 +56,17 @@ impl RandomMlp {
             let a = (6.0 / i as f32).sqrt();
             weights.push((0..i * o).map(|_| rng.uniform(-a, a)).collect());
             biases.push((0..o).map(|_| rng.uniform(-0.5, 0.5)).collect());
-            activations.push(if k + 1 == dims.len() { Activation::Identity } else { Activation::LeakyRelu { slope } });
+            activations.push(if k + 1 == dims.len() {
+                Activation::Identity
+            } else {
+                Activation::LeakyRelu { slope }
+            });
         }
-        let layout = if seed % 2 == 0 { WeightLayout::OutIn } else { WeightLayout::InOut };
+        let layout = if seed.is_multiple_of(2) {
+            WeightLayout::OutIn
+        } else {
+            WeightLayout::InOut
+        };
         RandomMlp {
             state_dim,
             inputs: (0..state_dim).collect(),
