@@ -15,6 +15,7 @@ pub mod cost;
 pub mod demos;
 pub mod env;
 pub mod expert;
+pub mod plot;
 pub mod ppo;
 pub mod trajectory;
 
