@@ -13,7 +13,7 @@ pub use filter::{Choice, Constraint, Decision, SafetyFilter};
 pub use format::{
     ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM, MAX_WIDTH,
 };
-pub use model::{Activation, ConstraintModel, StateError, StateNames};
+pub use model::{Activation, Channel, ConstraintModel, Layer, StateError, StateNames};
 pub use quant::{
     encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout,
 };

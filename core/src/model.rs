@@ -560,6 +560,15 @@ impl<'a> ConstraintModel<'a> {
         Some((l.in_dim, l.out_dim, l.activation))
     }
 
+    /// A read-only view of layer `i` (its raw stored weights and per-channel parameters), for tools that
+    /// print or check a model; `None` when `i >= layer_count()`.
+    pub fn layer(&self, i: usize) -> Option<Layer<'a>> {
+        (i < self.layer_count).then(|| {
+            let l = &self.layers[i];
+            Layer { kind: self.kind, in_dim: l.in_dim, out_dim: l.out_dim, activation: l.activation, weights: l.weights, channels: l.channels }
+        })
+    }
+
     /// The threshold `d`: a state is feasible when `ζθ(s) > d`, infeasible when `ζθ(s) ≤ d`.
     pub fn threshold(&self) -> f32 {
         self.threshold
@@ -646,5 +655,93 @@ impl<'a> Iterator for StateNames<'a> {
 
     fn size_hint(&self) -> (usize, Option<usize>) {
         (0, Some(self.left))
+    }
+}
+
+/// A read-only view of one stored layer of a [`ConstraintModel`].
+#[derive(Clone, Copy, Debug)]
+pub struct Layer<'a> {
+    kind: ModelKind,
+    in_dim: usize,
+    out_dim: usize,
+    activation: Activation,
+    weights: &'a [u8],
+    channels: &'a [u8],
+}
+
+/// The stored parameters of one output channel of a layer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Channel {
+    /// An int8 channel: the real weight is `w_scale · q`, the bias `q_bias` in accumulator units, and
+    /// the requantisation multipliers `mult·2^-shift` (x ≥ 0) and `neg_mult·2^-neg_shift` (x < 0).
+    Int8 {
+        /// Bias in accumulator units.
+        bias: i32,
+        /// Per-channel weight scale.
+        w_scale: f32,
+        /// Fixed-point multiplier for non-negative accumulators.
+        mult: i32,
+        /// Fixed-point multiplier for negative accumulators (includes the LeakyReLU slope).
+        neg_mult: i32,
+        /// Right shift of `mult`.
+        shift: u8,
+        /// Right shift of `neg_mult`.
+        neg_shift: u8,
+    },
+    /// An f32 channel: its bias.
+    F32 {
+        /// The bias.
+        bias: f32,
+    },
+}
+
+impl Layer<'_> {
+    /// Number of inputs.
+    pub fn in_dim(&self) -> usize {
+        self.in_dim
+    }
+
+    /// Number of outputs.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+
+    /// The activation after the layer.
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
+
+    /// The stored weight from input `i` to output `o`: the int8 value (as f32) for int8 models, the
+    /// weight itself for f32 models; `None` out of range.
+    pub fn stored_weight(&self, o: usize, i: usize) -> Option<f32> {
+        if o >= self.out_dim || i >= self.in_dim {
+            return None;
+        }
+        let k = o * self.in_dim + i;
+        match self.kind {
+            ModelKind::Int8 => self.weights.get(k).map(|&b| b as i8 as f32),
+            ModelKind::F32 => Some(f32_at(self.weights, 4 * k)),
+        }
+    }
+
+    /// The parameters of output channel `o`; `None` out of range.
+    pub fn channel(&self, o: usize) -> Option<Channel> {
+        if o >= self.out_dim {
+            return None;
+        }
+        Some(match self.kind {
+            ModelKind::Int8 => {
+                let ch = self.channels.get(o * INT8_CHANNEL_LEN..(o + 1) * INT8_CHANNEL_LEN)?;
+                Channel::Int8 {
+                    bias: i32_at(ch, 0),
+                    w_scale: f32_at(ch, 4),
+                    mult: i32_at(ch, 8),
+                    neg_mult: i32_at(ch, 12),
+                    shift: ch[16],
+                    neg_shift: ch[17],
+                }
+            }
+            ModelKind::F32 => Channel::F32 { bias: f32_at(self.channels, o * F32_CHANNEL_LEN) },
+        })
     }
 }

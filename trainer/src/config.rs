@@ -1,0 +1,213 @@
+//! Training configuration: one TOML file per environment (`trainer/configs/`, built into the binary),
+//! overridable key by key from the command line; the configuration actually used is saved beside the run.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::Variant;
+use crate::ppo::PpoConfig;
+use crate::pu::{ClassifierConfig, PuConfig};
+
+/// Everything that determines a PU training run (with the demonstrations and the seed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Environment name (`point-circle`, `point-obstacle`).
+    pub env: String,
+    /// `"code"` (the authors' code values, default) or `"paper"` (the paper-text variants).
+    #[serde(default = "default_variant")]
+    pub variant: String,
+    /// The one seed that drives the run.
+    pub seed: u64,
+    /// Number of policy/constraint alternations.
+    pub iterations: usize,
+    /// PPO environment steps per policy update.
+    pub policy_timesteps: usize,
+    /// Trajectories sampled from each demonstration start per iteration.
+    pub rollouts_per_start: usize,
+    /// Stochastic evaluation episodes for the violation rate.
+    pub eval_episodes: usize,
+    /// The policy learner.
+    pub ppo: PpoConfig,
+    /// ζθ and its training.
+    pub classifier: ClassifierConfig,
+    /// Policy filter, threshold and memory.
+    pub pu: PuConfig,
+}
+
+fn default_variant() -> String {
+    "code".into()
+}
+
+/// A configuration problem, with the offending key or file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// No built-in configuration for this environment.
+    #[error("no built-in configuration for environment '{0}' (known: point-circle, point-obstacle)")]
+    UnknownEnv(String),
+    /// The file cannot be read.
+    #[error("cannot read config '{path}': {source}")]
+    Unreadable {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, has an unknown key or a value of the wrong type.
+    #[error("config {source_name}: {message}")]
+    Invalid {
+        /// Where the text came from.
+        source_name: String,
+        /// The parser's one-line message.
+        message: String,
+    },
+    /// A `--set key=value` override is not of that form.
+    #[error("override '{0}' is not of the form key=value (e.g. pu.alpha=0.1)")]
+    BadOverride(String),
+}
+
+/// The built-in configuration text of an environment.
+pub fn builtin_text(env: &str) -> Result<&'static str, ConfigError> {
+    match env {
+        "point-circle" => Ok(include_str!("../configs/point-circle.toml")),
+        "point-obstacle" => Ok(include_str!("../configs/point-obstacle.toml")),
+        other => Err(ConfigError::UnknownEnv(other.to_string())),
+    }
+}
+
+impl TrainConfig {
+    /// The built-in configuration of an environment.
+    pub fn builtin(env: &str) -> Result<Self, ConfigError> {
+        Self::parse(builtin_text(env)?, &format!("(built-in {env})"), &[])
+    }
+
+    /// Reads a configuration file, then applies `key=value` overrides.
+    pub fn read(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Unreadable { path: path.display().to_string(), source })?;
+        Self::parse(&text, &format!("'{}'", path.display()), overrides)
+    }
+
+    /// Parses TOML text and applies overrides such as `pu.alpha=0.1` or `classifier.hidden=[8,8]`
+    /// (values are TOML; a bare word is taken as a string).
+    pub fn parse(text: &str, source_name: &str, overrides: &[String]) -> Result<Self, ConfigError> {
+        let invalid = |message: String| ConfigError::Invalid { source_name: source_name.to_string(), message };
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        for o in overrides {
+            let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
+            let value = parse_value(value.trim());
+            set_path(&mut table, key.trim(), value).map_err(invalid)?;
+        }
+        let config: TrainConfig =
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        config.validate().map_err(invalid)?;
+        Ok(config)
+    }
+
+    /// The environment variant.
+    pub fn variant(&self) -> Result<Variant, String> {
+        match self.variant.as_str() {
+            "code" => Ok(Variant::Code),
+            "paper" => Ok(Variant::Paper),
+            other => Err(format!("variant must be \"code\" or \"paper\", got \"{other}\"")),
+        }
+    }
+
+    /// Checks value ranges that types cannot express.
+    pub fn validate(&self) -> Result<(), String> {
+        self.variant()?;
+        self.pu.label_frequency.validate()?;
+        let positive = [
+            ("iterations", self.iterations),
+            ("rollouts_per_start", self.rollouts_per_start),
+            ("classifier.epochs", self.classifier.epochs),
+            ("classifier.batch_size", self.classifier.batch_size),
+        ];
+        if let Some((k, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("{k} must be at least 1"));
+        }
+        if !(self.pu.memory_fraction >= 1.0) {
+            return Err(format!("pu.memory_fraction (N_m) must be at least 1, got {}", self.pu.memory_fraction));
+        }
+        if !(self.classifier.lr > 0.0) {
+            return Err("classifier.lr must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// The configuration as TOML (what is saved beside a run).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("configs serialise")
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn parse_value(text: &str) -> toml::Value {
+    // Parse as the right-hand side of a TOML assignment; fall back to a plain string.
+    format!("v = {text}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_string()))
+}
+
+fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
+    let mut parts = key.split('.').peekable();
+    let mut current = table;
+    while let Some(part) = parts.next() {
+        if parts.peek().is_none() {
+            current.insert(part.to_string(), value);
+            return Ok(());
+        }
+        current = current
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| format!("override '{key}': '{part}' is not a table"))?;
+    }
+    Err(format!("override has an empty key: '{key}'"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_configs_parse_and_carry_the_paper_values() {
+        let c = TrainConfig::builtin("point-circle").unwrap();
+        assert_eq!(c.classifier.hidden, vec![4]);
+        assert_eq!(c.pu.alpha, 0.05);
+        assert_eq!(c.ppo.penalty_weight, 0.5);
+        let o = TrainConfig::builtin("point-obstacle").unwrap();
+        assert_eq!(o.classifier.hidden, vec![16, 16]);
+        assert_eq!(o.pu.memory_fraction, 3.0);
+        assert_eq!(o.ppo.penalty_weight, 1.0);
+    }
+
+    #[test]
+    fn overrides_apply_and_round_trip() {
+        let text = builtin_text("point-circle").unwrap();
+        let c = TrainConfig::parse(text, "t", &["pu.alpha=0.1".into(), "classifier.hidden=[8, 8]".into(), "seed=3".into()])
+            .unwrap();
+        assert_eq!((c.pu.alpha, c.classifier.hidden.clone(), c.seed), (0.1, vec![8, 8], 3));
+        assert_eq!(TrainConfig::parse(&c.to_toml(), "saved", &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn bad_keys_and_types_are_named() {
+        let text = builtin_text("point-circle").unwrap();
+        let err = TrainConfig::parse(text, "t", &["pu.alpah=0.1".into()]).unwrap_err().to_string();
+        assert!(err.contains("alpah"), "{err}");
+        let err = TrainConfig::parse(text, "t", &["iterations=\"many\"".into()]).unwrap_err().to_string();
+        assert!(err.contains("iterations") || err.contains("invalid type"), "{err}");
+        let err = TrainConfig::parse(text, "t", &["ppo.learning_rat=0.1".into()]).unwrap_err().to_string();
+        assert!(err.contains("learning_rat"), "{err}");
+        assert!(matches!(TrainConfig::parse(text, "t", &["nonsense".into()]), Err(ConfigError::BadOverride(_))));
+        assert!(TrainConfig::parse(text, "t", &["pu.label_frequency=2".into()]).is_err());
+        assert!(TrainConfig::builtin("point-nowhere").is_err());
+    }
+}

@@ -1,0 +1,197 @@
+//! A training job as the `pucl train` command runs it: validate every input before writing anything,
+//! run (or resume) the loop with a checkpoint and a log after every iteration, then export the model and
+//! its plots.
+//!
+//! Files:
+//! - the run directory (`runs/<env>-seed<seed>` by default): `config.toml` (the configuration
+//!   actually used), `demos.csv` (the demonstrations used), `log.csv`, `checkpoint/`;
+//! - the model (`models/<env>.pucl` by default), its f32 variant `<stem>-f32.pucl`, and beside it the
+//!   folder `<stem>/` with `constraint.png`, `iou.png`, `violation.png`, `log.csv` and `config.toml`.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use crate::config::TrainConfig;
+use crate::demos::{write_atomic, Demonstrations};
+use crate::env::{by_name, Environment};
+use crate::export::{self, ExportReport};
+use crate::plot::{self, HeatmapSpec, Series};
+use crate::train::{log_csv, IterationLog, Trainer};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct TrainJob {
+    /// The configuration (for a fresh run; a resumed run uses the one saved in its run directory).
+    pub config: TrainConfig,
+    /// The demonstration CSV (for a fresh run).
+    pub demos: PathBuf,
+    /// The run directory (config, log, checkpoints).
+    pub run_dir: PathBuf,
+    /// Where the int8 model goes.
+    pub model: PathBuf,
+    /// Continue the run in `run_dir` from its last checkpoint instead of starting afresh.
+    pub resume: bool,
+    /// Stop after this many iterations of this invocation (the run stays resumable); `None`: run to
+    /// the end and export.
+    pub max_iterations: Option<usize>,
+}
+
+/// What a finished job produced.
+#[derive(Clone, Debug)]
+pub struct JobReport {
+    /// The log of every iteration of the run.
+    pub log: Vec<IterationLog>,
+    /// The export measurements (None when the job stopped before the last iteration).
+    pub export: Option<ExportReport>,
+    /// The model file written.
+    pub model: Option<PathBuf>,
+}
+
+/// The default demonstration file of an environment.
+pub fn default_demos(env: &str) -> PathBuf {
+    PathBuf::from(format!("models/demos/{env}.csv"))
+}
+
+/// The default run directory.
+pub fn default_run_dir(env: &str, seed: u64) -> PathBuf {
+    PathBuf::from(format!("runs/{env}-seed{seed}"))
+}
+
+/// The default model path.
+pub fn default_model(env: &str) -> PathBuf {
+    PathBuf::from(format!("models/{env}.pucl"))
+}
+
+/// The folder of plots and logs beside a model file.
+pub fn artefact_dir(model: &Path) -> PathBuf {
+    let stem = model.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
+    model.with_file_name(stem)
+}
+
+/// Runs a job; `progress` is called after every iteration. Errors are one line.
+pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Result<JobReport, String> {
+    // Validate every input before anything is written.
+    let (config, demo_text) = if job.resume {
+        let cfg_path = job.run_dir.join("config.toml");
+        let config = TrainConfig::read(&cfg_path, &[]).map_err(|e| e.to_string())?;
+        let demos = job.run_dir.join("demos.csv");
+        let text = fs::read_to_string(&demos)
+            .map_err(|e| format!("cannot resume: cannot read '{}': {e}", demos.display()))?;
+        (config, text)
+    } else {
+        let text = fs::read_to_string(&job.demos)
+            .map_err(|e| format!("cannot read demonstrations '{}': {e}", job.demos.display()))?;
+        (job.config.clone(), text)
+    };
+    let variant = config.variant()?;
+    let env = by_name(&config.env, variant).map_err(|e| e.to_string())?;
+    let demos = Demonstrations::parse(&demo_text, &job.demos.display().to_string(), env.as_ref())
+        .map_err(|e| e.to_string())?;
+    let art_dir = artefact_dir(&job.model);
+    for dir in [&job.run_dir, &art_dir] {
+        check_writable(dir)?;
+    }
+    check_writable(job.model.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))?;
+
+    let mut trainer = if job.resume {
+        Trainer::resume(&job.run_dir, env.as_ref(), demos).map_err(|e| e.to_string())?
+    } else {
+        let t = Trainer::new(config.clone(), env.as_ref(), demos).map_err(|e| e.to_string())?;
+        fs::create_dir_all(&job.run_dir).map_err(|e| format!("cannot create '{}': {e}", job.run_dir.display()))?;
+        write_atomic(&job.run_dir.join("config.toml"), config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
+        write_atomic(&job.run_dir.join("demos.csv"), demo_text.as_bytes()).map_err(|e| e.to_string())?;
+        t
+    };
+
+    let mut ran = 0;
+    while !trainer.finished() && job.max_iterations.is_none_or(|m| ran < m) {
+        let row = trainer.step().clone();
+        trainer.save_checkpoint(&job.run_dir).map_err(|e| e.to_string())?;
+        write_atomic(&job.run_dir.join("log.csv"), log_csv(&trainer.state.log).as_bytes()).map_err(|e| e.to_string())?;
+        ran += 1;
+        progress(&row, trainer.config.iterations);
+    }
+    if !trainer.finished() {
+        return Ok(JobReport { log: trainer.state.log.clone(), export: None, model: None });
+    }
+
+    // Export the last iteration's ζθ (no model selection that would need the true constraint).
+    let st = &trainer.state;
+    let calibration: Vec<Vec<f32>> = trainer.demo_states().iter().chain(&st.last_samples).cloned().collect();
+    let exported = export::encode(&st.zeta, st.d, env.as_ref(), &calibration, trainer.config.seed)
+        .map_err(|e| e.to_string())?;
+    fs::create_dir_all(&art_dir).map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
+    write_plots(&trainer, env.as_ref(), &art_dir)?;
+    write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(&art_dir.join("config.toml"), trainer.config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
+    export::write(&exported, &job.model).map_err(|e| e.to_string())?;
+    Ok(JobReport { log: st.log.clone(), export: Some(exported.report), model: Some(job.model.clone()) })
+}
+
+/// Fails with a one-line reason unless files can be created in `dir` (or in its nearest existing
+/// ancestor, where `dir` does not exist yet). Creates nothing that stays.
+fn check_writable(dir: &Path) -> Result<(), String> {
+    let mut probe_dir = dir;
+    while !probe_dir.exists() {
+        match probe_dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => probe_dir = p,
+            _ => {
+                probe_dir = Path::new(".");
+                break;
+            }
+        }
+    }
+    if !probe_dir.is_dir() {
+        return Err(format!("cannot write to '{}': '{}' is not a directory", dir.display(), probe_dir.display()));
+    }
+    let probe = probe_dir.join(format!(".pucl-write-probe-{}", std::process::id()));
+    fs::write(&probe, b"").map_err(|e| format!("cannot write to '{}': {e}", dir.display()))?;
+    let _ = fs::remove_file(&probe);
+    Ok(())
+}
+
+/// The constraint heatmap and the IoU / violation curves of a run.
+fn write_plots(trainer: &Trainer<'_>, env: &dyn Environment, dir: &Path) -> Result<(), String> {
+    let st = &trainer.state;
+    let log = &st.log;
+    let xs: Vec<f64> = log.iter().map(|r| r.timesteps as f64).collect();
+    let series = |label: &str, ys: Vec<f64>| Series { label: label.into(), x: xs.clone(), mean: ys, std: None };
+    let method = if trainer.config.pu.memory { "PU + memory" } else { "PU (no memory)" };
+    plot::curves(&dir.join("iou.png"), &format!("{}: IoU", env.name()), "IoU", &[series(
+        method,
+        log.iter().map(|r| r.iou as f64).collect(),
+    )])
+    .map_err(|e| e.to_string())?;
+    plot::curves(&dir.join("violation.png"), &format!("{}: violation rate", env.name()), "violation rate", &[series(
+        method,
+        log.iter().map(|r| r.violation_rate as f64).collect(),
+    )])
+    .map_err(|e| e.to_string())?;
+    constraint_plot(trainer, &dir.join("constraint.png"), &format!("{}: learned constraint ({method})", env.name()))
+}
+
+/// The ζθ heatmap over the grid's two axes with the true boundary, demos, policy and memory.
+pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Result<(), String> {
+    let Some(grid) = trainer.grid() else { return Ok(()) };
+    if grid.axes.len() != 2 {
+        return Ok(());
+    }
+    let st = &trainer.state;
+    let (ax, ay) = (&grid.axes[0], &grid.axes[1]);
+    let x = plot::GridAxis::from_count(ax.start, ax.step, ax.count);
+    let y = plot::GridAxis::from_count(ay.start, ay.step, ay.count);
+    let zeta: Vec<f32> = (0..grid.len()).map(|i| st.zeta.zeta(&grid.point(i))).collect();
+    let xy = |states: &[Vec<f32>]| -> Vec<(f32, f32)> { states.iter().map(|s| (s[ax.index], s[ay.index])).collect() };
+    let spec = HeatmapSpec {
+        title,
+        x,
+        y,
+        zeta: &zeta,
+        true_infeasible: Some(&grid.infeasible),
+        threshold: st.d,
+        demos: &xy(trainer.demo_states()),
+        policy: &xy(&st.last_samples),
+        memory: &xy(st.memory.states()),
+    };
+    plot::constraint_heatmap(path, &spec).map_err(|e| e.to_string())
+}

@@ -1,0 +1,461 @@
+//! The paper's loop: alternate a PPO-penalty policy update under the learned constraint with a PU
+//! update of ζθ, keeping a constraint memory across iterations.
+//!
+//! One iteration:
+//! 1. PPO-penalty for `policy_timesteps` steps with `c_θ(s) = 1[ζθ(s) ≤ d]` (no cost before the first
+//!    constraint update);
+//! 2. sample `rollouts_per_start` trajectories from every demonstration's start state, as long as that
+//!    demonstration;
+//! 3. the [policy filter](crate::pu::policy_filter) keeps those with `r(τ) ≥ (1 + α)·r_demo`: their
+//!    states are the unlabeled data;
+//! 4. train ζθ with BCE: demonstration states positive, unlabeled states plus the memory negative;
+//! 5. [`d = 0.5·f`](crate::pu::threshold), with `f` fixed or `max ζθ` over the demonstrations;
+//! 6. the [memory](crate::pu::memory) stores the lowest-ζ `1/N_m` of this iteration's infeasible states;
+//! 7. evaluation (never fed back): IoU on the environment's grid, violation rate of the policy.
+//!
+//! The true constraint is used in step 7 only. Every iteration ends with a checkpoint from which
+//! [`Trainer::resume`] continues bit-identically.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::backend;
+use crate::config::TrainConfig;
+use crate::cost::{Cost, NoCost};
+use crate::demos::{write_atomic, Demonstrations};
+use crate::env::{Environment, Grid};
+use crate::ppo::Ppo;
+use crate::pu::classifier::Normalisation;
+use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, LearnedCost, Memory};
+use crate::rng::{self, RngState};
+use crate::trajectory::Trajectory;
+
+/// Random sub-streams of one run's seed.
+const STREAM_PPO: u64 = 0;
+const STREAM_LOOP: u64 = 1;
+const STREAM_EVAL_BASE: u64 = 1_000;
+
+/// What one iteration did and measured (one row of `log.csv`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationLog {
+    /// Iteration index, from 0.
+    pub iteration: usize,
+    /// PPO environment steps so far.
+    pub timesteps: usize,
+    /// IoU of the learned infeasible set on the environment's grid (NaN without a grid).
+    pub iou: f32,
+    /// Mean true cost per step over the evaluation episodes (NaN when unknown).
+    pub violation_rate: f32,
+    /// Decision threshold `d` after this iteration.
+    pub d: f32,
+    /// Label frequency `f` after this iteration.
+    pub f: f32,
+    /// States in the memory after this iteration.
+    pub memory_size: usize,
+    /// Sampled trajectories.
+    pub sampled: usize,
+    /// Trajectories that passed the policy filter.
+    pub passed: usize,
+    /// Unlabeled states (from passing trajectories).
+    pub unlabeled_states: usize,
+    /// Mean BCE over demonstration states (last epoch).
+    pub positive_loss: f32,
+    /// Mean BCE over negative states (last epoch).
+    pub negative_loss: f32,
+    /// Mean return of the sampled trajectories.
+    pub sample_return: f32,
+    /// PPO's last policy loss.
+    pub policy_loss: f32,
+    /// PPO's last value loss.
+    pub value_loss: f32,
+    /// Wall-clock seconds of the iteration.
+    pub seconds: f32,
+}
+
+impl IterationLog {
+    /// The CSV header of [`IterationLog::csv_row`].
+    pub const CSV_HEADER: &'static str = "iteration,timesteps,iou,violation_rate,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,negative_loss,sample_return,policy_loss,value_loss,seconds";
+
+    /// One CSV row.
+    pub fn csv_row(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
+            self.iteration,
+            self.timesteps,
+            self.iou,
+            self.violation_rate,
+            self.d,
+            self.f,
+            self.memory_size,
+            self.sampled,
+            self.passed,
+            self.unlabeled_states,
+            self.positive_loss,
+            self.negative_loss,
+            self.sample_return,
+            self.policy_loss,
+            self.value_loss,
+            self.seconds
+        )
+    }
+}
+
+/// The log as CSV text.
+pub fn log_csv(log: &[IterationLog]) -> String {
+    let mut s = String::from(IterationLog::CSV_HEADER);
+    s.push('\n');
+    for row in log {
+        s.push_str(&row.csv_row());
+        s.push('\n');
+    }
+    s
+}
+
+/// Errors of a training run.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The configuration does not fit the environment or the demonstrations.
+    #[error("{0}")]
+    Invalid(String),
+    /// A checkpoint cannot be written or read.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}
+
+/// Everything that evolves during a run; a checkpoint holds exactly this.
+pub struct TrainState {
+    /// The policy learner.
+    pub ppo: Ppo,
+    /// ζθ being trained.
+    pub classifier: Classifier,
+    /// The current float copy of ζθ.
+    pub zeta: FloatMlp,
+    /// Current label frequency.
+    pub f: f32,
+    /// Current threshold `d = 0.5·f`.
+    pub d: f32,
+    /// Whether ζθ has had at least one update (before that the policy trains without cost).
+    pub trained: bool,
+    /// The constraint memory.
+    pub memory: Memory,
+    /// The loop's random stream (rollout noise, minibatch shuffles).
+    pub rng: ChaCha8Rng,
+    /// Index of the next iteration.
+    pub iteration: usize,
+    /// One row per finished iteration.
+    pub log: Vec<IterationLog>,
+    /// All states sampled from the policy in the last iteration (for plots and calibration).
+    pub last_samples: Vec<Vec<f32>>,
+}
+
+/// A PU training run on one environment with one set of demonstrations.
+pub struct Trainer<'e> {
+    /// The configuration.
+    pub config: TrainConfig,
+    env: &'e dyn Environment,
+    demos: Demonstrations,
+    demo_states: Vec<Vec<f32>>,
+    grid: Option<Grid>,
+    /// The evolving state.
+    pub state: TrainState,
+}
+
+impl<'e> Trainer<'e> {
+    /// A fresh run. Fails when the demonstrations are empty or do not belong to `env`.
+    pub fn new(config: TrainConfig, env: &'e dyn Environment, demos: Demonstrations) -> Result<Self, TrainError> {
+        let demo_states = check_demos(env, &demos)?;
+        let mut init_rng = rng::stream(config.seed, STREAM_LOOP);
+        let inputs = env.constraint_inputs().to_vec();
+        let norm = Normalisation::fit(&demo_states, &inputs);
+        let classifier =
+            Classifier::new(config.classifier.clone(), inputs, norm, &backend::autodiff_device(), &mut init_rng);
+        let zeta = classifier.to_float();
+        let f = config.pu.label_frequency.resolve(&zeta.zetas(&demo_states));
+        let ppo = Ppo::new(config.ppo.clone(), env, config.seed.wrapping_add(STREAM_PPO));
+        let state = TrainState {
+            ppo,
+            classifier,
+            zeta,
+            f,
+            d: threshold::threshold(f),
+            trained: false,
+            memory: Memory::new(),
+            rng: init_rng,
+            iteration: 0,
+            log: Vec::new(),
+            last_samples: Vec::new(),
+        };
+        Ok(Trainer { grid: env.grid(), config, env, demos, demo_states, state })
+    }
+
+    /// The environment.
+    pub fn env(&self) -> &dyn Environment {
+        self.env
+    }
+
+    /// The demonstrations.
+    pub fn demos(&self) -> &Demonstrations {
+        &self.demos
+    }
+
+    /// All demonstration states.
+    pub fn demo_states(&self) -> &[Vec<f32>] {
+        &self.demo_states
+    }
+
+    /// The IoU grid, if the environment has one.
+    pub fn grid(&self) -> Option<&Grid> {
+        self.grid.as_ref()
+    }
+
+    /// `true` when all configured iterations have run.
+    pub fn finished(&self) -> bool {
+        self.state.iteration >= self.config.iterations
+    }
+
+    /// Runs one iteration of the loop and returns its log row.
+    pub fn step(&mut self) -> &IterationLog {
+        let started = Instant::now();
+        let cfg = &self.config;
+        let st = &mut self.state;
+        let k = st.iteration;
+
+        // 1. Policy update under the current learned constraint.
+        let learned = LearnedCost { zeta: st.zeta.clone(), d: st.d };
+        let cost: &dyn Cost = if st.trained { &learned } else { &NoCost };
+        let ppo_stats = st.ppo.learn(self.env, cost, cfg.policy_timesteps);
+
+        // 2. Sample from the demonstrations' start states.
+        let demo_returns = self.demos.returns();
+        let mut starts = Vec::new();
+        let mut demo_of = Vec::new();
+        for (i, t) in self.demos.trajectories.iter().enumerate() {
+            for _ in 0..cfg.rollouts_per_start {
+                starts.push(t.start().to_vec());
+                demo_of.push(i);
+            }
+        }
+        let max_len = self.demos.trajectories.iter().map(Trajectory::len).max().unwrap_or(0);
+        let mut samples = st.ppo.rollout(self.env, &starts, max_len, false, &mut st.rng);
+        for (t, &i) in samples.iter_mut().zip(&demo_of) {
+            truncate(t, self.demos.trajectories[i].len());
+        }
+        let returns: Vec<f32> = samples.iter().map(|t| t.episode_return).collect();
+
+        // 3. Policy filter → unlabeled states.
+        let passing = policy_filter::passing(&returns, &demo_of, &demo_returns, cfg.pu.alpha);
+        let unlabeled: Vec<Vec<f32>> = passing.iter().flat_map(|&i| samples[i].states.iter().cloned()).collect();
+
+        // 4. PU update of ζθ: demonstrations vs unlabeled ∪ memory.
+        let mut negatives = unlabeled.clone();
+        if cfg.pu.memory {
+            negatives.extend(st.memory.states().iter().cloned());
+        }
+        let stats = st.classifier.train(&self.demo_states, &negatives, &mut st.rng);
+        if stats.steps > 0 {
+            st.trained = true;
+            st.zeta = st.classifier.to_float();
+        }
+
+        // 5. Threshold.
+        st.f = cfg.pu.label_frequency.resolve(&st.zeta.zetas(&self.demo_states));
+        st.d = threshold::threshold(st.f);
+
+        // 6. Memory replay: the lowest-ζ 1/N_m of this iteration's infeasible states.
+        if cfg.pu.memory {
+            let zetas = st.zeta.zetas(&unlabeled);
+            st.memory.add_iteration(k, &unlabeled, &zetas, st.d, cfg.pu.memory_fraction);
+        }
+
+        // 7. Evaluation against the true constraint (reported, never used for learning).
+        let (iou, violation_rate) = evaluate(self.env, self.grid.as_ref(), &st.ppo, &st.zeta, st.d, cfg, k);
+
+        st.log.push(IterationLog {
+            iteration: k,
+            timesteps: st.ppo.total_timesteps(),
+            iou,
+            violation_rate,
+            d: st.d,
+            f: st.f,
+            memory_size: st.memory.len(),
+            sampled: samples.len(),
+            passed: passing.len(),
+            unlabeled_states: unlabeled.len(),
+            positive_loss: stats.positive_loss,
+            negative_loss: stats.negative_loss,
+            sample_return: mean(&returns),
+            policy_loss: ppo_stats.policy_loss,
+            value_loss: ppo_stats.value_loss,
+            seconds: started.elapsed().as_secs_f32(),
+        });
+        st.last_samples = samples.into_iter().flat_map(|t| t.states).collect();
+        st.iteration += 1;
+        st.log.last().expect("just pushed")
+    }
+
+    /// Writes a checkpoint of the current state into `dir/checkpoint/` (atomically: a new
+    /// `ckpt-NNNN` directory, then the `latest` pointer, then the previous one is removed).
+    pub fn save_checkpoint(&self, dir: &Path) -> Result<(), TrainError> {
+        let err = |e: String| TrainError::Checkpoint(e);
+        let root = dir.join("checkpoint");
+        let name = format!("ckpt-{:04}", self.state.iteration);
+        let ck = root.join(&name);
+        if ck.exists() {
+            fs::remove_dir_all(&ck).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        }
+        fs::create_dir_all(&ck).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        self.state.ppo.save(&ck).map_err(|e| err(e.to_string()))?;
+        let st = &self.state;
+        let saved = SavedState {
+            version: CHECKPOINT_VERSION,
+            config: self.config.clone(),
+            zeta: st.zeta.clone(),
+            f: st.f,
+            d: st.d,
+            trained: st.trained,
+            memory: st.memory.clone(),
+            rng: RngState::of(&st.rng),
+            iteration: st.iteration,
+            log: st.log.clone(),
+            last_samples: st.last_samples.clone(),
+        };
+        let json = serde_json::to_vec(&saved).map_err(|e| err(e.to_string()))?;
+        write_atomic(&ck.join("state.json"), &json).map_err(|e| err(e.to_string()))?;
+        let optim = st.classifier.optimiser_bytes().map_err(err)?;
+        write_atomic(&ck.join("classifier-optim.bin"), &optim).map_err(|e| err(e.to_string()))?;
+        write_atomic(&root.join("latest"), name.as_bytes()).map_err(|e| err(e.to_string()))?;
+        // Older checkpoints are no longer needed.
+        if let Ok(entries) = fs::read_dir(&root) {
+            for e in entries.flatten() {
+                let n = e.file_name().to_string_lossy().into_owned();
+                if n.starts_with("ckpt-") && n != name {
+                    let _ = fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Continues a run from the last checkpoint in `dir/checkpoint/`. The configuration is the one
+    /// saved in the checkpoint; `demos` must be the run's demonstrations.
+    pub fn resume(dir: &Path, env: &'e dyn Environment, demos: Demonstrations) -> Result<Self, TrainError> {
+        let err = |e: String| TrainError::Checkpoint(e);
+        let root = dir.join("checkpoint");
+        let latest = fs::read_to_string(root.join("latest"))
+            .map_err(|e| err(format!("no checkpoint in '{}': {e}", dir.display())))?;
+        let ck = root.join(latest.trim());
+        let json = fs::read(ck.join("state.json")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        let saved: SavedState = serde_json::from_slice(&json).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        if saved.version != CHECKPOINT_VERSION {
+            return Err(err(format!("{}: version {} (expected {CHECKPOINT_VERSION})", ck.display(), saved.version)));
+        }
+        if saved.config.env != env.name() {
+            return Err(err(format!("{}: written for '{}', not '{}'", ck.display(), saved.config.env, env.name())));
+        }
+        let demo_states = check_demos(env, &demos)?;
+        let ppo = Ppo::load(&ck, env).map_err(|e| err(e.to_string()))?;
+        let mut classifier =
+            Classifier::from_float(saved.config.classifier.clone(), &saved.zeta, &backend::autodiff_device());
+        let optim = fs::read(ck.join("classifier-optim.bin")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        classifier.load_optimiser_bytes(optim).map_err(err)?;
+        let state = TrainState {
+            ppo,
+            classifier,
+            zeta: saved.zeta,
+            f: saved.f,
+            d: saved.d,
+            trained: saved.trained,
+            memory: saved.memory,
+            rng: saved.rng.restore(),
+            iteration: saved.iteration,
+            log: saved.log,
+            last_samples: saved.last_samples,
+        };
+        Ok(Trainer { grid: env.grid(), config: saved.config, env, demos, demo_states, state })
+    }
+}
+
+const CHECKPOINT_VERSION: u32 = 1;
+
+#[derive(Serialize, Deserialize)]
+struct SavedState {
+    version: u32,
+    config: TrainConfig,
+    zeta: FloatMlp,
+    f: f32,
+    d: f32,
+    trained: bool,
+    memory: Memory,
+    rng: RngState,
+    iteration: usize,
+    log: Vec<IterationLog>,
+    last_samples: Vec<Vec<f32>>,
+}
+
+/// The demonstration states, after checking that the demonstrations fit `env`.
+fn check_demos(env: &dyn Environment, demos: &Demonstrations) -> Result<Vec<Vec<f32>>, TrainError> {
+    if demos.trajectories.is_empty() {
+        return Err(TrainError::Invalid("the demonstrations hold no trajectory".into()));
+    }
+    if demos.env != env.name() {
+        return Err(TrainError::Invalid(format!("demonstrations of '{}' cannot train '{}'", demos.env, env.name())));
+    }
+    Ok(demos.trajectories.iter().flat_map(|t| t.states.iter().cloned()).collect())
+}
+
+/// Cuts a trajectory to `len` steps, keeping its return consistent.
+fn truncate(t: &mut Trajectory, len: usize) {
+    if t.len() > len {
+        t.final_state = t.states[len].clone();
+        t.states.truncate(len);
+        t.actions.truncate(len);
+        t.rewards.truncate(len);
+        t.episode_return = t.rewards.iter().sum();
+    }
+}
+
+fn mean(v: &[f32]) -> f32 {
+    if v.is_empty() { f32::NAN } else { v.iter().sum::<f32>() / v.len() as f32 }
+}
+
+/// The states where `ζθ ≤ d` on a grid, in the grid's order.
+pub fn predicted_infeasible(grid: &Grid, zeta: &FloatMlp, d: f32) -> Vec<bool> {
+    (0..grid.len()).map(|i| threshold::is_infeasible(zeta.zeta(&grid.point(i)), d)).collect()
+}
+
+/// IoU on the grid and per-step violation rate over `eval_episodes` stochastic episodes from fresh
+/// resets (an evaluation stream of its own per iteration, so evaluating never shifts training).
+fn evaluate(
+    env: &dyn Environment,
+    grid: Option<&Grid>,
+    ppo: &Ppo,
+    zeta: &FloatMlp,
+    d: f32,
+    cfg: &TrainConfig,
+    iteration: usize,
+) -> (f32, f32) {
+    let iou = grid.map_or(f32::NAN, |g| g.iou(&predicted_infeasible(g, zeta, d)));
+    let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
+    let starts: Vec<Vec<f32>> = (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect();
+    let episodes = ppo.rollout(env, &starts, env.episode_len(), false, &mut eval_rng);
+    let (mut sum, mut n) = (0.0f32, 0usize);
+    for t in &episodes {
+        for s in t.states.iter().skip(1).chain(std::iter::once(&t.final_state)) {
+            match env.true_cost(s) {
+                Some(c) => sum += c,
+                None => return (iou, f32::NAN),
+            }
+            n += 1;
+        }
+    }
+    (iou, if n == 0 { f32::NAN } else { sum / n as f32 })
+}
+
+/// The run directory's standard files.
+pub fn run_files(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    (dir.join("config.toml"), dir.join("demos.csv"), dir.join("log.csv"))
+}
