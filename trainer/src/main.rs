@@ -44,6 +44,12 @@ enum Command {
         /// Output CSV (a summary of starts and returns is written beside it as <stem>.summary.csv).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Penalty weight w_p on the true cost (default: the expert setting of the environment).
+        #[arg(long)]
+        penalty_weight: Option<f32>,
+        /// Entropy coefficient (default 0.01).
+        #[arg(long)]
+        ent_coef: Option<f32>,
         /// Also save the trained agent (a PPO checkpoint) into this folder.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
@@ -70,11 +76,17 @@ fn variant(v: VariantArg) -> Variant {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Expert { env: name, variant: v, seed, timesteps, demos, out, checkpoint } => {
+        Command::Expert { env: name, variant: v, seed, timesteps, demos, out, penalty_weight, ent_coef, checkpoint } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
             let mut config = ExpertConfig::for_env(&name);
             if let Some(t) = timesteps {
                 config.timesteps = t;
+            }
+            if let Some(w) = penalty_weight {
+                config.ppo.penalty_weight = w;
+            }
+            if let Some(e) = ent_coef {
+                config.ppo.ent_coef = e;
             }
             if let Some(n) = demos {
                 config.demos = n;
