@@ -6,8 +6,8 @@
 
 use crate::model::ConstraintModel;
 
-/// Something that can say whether a state is feasible: a [`ConstraintModel`], or any `Fn(&[f32]) -> bool`
-/// (e.g. a true constraint in tests).
+/// Something that can say whether a state is feasible: a [`ConstraintModel`], a reference to any
+/// constraint, or a closure `Fn(&[f32]) -> bool` wrapped in [`FromFn`] (e.g. a true constraint in tests).
 pub trait Constraint {
     /// `true` when `state` is feasible. Implementations must be fail-safe (bad state → `false`).
     fn is_feasible(&self, state: &[f32]) -> bool;
@@ -20,10 +20,25 @@ impl Constraint for ConstraintModel<'_> {
     }
 }
 
-impl<F: Fn(&[f32]) -> bool> Constraint for F {
+/// A reference to a constraint is a constraint (e.g. `SafetyFilter::new(&model)` keeps the model
+/// usable elsewhere).
+impl<C: Constraint + ?Sized> Constraint for &C {
     #[inline]
     fn is_feasible(&self, state: &[f32]) -> bool {
-        self(state)
+        C::is_feasible(self, state)
+    }
+}
+
+/// A closure or function `Fn(&[f32]) -> bool` used as a [`Constraint`] (it must be fail-safe itself).
+///
+/// (A blanket implementation for closures would overlap with the one for references.)
+#[derive(Clone, Copy, Debug)]
+pub struct FromFn<F>(pub F);
+
+impl<F: Fn(&[f32]) -> bool> Constraint for FromFn<F> {
+    #[inline]
+    fn is_feasible(&self, state: &[f32]) -> bool {
+        (self.0)(state)
     }
 }
 
@@ -55,6 +70,21 @@ pub struct SafetyFilter<C> {
 
 impl<C: Constraint> SafetyFilter<C> {
     /// A filter that judges predicted next states with `constraint` (e.g. `&model`).
+    ///
+    /// ```
+    /// use pucl_core::{Choice, ConstraintModel, SafetyFilter};
+    ///
+    /// static MODEL: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/circle-handmade.pucl"));
+    /// let model = ConstraintModel::from_bytes(MODEL)?; // feasible iff |x| < 5.95
+    /// let filter = SafetyFilter::new(&model);
+    /// // One-step predictor: x += a[0].
+    /// let predict = |s: &[f32], a: &[f32]| [s[0] + a[0], s[1], s[2]];
+    /// let d = filter.choose(&[5.5, 0.0, 0.0], &[1.0], &[[0.5], [0.0]], &[-1.0], predict);
+    /// assert_eq!(d.choice, Choice::Candidate(1)); // 6.5 and 6.0 are infeasible, 5.5 is not
+    /// assert_eq!(d.action, &[0.0]);
+    /// assert!(model.is_feasible(&[0.0, 0.0, 0.0])); // the model is still ours
+    /// # Ok::<(), pucl_core::ModelError>(())
+    /// ```
     pub const fn new(constraint: C) -> Self {
         SafetyFilter { constraint }
     }
@@ -121,7 +151,7 @@ mod tests {
 
     #[test]
     fn nominal_kept_when_safe() {
-        let f = SafetyFilter::new(circle_ok);
+        let f = SafetyFilter::new(FromFn(circle_ok));
         let d = f.choose(
             &[0.0, 0.0, 0.0],
             &[0.25, 0.0],
@@ -135,7 +165,7 @@ mod tests {
 
     #[test]
     fn first_feasible_candidate_then_fallback() {
-        let f = SafetyFilter::new(circle_ok);
+        let f = SafetyFilter::new(FromFn(circle_ok));
         // At x = 5.9 heading +x, moving at full speed crosses x = 6.
         let s = [5.9, 0.0, 0.0];
         let cands = [[0.25, 0.0], [0.2, 0.0], [0.0, 0.0], [0.1, 0.0]];
@@ -156,7 +186,7 @@ mod tests {
 
     #[test]
     fn bad_predictions_are_unsafe() {
-        let f = SafetyFilter::new(circle_ok);
+        let f = SafetyFilter::new(FromFn(circle_ok));
         let d = f.choose(
             &[0.0; 3],
             &[1.0f32],

@@ -16,7 +16,7 @@ use core::fmt;
 /// The four magic bytes that open every `.pucl` file.
 pub const MAGIC: [u8; 4] = *b"PUCL";
 /// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Bytes before the body: magic, version, body length.
 pub const HEADER_LEN: usize = 10;
 /// Bytes after the body: the CRC-32.
@@ -26,8 +26,7 @@ pub const TRAILER_LEN: usize = 4;
 pub const MAX_LAYERS: usize = 8;
 /// Maximum number of neurons in any layer, and maximum fan-in of any neuron.
 ///
-/// With `MAX_WIDTH = 64` an int8 dot product is bounded by `64 · 128 · 128 = 2^20`, which together with
-/// [`MAX_BIAS_MAGNITUDE`] keeps every int8 accumulator inside `i32`.
+/// int8 models additionally need `⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤` [`MAX_SCRATCH`] for hidden layers.
 pub const MAX_WIDTH: usize = 64;
 /// Maximum number of state entries the network reads (the width of its input layer).
 pub const MAX_INPUTS: usize = MAX_WIDTH;
@@ -35,14 +34,29 @@ pub const MAX_INPUTS: usize = MAX_WIDTH;
 pub const MAX_STATE_DIM: usize = 255;
 /// Maximum length in bytes of the environment name and of each state name.
 pub const MAX_NAME_LEN: usize = 64;
-/// Maximum magnitude of an int8-model int32 bias (`2^30`), so that bias + dot product cannot overflow `i32`.
-pub const MAX_BIAS_MAGNITUDE: i32 = 1 << 30;
-/// Smallest and largest permitted requantisation shift of an int8 hidden layer.
-pub const SHIFT_RANGE: (u8, u8) = (1, 62);
+/// int8 models: quantised activations (network inputs included) lie in `ACT_MIN ..= ACT_MAX`
+/// (11-bit signed, stored as `i16`).
+pub const ACT_MIN: i32 = -1024;
+/// See [`ACT_MIN`].
+pub const ACT_MAX: i32 = 1023;
+/// int8 models: every accumulator (bias plus dot product, for any inputs in `ACT_MIN ..= ACT_MAX`)
+/// lies in `-LANE_LIMIT .. LANE_LIMIT` (`2^23`); the loader checks `|b| + 1024·Σ|w| < 2^23` per channel.
+/// Two channels then share one 64-bit accumulator exactly (the weight word is `w₀ + w₁·2^24`).
+pub const LANE_LIMIT: i32 = 1 << 23;
+/// int8 models: range of the per-layer requantisation shift `r` of hidden layers.
+pub const SHIFT_RANGE: (u8, u8) = (1, 30);
+/// int8 models: number of `i16` activation slots of the evaluation scratch. A hidden layer's input and
+/// output vectors, each rounded up to a multiple of [`INT8_GROUP`], occupy disjoint slots:
+/// `⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH` for every hidden layer.
+pub const MAX_SCRATCH: usize = 96;
 
-/// Bytes per output channel record of an int8 layer: bias i32, weight scale f32, mult i32, neg mult i32,
-/// shift u8, neg shift u8.
-pub const INT8_CHANNEL_LEN: usize = 18;
+/// int8 hidden layers process their channels in groups of this many (padded with empty channels).
+pub const INT8_GROUP: usize = 4;
+/// Bytes per group record of an int8 hidden layer: two initial 64-bit pair accumulators (the biases)
+/// and four fixed-point multipliers.
+pub const INT8_GROUP_LEN: usize = 32;
+/// Bytes of the record of the int8 output layer: its bias, i32.
+pub const INT8_OUTPUT_LEN: usize = 4;
 /// Bytes per output channel record of an f32 layer: bias f32.
 pub const F32_CHANNEL_LEN: usize = 4;
 
@@ -120,19 +134,24 @@ impl ModelKind {
         }
     }
 
-    /// Bytes per output-channel record in a layer of this kind.
-    pub const fn channel_len(self) -> usize {
-        match self {
-            ModelKind::Int8 => INT8_CHANNEL_LEN,
-            ModelKind::F32 => F32_CHANNEL_LEN,
+    /// Bytes of the weights of a layer of this kind with `in_dim` inputs and `out_dim` outputs (`last`:
+    /// the output layer).
+    pub const fn weights_len(self, in_dim: usize, out_dim: usize, last: bool) -> usize {
+        match (self, last) {
+            (ModelKind::Int8, false) => {
+                out_dim.div_ceil(INT8_GROUP) * in_dim.next_multiple_of(2) * 8
+            }
+            (ModelKind::Int8, true) => out_dim * in_dim,
+            (ModelKind::F32, _) => out_dim * in_dim * 4,
         }
     }
 
-    /// Bytes per weight in a layer of this kind.
-    pub const fn weight_len(self) -> usize {
-        match self {
-            ModelKind::Int8 => 1,
-            ModelKind::F32 => 4,
+    /// Bytes of the per-channel records of a layer of this kind with `out_dim` outputs.
+    pub const fn channels_len(self, out_dim: usize, last: bool) -> usize {
+        match (self, last) {
+            (ModelKind::Int8, false) => out_dim.div_ceil(INT8_GROUP) * INT8_GROUP_LEN,
+            (ModelKind::Int8, true) => out_dim * INT8_OUTPUT_LEN,
+            (ModelKind::F32, _) => out_dim * F32_CHANNEL_LEN,
         }
     }
 }
@@ -347,7 +366,7 @@ mod tests {
         assert_eq!(split_frame(b"PUX"), Err(ModelError::BadMagic));
         assert_eq!(split_frame(b""), Err(ModelError::Truncated));
         let mut bad = buf;
-        bad[4] = 2;
+        bad[4] = 3;
         assert_eq!(split_frame(&bad[..n]), Err(ModelError::UnsupportedVersion));
         let mut bad = buf;
         bad[11] ^= 1;

@@ -10,8 +10,8 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::format::{
-    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_CHANNEL_LEN,
-    MAX_BIAS_MAGNITUDE, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH,
+    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_GROUP, INT8_GROUP_LEN,
+    LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
     SHIFT_RANGE,
 };
 use crate::quant;
@@ -85,10 +85,14 @@ struct LayerView<'a> {
     in_dim: usize,
     out_dim: usize,
     activation: Activation,
-    /// `out_dim × in_dim` weights, row-major (row `o` feeds output `o`): i8, or f32 LE.
+    /// int8: per channel pair, `in_dim` weight words; f32: `out_dim × in_dim` f32 LE, row-major.
     weights: &'a [u8],
-    /// `out_dim` channel records (see `INT8_CHANNEL_LEN` / `F32_CHANNEL_LEN`).
+    /// int8: one 16-byte record per channel pair; f32: `out_dim` biases.
     channels: &'a [u8],
+    /// int8 hidden layers: the requantisation shift `r`.
+    shift: u32,
+    /// int8 hidden layers: the LeakyReLU slope in units of `2^-31` (0 = ReLU).
+    sigma: u32,
 }
 
 const EMPTY_LAYER: LayerView<'static> = LayerView {
@@ -97,6 +101,8 @@ const EMPTY_LAYER: LayerView<'static> = LayerView {
     activation: Activation::Identity,
     weights: &[],
     channels: &[],
+    shift: 0,
+    sigma: 0,
 };
 
 /// A learned constraint model ζθ, validated and borrowed in place from the bytes of a `.pucl` file.
@@ -112,8 +118,7 @@ pub struct ConstraintModel<'a> {
     inputs: &'a [u8],
     normalisation: &'a [u8],
     input_range: &'a [u8],
-    input_scale: f32,
-    inv_input_scale: f32,
+    input_quant: &'a [u8],
     layers: [LayerView<'a>; MAX_LAYERS],
     layer_count: usize,
     threshold: f32,
@@ -146,6 +151,11 @@ fn i32_at(b: &[u8], at: usize) -> i32 {
     }
 }
 
+/// `n` rounded up to a multiple of [`INT8_GROUP`] (int8 layers write their outputs a group at a time).
+const fn round4(n: usize) -> usize {
+    n.next_multiple_of(INT8_GROUP)
+}
+
 fn valid_ratio(x: f32) -> bool {
     x.is_nan() || (0.0..=1.0).contains(&x)
 }
@@ -158,11 +168,54 @@ fn name(r: &mut Reader<'_>) -> Result<(), ModelError> {
     Ok(())
 }
 
-/// `|got − expected| ≤ 1e-3·expected + 2^-shift`: the stored fixed-point multiplier matches the scales.
-fn multiplier_matches(mult: i32, shift: u8, expected: f32) -> bool {
-    let ulp = libm::ldexpf(1.0, -(shift as i32));
-    let got = mult as f32 * ulp;
-    expected.is_finite() && libm::fabsf(got - expected) <= 1e-3 * expected + ulp
+/// The biases `(b₀, b₁)` packed in an initial pair accumulator `(b₀ + 2^23) + b₁·2^24` (`|b₀| < 2^23`).
+fn pair_biases(rec: &[u8], p: usize) -> (i64, i64) {
+    let init = i64::from(i32_at(rec, 8 * p) as u32) | (i64::from(i32_at(rec, 8 * p + 4)) << 32);
+    let low = init & 0xFF_FFFF;
+    (low - (1 << 23), (init - low) >> 24)
+}
+
+/// Checks the int8 weights and records of one hidden layer (see `FORMAT.md`): every weight word splits
+/// into two int8 weights in `[-127, 127]`; every channel's accumulator stays inside `±LANE_LIMIT` for
+/// any inputs in `ACT_MIN ..= ACT_MAX`; multipliers are non-negative; padding channels are empty.
+fn int8_hidden_ok(weights: &[u8], groups: &[u8], in_dim: usize, out_dim: usize) -> bool {
+    let (words, _) = weights.as_chunks::<4>();
+    let (records, _) = groups.as_chunks::<INT8_GROUP_LEN>();
+    let n2 = in_dim.next_multiple_of(2);
+    in_dim > 0
+        && words
+            .chunks_exact(2 * n2)
+            .zip(records)
+            .enumerate()
+            .all(|(g, (rows, rec))| {
+                (0..INT8_GROUP).all(|k| {
+                    let (b0, b1) = pair_biases(rec, k / 2);
+                    let mut sum = if k % 2 == 0 { b0 } else { b1 }.abs();
+                    let mut ok = true;
+                    // Word of channel pair k/2 for input i: at 4·(i/2)·... see FORMAT.md.
+                    for (i, w) in rows.iter().skip(k / 2).step_by(2).enumerate() {
+                        let (w0, w1) = quant::split_word(i32::from_le_bytes(*w));
+                        ok &= w0.abs() <= 127 && w1.abs() <= 127;
+                        ok &= i < in_dim || (w0, w1) == (0, 0);
+                        sum += 1024 * i64::from(if k % 2 == 0 { w0 } else { w1 }.abs());
+                    }
+                    let mult = i32_at(rec, 16 + 4 * k);
+                    let padding = INT8_GROUP * g + k >= out_dim;
+                    ok && sum < i64::from(LANE_LIMIT)
+                        && mult >= 0
+                        && (!padding || (sum == 0 && mult == 0))
+                })
+            })
+}
+
+/// Checks the int8 output layer: i8 weights in `[-127, 127]` and `|b| + 1024·Σ|w| < LANE_LIMIT`.
+fn int8_output_ok(weights: &[u8], bias: &[u8]) -> bool {
+    let sum = weights
+        .iter()
+        .map(|&w| 1024 * i64::from((w as i8).unsigned_abs()))
+        .sum::<i64>();
+    weights.iter().all(|&w| w != 0x80)
+        && sum + i64::from(i32_at(bias, 0)).abs() < i64::from(LANE_LIMIT)
 }
 
 impl<'a> ConstraintModel<'a> {
@@ -206,28 +259,29 @@ impl<'a> ConstraintModel<'a> {
                 return Err(ModelError::Malformed);
             }
         }
-        let input_scale: f32 = r.take()?;
-        let inv_input_scale = match kind {
-            ModelKind::Int8 => {
-                let inv = 1.0 / input_scale;
-                if !(input_scale.is_finite() && input_scale > 0.0 && inv.is_finite()) {
-                    return Err(ModelError::Malformed);
-                }
-                inv
+        // int8: per input the quantiser's affine map (a, b); f32: empty.
+        let input_quant = r.bytes_exact(match kind {
+            ModelKind::Int8 => n_in * 8,
+            ModelKind::F32 => 0,
+        })?;
+        if input_quant
+            .chunks_exact(8)
+            .any(|p| !(f32_at(p, 0).is_finite() && f32_at(p, 4).is_finite()))
+        {
+            return Err(ModelError::Malformed);
+        }
+        let logit_scale: f32 = r.take()?;
+        match kind {
+            ModelKind::Int8 if !(logit_scale.is_finite() && logit_scale > 0.0) => {
+                return Err(ModelError::Malformed)
             }
-            ModelKind::F32 => {
-                if input_scale != 0.0 {
-                    return Err(ModelError::Malformed);
-                }
-                0.0
-            }
-        };
+            ModelKind::F32 if logit_scale != 0.0 => return Err(ModelError::Malformed),
+            _ => {}
+        }
 
         let layer_count = r.count(MAX_LAYERS)?;
         let mut layers = [EMPTY_LAYER; MAX_LAYERS];
         let mut in_dim = n_in;
-        let mut in_scale = input_scale;
-        let mut logit_scale = 0.0f32;
         for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
             let last = index + 1 == layer_count;
             let out_dim = r.count(MAX_WIDTH)?;
@@ -239,56 +293,33 @@ impl<'a> ConstraintModel<'a> {
             if last && (out_dim != 1 || activation != Activation::Identity) {
                 return Err(ModelError::Malformed);
             }
-            let weights = r.bytes_exact(out_dim * in_dim * kind.weight_len())?;
-            let channels = r.bytes_exact(out_dim * kind.channel_len())?;
-            let out_scale: f32 = r.take()?;
+            let weights = r.bytes_exact(kind.weights_len(in_dim, out_dim, last))?;
+            let channels = r.bytes_exact(kind.channels_len(out_dim, last))?;
+            let shift: u8 = r.take()?;
             match kind {
                 ModelKind::F32 => {
                     let finite = |b: &[u8]| b.chunks_exact(4).all(|c| f32_at(c, 0).is_finite());
-                    if !finite(weights) || !finite(channels) || out_scale != 0.0 {
+                    if !finite(weights) || !finite(channels) || shift != 0 {
                         return Err(ModelError::Malformed);
                     }
                 }
                 ModelKind::Int8 => {
-                    if last {
-                        if out_scale != 0.0 {
-                            return Err(ModelError::Malformed);
-                        }
-                    } else if !(out_scale.is_finite() && out_scale > 0.0) {
+                    let shift_ok = if last {
+                        shift == 0
+                    } else {
+                        (SHIFT_RANGE.0..=SHIFT_RANGE.1).contains(&shift)
+                    };
+                    let values_ok = if last {
+                        int8_output_ok(weights, channels)
+                    } else {
+                        int8_hidden_ok(weights, channels, in_dim, out_dim)
+                    };
+                    if !shift_ok || !values_ok {
                         return Err(ModelError::Malformed);
                     }
-                    for ch in channels.chunks_exact(INT8_CHANNEL_LEN) {
-                        let bias = i32_at(ch, 0);
-                        let w_scale = f32_at(ch, 4);
-                        let (mult, neg_mult) = (i32_at(ch, 8), i32_at(ch, 12));
-                        let (shift, neg_shift) = (ch[16], ch[17]);
-                        let bias_ok = (-MAX_BIAS_MAGNITUDE..=MAX_BIAS_MAGNITUDE).contains(&bias);
-                        if !bias_ok || !w_scale.is_finite() || w_scale <= 0.0 {
-                            return Err(ModelError::Malformed);
-                        }
-                        if last {
-                            if (mult, neg_mult, shift, neg_shift) != (0, 0, 0, 0) {
-                                return Err(ModelError::Malformed);
-                            }
-                            logit_scale = in_scale * w_scale;
-                            continue;
-                        }
-                        let shifts = SHIFT_RANGE.0..=SHIFT_RANGE.1;
-                        if mult < 0
-                            || neg_mult < 0
-                            || !shifts.contains(&shift)
-                            || !shifts.contains(&neg_shift)
-                        {
-                            return Err(ModelError::Malformed);
-                        }
-                        let m = in_scale * w_scale / out_scale;
-                        if !multiplier_matches(mult, shift, m)
-                            || !multiplier_matches(neg_mult, neg_shift, m * slope)
-                        {
-                            return Err(ModelError::Malformed);
-                        }
+                    if !last && round4(in_dim) + round4(out_dim) > MAX_SCRATCH {
+                        return Err(ModelError::LimitsExceeded);
                     }
-                    in_scale = out_scale;
                 }
             }
             *slot = LayerView {
@@ -297,8 +328,13 @@ impl<'a> ConstraintModel<'a> {
                 activation,
                 weights,
                 channels,
+                shift: u32::from(shift),
+                sigma: quant::sigma_of(slope),
             };
             in_dim = out_dim;
+        }
+        if kind == ModelKind::Int8 && round4(n_in) > MAX_SCRATCH {
+            return Err(ModelError::LimitsExceeded);
         }
 
         let threshold: f32 = r.take()?;
@@ -310,9 +346,6 @@ impl<'a> ConstraintModel<'a> {
         let logit_error_bound: f32 = r.take()?;
         match kind {
             ModelKind::Int8 => {
-                if !(logit_scale.is_finite() && logit_scale > 0.0) {
-                    return Err(ModelError::Malformed);
-                }
                 let expected = libm::floorf(logit_threshold / logit_scale) + 1.0;
                 let t = threshold_int as f32;
                 let diff = libm::fabsf(t - expected);
@@ -360,8 +393,7 @@ impl<'a> ConstraintModel<'a> {
             inputs,
             normalisation,
             input_range,
-            input_scale,
-            inv_input_scale,
+            input_quant,
             layers,
             layer_count,
             threshold,
@@ -443,25 +475,47 @@ impl<'a> ConstraintModel<'a> {
     }
 
     fn int8_accumulator(&self, state: &[f32]) -> i32 {
-        let mut a = [0i8; MAX_WIDTH];
-        let mut b = [0i8; MAX_WIDTH];
-        let inv = self.inv_input_scale;
-        for (q, (&idx, ms)) in a
-            .iter_mut()
-            .zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)))
-        {
+        // One scratch of i16 activations: a layer reads its inputs at one end and writes its outputs,
+        // four at a time, at the other (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked at load).
+        let mut scratch = [0i16; MAX_SCRATCH];
+        let (coeffs, _) = self.input_quant.as_chunks::<8>();
+        for (q, (&idx, ab)) in scratch.iter_mut().zip(self.inputs.iter().zip(coeffs)) {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);
-            *q = quant::quantise_input((s - f32_at(ms, 0)) * f32_at(ms, 4) * inv);
+            let (a, b) = (f32_at(ab, 0), f32_at(ab, 4));
+            *q = quant::quantise_input(s, a, b);
         }
-        let (mut x, mut y) = (&mut a, &mut b);
         let hidden = self.layer_count.saturating_sub(1);
-        for layer in self.layers.iter().take(hidden) {
-            quant::hidden_layer_i8(layer.weights, layer.channels, layer.in_dim, x, y);
-            core::mem::swap(&mut x, &mut y);
+        // The current layer input: `n` values at the front, or at `back..` when `back > 0`.
+        let mut back = 0usize;
+        let mut n = self.inputs.len();
+        for l in self.layers.iter().take(hidden) {
+            let m4 = round4(l.out_dim);
+            let Some((lo, hi)) =
+                scratch.split_at_mut_checked(if back == 0 { MAX_SCRATCH - m4 } else { m4 })
+            else {
+                return i32::MIN;
+            };
+            // Odd input counts read one more (padding) slot: its weights are zero.
+            let n2 = n.next_multiple_of(2);
+            let (x, y, next_back) = if back == 0 {
+                (lo.get(..n2), hi, MAX_SCRATCH - m4)
+            } else {
+                (
+                    hi.get(back.wrapping_sub(m4)..back.wrapping_sub(m4).wrapping_add(n2)),
+                    lo,
+                    0,
+                )
+            };
+            let Some(x) = x else {
+                return i32::MIN;
+            };
+            quant::hidden_layer_i8(l.weights, l.channels, l.shift, l.sigma, x, y);
+            back = next_back;
+            n = l.out_dim;
         }
-        match self.layers.get(hidden) {
-            Some(last) => quant::output_i8(last.weights, last.channels, x),
-            None => 0,
+        match (self.layers.get(hidden), scratch.get(back..back + n)) {
+            (Some(last), Some(x)) => quant::output_i8(last.weights, last.channels, x),
+            _ => i32::MIN,
         }
     }
 
@@ -544,9 +598,22 @@ impl<'a> ConstraintModel<'a> {
                 })
     }
 
-    /// int8 models: the activation scale of the quantised network input (`None` for f32 models).
+    /// int8 models: the largest quantisation step of the network inputs, in normalised input units
+    /// (each input has its own step, see [`input_quantisation`](Self::input_quantisation); `None` for f32
+    /// models).
     pub fn input_scale(&self) -> Option<f32> {
-        (self.kind == ModelKind::Int8).then_some(self.input_scale)
+        (self.kind == ModelKind::Int8).then(|| {
+            (0..self.inputs.len())
+                .filter_map(|j| Some(self.normalisation(j)?.1 / self.input_quantisation(j)?.0))
+                .fold(0.0f32, |m, s| m.max(libm::fabsf(s)))
+        })
+    }
+
+    /// int8 models: the affine map `(a, b)` that quantises network input `j`: `t = s·a + b` (f32), then
+    /// `q = clamp(trunc(t), 0, 2047) − 1024`. `None` for f32 models or `j` out of range.
+    pub fn input_quantisation(&self, j: usize) -> Option<(f32, f32)> {
+        let b = self.input_quant.get(j * 8..j * 8 + 8)?;
+        Some((f32_at(b, 0), f32_at(b, 4)))
     }
 
     /// The number of layers (hidden layers plus the output layer).
@@ -565,7 +632,15 @@ impl<'a> ConstraintModel<'a> {
     pub fn layer(&self, i: usize) -> Option<Layer<'a>> {
         (i < self.layer_count).then(|| {
             let l = &self.layers[i];
-            Layer { kind: self.kind, in_dim: l.in_dim, out_dim: l.out_dim, activation: l.activation, weights: l.weights, channels: l.channels }
+            Layer {
+                kind: self.kind,
+                in_dim: l.in_dim,
+                out_dim: l.out_dim,
+                activation: l.activation,
+                weights: l.weights,
+                channels: l.channels,
+                shift: l.shift as u8,
+            }
         })
     }
 
@@ -667,26 +742,19 @@ pub struct Layer<'a> {
     activation: Activation,
     weights: &'a [u8],
     channels: &'a [u8],
+    shift: u8,
 }
 
 /// The stored parameters of one output channel of a layer.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Channel {
-    /// An int8 channel: the real weight is `w_scale · q`, the bias `q_bias` in accumulator units, and
-    /// the requantisation multipliers `mult·2^-shift` (x ≥ 0) and `neg_mult·2^-neg_shift` (x < 0).
+    /// An int8 channel: the accumulator is `bias + Σ_i w[i]·q[i]`; a hidden layer's activation is
+    /// `round(acc · mult · 2^-(32 + shift))` (see [`Layer::shift`]) before the activation function.
     Int8 {
         /// Bias in accumulator units.
         bias: i32,
-        /// Per-channel weight scale.
-        w_scale: f32,
-        /// Fixed-point multiplier for non-negative accumulators.
+        /// Fixed-point multiplier of the requantisation (0 for the output layer).
         mult: i32,
-        /// Fixed-point multiplier for negative accumulators (includes the LeakyReLU slope).
-        neg_mult: i32,
-        /// Right shift of `mult`.
-        shift: u8,
-        /// Right shift of `neg_mult`.
-        neg_shift: u8,
     },
     /// An f32 channel: its bias.
     F32 {
@@ -711,16 +779,28 @@ impl Layer<'_> {
         self.activation
     }
 
+    /// int8 hidden layers: the requantisation shift `r` (activation `= round(acc·mult·2^-(32+r))`);
+    /// 0 for the output layer and for f32 models.
+    pub fn shift(&self) -> u8 {
+        self.shift
+    }
+
     /// The stored weight from input `i` to output `o`: the int8 value (as f32) for int8 models, the
     /// weight itself for f32 models; `None` out of range.
     pub fn stored_weight(&self, o: usize, i: usize) -> Option<f32> {
         if o >= self.out_dim || i >= self.in_dim {
             return None;
         }
-        let k = o * self.in_dim + i;
         match self.kind {
-            ModelKind::Int8 => self.weights.get(k).map(|&b| b as i8 as f32),
-            ModelKind::F32 => Some(f32_at(self.weights, 4 * k)),
+            ModelKind::Int8 if self.shift == 0 => self.weights.get(i).map(|&w| w as i8 as f32),
+            ModelKind::Int8 => {
+                let (g, k) = (o / INT8_GROUP, o % INT8_GROUP);
+                let n2 = self.in_dim.next_multiple_of(2);
+                let at = 8 * (g * n2 + 2 * (i / 2)) + 8 * (i % 2) + 4 * (k / 2);
+                let (w0, w1) = quant::split_word(i32_at(self.weights.get(at..at + 4)?, 0));
+                Some(if k % 2 == 0 { w0 } else { w1 } as f32)
+            }
+            ModelKind::F32 => Some(f32_at(self.weights, 4 * (o * self.in_dim + i))),
         }
     }
 
@@ -730,18 +810,24 @@ impl Layer<'_> {
             return None;
         }
         Some(match self.kind {
+            ModelKind::Int8 if self.shift == 0 => Channel::Int8 {
+                bias: i32_at(self.channels, 0),
+                mult: 0,
+            },
             ModelKind::Int8 => {
-                let ch = self.channels.get(o * INT8_CHANNEL_LEN..(o + 1) * INT8_CHANNEL_LEN)?;
+                let (g, k) = (o / INT8_GROUP, o % INT8_GROUP);
+                let rec = self
+                    .channels
+                    .get(g * INT8_GROUP_LEN..(g + 1) * INT8_GROUP_LEN)?;
+                let (b0, b1) = pair_biases(rec, k / 2);
                 Channel::Int8 {
-                    bias: i32_at(ch, 0),
-                    w_scale: f32_at(ch, 4),
-                    mult: i32_at(ch, 8),
-                    neg_mult: i32_at(ch, 12),
-                    shift: ch[16],
-                    neg_shift: ch[17],
+                    bias: if k % 2 == 0 { b0 } else { b1 } as i32,
+                    mult: i32_at(rec, 16 + 4 * k),
                 }
             }
-            ModelKind::F32 => Channel::F32 { bias: f32_at(self.channels, o * F32_CHANNEL_LEN) },
+            ModelKind::F32 => Channel::F32 {
+                bias: f32_at(self.channels, o * F32_CHANNEL_LEN),
+            },
         })
     }
 }

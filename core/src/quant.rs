@@ -1,10 +1,13 @@
 //! Integer arithmetic of int8 models, and the quantiser/encoder that writes `.pucl` files.
 //!
 //! # Runtime kernels
-//! [`dot_i8`], [`requantise`] and [`quantise_input`] are the whole int8 arithmetic: an i32 accumulation of
-//! i8 × i8 products, then a per-output-channel fixed-point multiplier `mult · 2^-shift` with
-//! round-half-up, clamped to `[-127, 127]`. LeakyReLU is exact in this scheme: negative accumulators use a
-//! second multiplier that already contains the slope.
+//! [`quantise_input`], the group dot products and [`requantise`] are the whole int8 arithmetic: inputs
+//! quantised to 11 bits, exact i32 accumulation of int8 × 11-bit products — two channels share one
+//! 64-bit multiply-accumulate, their weights packed in one word `w₀ + w₁·2^24` (see [`split_word`]) — then
+//! per channel a fixed-point multiplier `m·2^-(32+r)` with round-half-up and the activation (LeakyReLU
+//! negative side with its own multiplier derived from `m`, a single rounding), clamped to 11 bits.
+//! On ARMv6-M (no 64-bit multiply) the same sums are formed with 32-bit multiplies and [`mul_hi`] uses
+//! 16×16-bit products; the results are bit-identical.
 //!
 //! # Encoding (std or no_std callers, no allocation)
 //! Describe a float MLP with [`FloatModelSpec`] (borrowed `f32` slices), then call [`encode_f32`] or
@@ -13,14 +16,15 @@
 //! measure agreement between the two files; re-encode with the measured figures in [`Metadata`]
 //! (encoding is deterministic).
 //!
-//! The int8 quantiser is symmetric (zero point 0): per-output-channel weight scales
-//! `s_w[o] = max_i |W[o,i]| / 127`, per-tensor activation scales chosen from the calibration box so
-//! that no activation can saturate inside it, int32 biases `round(b / (s_in · s_w))`, and the rigorous
-//! logit error bound described in `FORMAT.md`.
+//! The int8 quantiser: per-input centred 11-bit input grids, per-output-channel weight scales
+//! `u[o] = max_i |W'[o,i]| / 127` (`W'` with the input scales folded in), per-channel 11-bit activation
+//! scales chosen from the calibration box so that no activation can saturate inside it, integer biases,
+//! and the rigorous logit error bound described in `FORMAT.md`.
 
 use crate::format::{
-    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_CHANNEL_LEN, MAX_BIAS_MAGNITUDE,
-    MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_STATE_DIM, MAX_WIDTH, SHIFT_RANGE, TRAILER_LEN,
+    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_GROUP, INT8_GROUP_LEN,
+    INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
+    MAX_WIDTH, SHIFT_RANGE, TRAILER_LEN,
 };
 use crate::model::Activation;
 
@@ -28,76 +32,190 @@ use crate::model::Activation;
 // Runtime kernels
 // ------------------------------------------------------------------------------------------------
 
-/// Quantises a network input already divided by the input scale: `clamp(round(t), -127, 127)`.
-/// NaN maps to 0 (states are checked to be finite before this is called).
-#[inline]
-pub fn quantise_input(t: f32) -> i8 {
-    libm::roundf(t.clamp(-127.0, 127.0)) as i8
-}
-
-/// `Σ w[i] · x[i]` over the shorter of the two slices, with `w` holding i8 values as raw bytes.
-///
-/// With at most [`MAX_WIDTH`] terms the sum is bounded by `2^20` and cannot overflow.
+/// Quantises one network input: `t = s·a + b` in f32, `q = clamp(trunc(t), 0, 2047) − 1024` (the
+/// encoder puts `+1024.5` into `b`, so this is round-half-up of `(u − centre)/step`). The result lies in
+/// `ACT_MIN ..= ACT_MAX`; NaN or infinite products saturate (states are checked to be finite first).
 #[inline(always)]
-pub fn dot_i8(w: &[u8], x: &[i8]) -> i32 {
-    w.iter().zip(x).fold(0i32, |acc, (&w, &x)| {
-        acc.wrapping_add(i32::from(w as i8) * i32::from(x))
-    })
+pub fn quantise_input(s: f32, a: f32, b: f32) -> i16 {
+    // `as` saturates (and maps NaN to 0), so this is total.
+    ((s * a + b) as i32).clamp(0, 2047) as i16 - 1024
 }
 
-/// Fixed-point requantisation: `clamp(round_half_up(acc · mult / 2^shift), -127, 127)`.
-///
-/// `mult ∈ [0, 2^31)` and `shift ∈ [1, 62]` (checked at load); the product is formed in i64, so it
-/// cannot overflow for any i32 accumulator.
+/// The two int8 weights `(w₀, w₁)` of a weight word `W = w₀ + w₁·2^24` (`w₀ ∈ [−2^23, 2^23)`).
 #[inline(always)]
-pub fn requantise(acc: i32, mult: i32, shift: u8) -> i8 {
-    let p = i64::from(acc) * i64::from(mult);
-    let r = (p.wrapping_shr(u32::from(shift).wrapping_sub(1)) + 1) >> 1;
-    r.clamp(-127, 127) as i8
+pub fn split_word(w: i32) -> (i32, i32) {
+    let w0 = (w << 8) >> 8;
+    (w0, (w >> 24) - (w0 >> 31))
 }
 
-/// One int8 hidden layer: for every output channel, bias + dot product, then requantisation with the
-/// positive or negative (slope-scaled) multiplier. `weights` is `out × in_dim` i8, row-major; `channels`
-/// holds one 18-byte record per output (see `FORMAT.md`).
-#[inline]
+/// `⌊a·m / 2^32⌋`, the high word of the 64-bit product.
+#[inline(always)]
+pub fn mul_hi(a: i32, m: i32) -> i32 {
+    #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+    {
+        ((i64::from(a) * i64::from(m)) >> 32) as i32
+    }
+    // ARMv6-M (no 32×32→64 multiply): four 16×16 products, exact.
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    {
+        mul_hi_16x16(a, m)
+    }
+}
+
+/// [`mul_hi`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction).
+#[inline(always)]
+pub fn mul_hi_16x16(a: i32, m: i32) -> i32 {
+    let (ah, al) = (a >> 16, (a & 0xFFFF) as u32);
+    let (mh, ml) = (m >> 16, (m & 0xFFFF) as u32);
+    let ll = al * ml; // < 2^32
+    let lh = ah.wrapping_mul(ml as i32); // |.| < 2^31
+    let hl = (al as i32).wrapping_mul(mh); // |.| < 2^31
+                                           // a·m = ah·mh·2^32 + (lh + hl)·2^16 + ll; carry the low parts of the middle terms first.
+    let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF); // < 3·2^16
+    ah.wrapping_mul(mh)
+        .wrapping_add(lh >> 16)
+        .wrapping_add(hl >> 16)
+        .wrapping_add(mid >> 16)
+}
+
+/// Fixed-point requantisation of an accumulator to an activation:
+/// `y = ⌊(⌊acc·m'/2^32⌋ + 2^(r−1)) / 2^r⌋` (= round-half-up of `acc · m' · 2^-(32+r)`), clamped to
+/// `ACT_MIN ..= ACT_MAX`, where `m' = m` for `acc ≥ 0` and, for `acc < 0`, the LeakyReLU multiplier
+/// `m' = ⌊m·sigma / 2^31⌋` (`sigma = slope·2^31`). `sigma = 0` is ReLU: `clamp(y, 0, ACT_MAX)`.
+///
+/// `shift ∈ [1, 30]`, `m ≥ 0` and `|acc| < 2^23` are checked at load, so nothing overflows.
+#[inline(always)]
+pub fn requantise(acc: i32, m: i32, shift: u32, sigma: u32) -> i16 {
+    let rnd = 1i32.wrapping_shl(shift.wrapping_sub(1));
+    if sigma == 0 {
+        (mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift)).clamp(0, crate::format::ACT_MAX)
+            as i16
+    } else {
+        let m = if acc < 0 { negative_mult(m, sigma) } else { m };
+        let y = mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift);
+        y.clamp(crate::format::ACT_MIN, crate::format::ACT_MAX) as i16
+    }
+}
+
+/// The multiplier of negative accumulators: `⌊m · sigma / 2^31⌋` with `sigma = slope · 2^31`.
+#[inline(always)]
+pub fn negative_mult(m: i32, sigma: u32) -> i32 {
+    ((u64::from(m as u32) * u64::from(sigma)) >> 31) as i32
+}
+
+#[inline(always)]
+fn i32_le<const N: usize>(b: &[u8; N], at: usize) -> i32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
+/// The initial accumulator of channel pair `p` of a group record: `(b₀ + 2^23) + b₁·2^24` (i64 LE).
+#[inline(always)]
+fn pair_init(r: &[u8; 32], p: usize) -> i64 {
+    i64::from(i32_le(r, 8 * p) as u32) | (i64::from(i32_le(r, 8 * p + 4)) << 32)
+}
+
+/// The two accumulators `(A₀, A₁)` packed in a 64-bit pair accumulator `(A₀ + 2^23) + A₁·2^24`.
+#[inline(always)]
+fn lanes(acc: i64) -> (i32, i32) {
+    ((((acc as i32) ^ (1 << 23)) << 8) >> 8, (acc >> 24) as i32)
+}
+
+/// The four accumulators of one channel group over the inputs `x` (two at a time); `w` holds per pair of
+/// inputs the words `[W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)]`.
+#[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+#[inline(always)]
+fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    // One 32×32→64 multiply-accumulate is two exact int8 MACs: |lane| < 2^23 is checked at load.
+    let (mut a, mut b) = (pair_init(r, 0), pair_init(r, 1));
+    for (&[x0, x1], w) in x.iter().zip(w) {
+        let (x0, x1) = (i64::from(x0), i64::from(x1));
+        a = a.wrapping_add(i64::from(i32_le(w, 0)) * x0);
+        b = b.wrapping_add(i64::from(i32_le(w, 4)) * x0);
+        a = a.wrapping_add(i64::from(i32_le(w, 8)) * x1);
+        b = b.wrapping_add(i64::from(i32_le(w, 12)) * x1);
+    }
+    let (a, b) = (lanes(a), lanes(b));
+    [a.0, a.1, b.0, b.1]
+}
+
+/// ARMv6-M: the same sums with 32-bit multiplies, reading each int8 weight as a byte of its word.
+#[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+#[inline(always)]
+fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    dot_group_bytes(w, r, x)
+}
+
+/// [`dot_group`] with 32-bit arithmetic: `w₀` is byte 0 of a word, `w₁` byte 3 plus the borrow of `w₀`.
+#[inline(always)]
+#[allow(dead_code)]
+fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    let ((mut a0, mut a1), (mut b0, mut b1)) = (lanes(pair_init(r, 0)), lanes(pair_init(r, 1)));
+    let split = |w: &[u8; 16], k: usize| {
+        let w0 = i32::from(w[k] as i8);
+        (w0, i32::from(w[k + 3] as i8) - (w0 >> 31))
+    };
+    for (&[x0, x1], w) in x.iter().zip(w) {
+        for (x, k) in [(i32::from(x0), 0), (i32::from(x1), 8)] {
+            let ((p0, p1), (q0, q1)) = (split(w, k), split(w, k + 4));
+            a0 = a0.wrapping_add(p0 * x);
+            a1 = a1.wrapping_add(p1 * x);
+            b0 = b0.wrapping_add(q0 * x);
+            b1 = b1.wrapping_add(q1 * x);
+        }
+    }
+    [a0, a1, b0, b1]
+}
+
+/// One int8 hidden layer: `y[o] = requantise(b[o] + Σ_i w[o,i]·x[i])`, four channels (two 64-bit pair
+/// accumulators) per pass over the inputs, two inputs per step.
+///
+/// `weights` holds, per group of four channels and per pair of inputs `(i, i+1)`, the four little-endian
+/// words `W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)` with `W_cd(i) = w[c,i] + w[d,i]·2^24` (an odd `in_dim` is
+/// padded with a zero weight); `groups` one 32-byte record per group (two initial pair accumulators,
+/// four multipliers); `x` the inputs, of even length (`in_dim` rounded up; the padding input's weights are
+/// zero). `y` receives the outputs, four per group: its length is `out_dim` rounded up to a multiple of 4
+/// (the padding channels are empty).
+#[inline(always)]
 pub(crate) fn hidden_layer_i8(
     weights: &[u8],
-    channels: &[u8],
-    in_dim: usize,
-    x: &[i8; MAX_WIDTH],
-    y: &mut [i8; MAX_WIDTH],
+    groups: &[u8],
+    shift: u32,
+    sigma: u32,
+    x: &[i16],
+    y: &mut [i16],
 ) {
-    if in_dim == 0 {
-        return;
-    }
-    let (records, _) = channels.as_chunks::<INT8_CHANNEL_LEN>();
-    for ((out, row), ch) in y.iter_mut().zip(weights.chunks_exact(in_dim)).zip(records) {
-        let bias = i32::from_le_bytes([ch[0], ch[1], ch[2], ch[3]]);
-        let acc = bias.wrapping_add(dot_i8(row, x));
-        *out = if acc >= 0 {
-            requantise(
-                acc,
-                i32::from_le_bytes([ch[8], ch[9], ch[10], ch[11]]),
-                ch[16],
-            )
-        } else {
-            requantise(
-                acc,
-                i32::from_le_bytes([ch[12], ch[13], ch[14], ch[15]]),
-                ch[17],
-            )
+    let (x, _) = x.as_chunks::<2>();
+    let (mut words, _) = weights.as_chunks::<16>();
+    let (records, _) = groups.as_chunks::<32>();
+    let (outs, _) = y.as_chunks_mut::<4>();
+    for (out, r) in outs.iter_mut().zip(records) {
+        let Some((w, rest)) = words.split_at_checked(x.len()) else {
+            return;
         };
+        words = rest;
+        let [a0, a1, b0, b1] = dot_group(w, r, x);
+        out[0] = requantise(a0, i32_le(r, 16), shift, sigma);
+        out[1] = requantise(a1, i32_le(r, 20), shift, sigma);
+        out[2] = requantise(b0, i32_le(r, 24), shift, sigma);
+        out[3] = requantise(b1, i32_le(r, 28), shift, sigma);
     }
 }
 
-/// The int8 output layer (one channel): bias + dot product, the int32 accumulator compared with the
-/// integer threshold.
-#[inline]
-pub(crate) fn output_i8(weights: &[u8], channels: &[u8], x: &[i8; MAX_WIDTH]) -> i32 {
-    match channels.first_chunk::<4>() {
-        Some(b) => i32::from_le_bytes(*b).wrapping_add(dot_i8(weights, x)),
-        None => 0,
+/// The int8 output layer (one channel): its accumulator `b + Σ_i w[i]·x[i]` (i8 weights, i32 bias),
+/// compared with the integer threshold by the caller.
+#[inline(always)]
+pub(crate) fn output_i8(weights: &[u8], bias: &[u8], x: &[i16]) -> i32 {
+    let Some(&b) = bias.first_chunk::<4>() else {
+        return i32::MIN;
+    };
+    let mut a = i32::from_le_bytes(b);
+    for (&x, &w) in x.iter().zip(weights) {
+        a = a.wrapping_add(i32::from(w as i8) * i32::from(x));
     }
+    a
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -255,9 +373,12 @@ impl<'a> Metadata<'a> {
 /// A buffer size that is always sufficient for [`encode_f32`] or [`encode_int8`] of `spec` with `meta`.
 pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usize {
     let n_in = spec.inputs.len();
-    let mut n = HEADER_LEN + TRAILER_LEN + 64 + 3 * 5 + n_in * (1 + 16);
+    let mut n = HEADER_LEN + TRAILER_LEN + 64 + 3 * 5 + n_in * (1 + 24);
     for l in spec.layers {
-        n += 32 + l.in_dim * l.out_dim * 4 + l.out_dim * INT8_CHANNEL_LEN;
+        let g = l.out_dim.div_ceil(INT8_GROUP);
+        n += 32
+            + (l.in_dim * l.out_dim * 4).max(g * (l.in_dim + 1) * 8)
+            + (g * INT8_GROUP_LEN).max(4 * l.out_dim);
     }
     n += 5 + meta.env.len() + 5 + 10 + 12;
     n + meta.state_names.iter().map(|s| s.len() + 5).sum::<usize>()
@@ -281,7 +402,8 @@ fn put_head(
     kind: ModelKind,
     spec: &FloatModelSpec<'_>,
     range: &[(f32, f32)],
-    input_scale: f32,
+    input_quant: &[(f32, f32)],
+    logit_scale: f32,
 ) -> Result<(), ModelError> {
     let n_in = spec.inputs.len();
     w.put(&kind.tag())?;
@@ -292,6 +414,13 @@ fn put_head(
         }
         Ok(())
     })?;
+    let pairs = |v: &[(f32, f32)], k: usize| {
+        if k.is_multiple_of(2) {
+            v[k / 2].0
+        } else {
+            v[k / 2].1
+        }
+    };
     put_f32s(w, 2 * n_in, |k| {
         if k % 2 == 0 {
             spec.mean[k / 2]
@@ -299,14 +428,9 @@ fn put_head(
             spec.scale[k / 2]
         }
     })?;
-    put_f32s(w, 2 * n_in, |k| {
-        if k % 2 == 0 {
-            range[k / 2].0
-        } else {
-            range[k / 2].1
-        }
-    })?;
-    w.put(&input_scale)?;
+    put_f32s(w, 2 * n_in, |k| pairs(range, k))?;
+    put_f32s(w, 2 * input_quant.len(), |k| pairs(input_quant, k))?;
+    w.put(&logit_scale)?;
     w.put(&(spec.layers.len() as u32))
 }
 
@@ -343,7 +467,14 @@ pub fn encode_f32(
     meta.validate(spec.state_dim)?;
     let range = [(f32::NEG_INFINITY, f32::INFINITY); MAX_INPUTS];
     let mut w = Writer::new(out, HEADER_LEN);
-    put_head(&mut w, ModelKind::F32, spec, &range, 0.0)?;
+    put_head(
+        &mut w,
+        ModelKind::F32,
+        spec,
+        &range[..spec.inputs.len()],
+        &[],
+        0.0,
+    )?;
     for l in spec.layers {
         w.put(&(l.out_dim as u32))?;
         w.put(&l.activation)?;
@@ -351,7 +482,7 @@ pub fn encode_f32(
             l.weight(k / l.in_dim, k % l.in_dim)
         })?;
         put_f32s(&mut w, l.out_dim, |o| l.bias(o))?;
-        w.put(&0.0f32)?;
+        w.put(&0u8)?;
     }
     put_tail(&mut w, spec, 0, 0.0, meta)?;
     let body_len = w.pos() - HEADER_LEN;
@@ -368,41 +499,6 @@ fn f32_up(x: f64) -> f32 {
     }
 }
 
-/// `(mult, shift)` with `mult · 2^-shift ≈ m`, `mult ∈ [2^30, 2^31)` when possible; `(0, 1)` for `m` too
-/// small to ever change an i32 accumulator's requantised value.
-fn fixed_point(m: f64) -> Result<(i32, u8), ModelError> {
-    if m <= 0.0 || m < libm::ldexp(1.0, -40) {
-        return Ok((0, 1));
-    }
-    let (_, e) = libm::frexp(m); // m = f · 2^e, f ∈ [0.5, 1)
-    let mut shift = 31 - e;
-    if shift < SHIFT_RANGE.0 as i32 {
-        return Err(ModelError::LimitsExceeded);
-    }
-    shift = shift.min(SHIFT_RANGE.1 as i32);
-    let mut mult = libm::round(libm::ldexp(m, shift));
-    if mult >= 2147483648.0 {
-        if shift == SHIFT_RANGE.0 as i32 {
-            return Err(ModelError::LimitsExceeded);
-        }
-        shift -= 1;
-        mult = libm::round(libm::ldexp(m, shift));
-    }
-    Ok((mult as i32, shift as u8))
-}
-
-/// Per-neuron bookkeeping of the int8 quantiser (f64, over the calibration box).
-#[derive(Clone, Copy)]
-struct Bounds {
-    /// Interval of the exact float activation.
-    lo: [f64; MAX_WIDTH],
-    hi: [f64; MAX_WIDTH],
-    /// Bound on |int8-path value − exact float value|.
-    e_int: [f64; MAX_WIDTH],
-    /// Bound on |f32 reference value − exact float value|.
-    e_f32: [f64; MAX_WIDTH],
-}
-
 /// Relative rounding bound of an f32 dot product of length `n` plus bias (`(n + 2) · 2^-24`, padded).
 fn gamma(n: usize) -> f64 {
     1.01 * (n as f64 + 2.0) * libm::ldexp(1.0, -24)
@@ -411,6 +507,13 @@ fn gamma(n: usize) -> f64 {
 /// Number of sub-boxes the calibrated box is split into for interval propagation (per input:
 /// `⌊SUB_BOXES^(1/n_in)⌋` slices, at least 1).
 const SUB_BOXES: f64 = 4096.0;
+
+/// Largest quantised activation magnitude the quantiser lets a value reach inside the calibrated box
+/// (one step of headroom below `ACT_MAX`, so that rounding never clamps there).
+const Q_TARGET: f64 = 1022.0;
+
+/// Largest requantisation multiplier `M` (`M · 2^(32+r)` must stay below `2^31` with `r ≥ 1`).
+const M_MAX: f64 = 0.24;
 
 /// Union over a grid of sub-boxes of the normalised input box of the interval of every pre-activation
 /// of the exact float MLP. Splitting the box makes interval arithmetic much tighter than propagating
@@ -475,6 +578,39 @@ fn pre_activation_ranges(
     }
 }
 
+/// What the quantiser knows about each input of a layer (the int8 path's integer activations).
+#[derive(Clone, Copy)]
+struct Inputs {
+    /// The real value an integer input `q` stands for is `off + scale · q`.
+    off: [f64; MAX_WIDTH],
+    scale: [f64; MAX_WIDTH],
+    /// Bound on `|q|` for states in the calibrated box.
+    q_abs: [f64; MAX_WIDTH],
+    /// Interval of the exact float activation over the box.
+    lo: [f64; MAX_WIDTH],
+    hi: [f64; MAX_WIDTH],
+    /// Bound on |int8-path real value − exact float value|.
+    e_int: [f64; MAX_WIDTH],
+    /// Bound on |f32 reference value − exact float value|.
+    e_f32: [f64; MAX_WIDTH],
+}
+
+const NO_INPUTS: Inputs = Inputs {
+    off: [0.0; MAX_WIDTH],
+    scale: [0.0; MAX_WIDTH],
+    q_abs: [0.0; MAX_WIDTH],
+    lo: [0.0; MAX_WIDTH],
+    hi: [0.0; MAX_WIDTH],
+    e_int: [0.0; MAX_WIDTH],
+    e_f32: [0.0; MAX_WIDTH],
+};
+
+/// `slope · 2^31`, rounded (what the loader computes from the stored f32 slope).
+pub(crate) fn sigma_of(slope: f32) -> u32 {
+    // Exact: slope is an f32 in [0, 1], so slope · 2^31 is an integer or has ≤ 23 fraction bits.
+    libm::round(slope as f64 * 2147483648.0) as u32
+}
+
 /// Writes `spec` as an int8 `.pucl` model into `out`; returns the number of bytes written.
 ///
 /// `calibration` yields full states (length `spec.state_dim`, finite). Their per-input minimum and
@@ -490,6 +626,15 @@ pub fn encode_int8<S: AsRef<[f32]>>(
     spec.validate()?;
     meta.validate(spec.state_dim)?;
     let n_in = spec.inputs.len();
+    let n_layers = spec.layers.len();
+    let round8 = |n: usize| n.next_multiple_of(INT8_GROUP);
+    if round8(n_in) > MAX_SCRATCH
+        || spec.layers[..n_layers - 1]
+            .iter()
+            .any(|l| round8(l.in_dim) + round8(l.out_dim) > MAX_SCRATCH)
+    {
+        return Err(ModelError::LimitsExceeded);
+    }
 
     // Calibrated box, in state units.
     let mut range = [(f32::INFINITY, f32::NEG_INFINITY); MAX_INPUTS];
@@ -509,131 +654,203 @@ pub fn encode_int8<S: AsRef<[f32]>>(
         return Err(ModelError::InvalidCalibration);
     }
 
-    // Normalised box (computed as the runtime does, in f32) and the input scale.
-    let mut b = Bounds {
-        lo: [0.0; MAX_WIDTH],
-        hi: [0.0; MAX_WIDTH],
-        e_int: [0.0; MAX_WIDTH],
-        e_f32: [0.0; MAX_WIDTH],
-    };
-    let mut max_abs = 0.0f64;
+    // Per input: the normalised interval (computed as the f32 path does), its centre and step, and the
+    // runtime's affine map t = s·a + b, q = trunc(t) − 1024 = round((u − centre) / step).
+    let mut x = NO_INPUTS;
+    let mut quant_ab = [(0f32, 0f32); MAX_INPUTS];
     for (j, r) in range.iter().enumerate().take(n_in) {
-        let u0 = ((r.0 - spec.mean[j]) * spec.scale[j]) as f64;
-        let u1 = ((r.1 - spec.mean[j]) * spec.scale[j]) as f64;
+        let (mean, scale) = (spec.mean[j], spec.scale[j]);
+        let u0 = ((r.0 - mean) * scale) as f64;
+        let u1 = ((r.1 - mean) * scale) as f64;
         if !u0.is_finite() || !u1.is_finite() {
             return Err(ModelError::InvalidCalibration);
         }
-        b.lo[j] = u0.min(u1);
-        b.hi[j] = u0.max(u1);
-        max_abs = max_abs.max(b.lo[j].abs()).max(b.hi[j].abs());
-    }
-    let input_scale = if max_abs > 0.0 {
-        f32_up(max_abs / 127.0 * (1.0 + 1e-6))
-    } else {
-        1.0 / 127.0
-    };
-    let inv = 1.0 / input_scale;
-    if !(input_scale > 0.0 && input_scale.is_finite() && inv.is_finite()) {
-        return Err(ModelError::LimitsExceeded);
-    }
-    let mut s_in = input_scale as f64;
-    for j in 0..n_in {
-        // Rounding to the grid, plus the f32 rounding of `u · (1/s)` at |t| ≤ 127.
-        b.e_int[j] = s_in * (0.5 + 1e-4);
+        let (lo, hi) = (u0.min(u1), u0.max(u1));
+        let centre = 0.5 * (lo + hi);
+        let half = 0.5 * (hi - lo);
+        let step = if half > 0.0 {
+            half / Q_TARGET
+        } else {
+            1.0 / Q_TARGET
+        };
+        let a = (scale as f64 / step) as f32;
+        let b = ((-(mean as f64) * scale as f64 - centre) / step + 1024.5) as f32;
+        if !(a.is_finite() && b.is_finite() && a != 0.0) {
+            return Err(ModelError::LimitsExceeded);
+        }
+        quant_ab[j] = (a, b);
+        // Rounding of a, b to f32 and of the two f32 operations, in steps (|t| ≤ 2048 in the box).
+        let s_abs = (r.0.abs().max(r.1.abs())) as f64;
+        let eps = 1.01
+            * libm::ldexp(1.0, -24)
+            * (2.0 * s_abs * (a as f64).abs() + (b as f64).abs() + 2100.0);
+        x.off[j] = centre;
+        x.scale[j] = step;
+        x.q_abs[j] = (Q_TARGET + 0.5 + eps).min(1024.0);
+        x.lo[j] = lo;
+        x.hi[j] = hi;
+        x.e_int[j] = step * (0.5 + eps);
+        x.e_f32[j] = 1.01 * libm::ldexp(1.0, -23) * lo.abs().max(hi.abs());
     }
 
     let mut pre = [[(f64::INFINITY, f64::NEG_INFINITY); MAX_WIDTH]; MAX_LAYERS];
-    pre_activation_ranges(spec, &b.lo, &b.hi, &mut pre);
-    // Range equalisation: LeakyReLU is positively homogeneous, so scaling hidden neuron o by c > 0 and
-    // the next layer's column o by 1/c leaves the real-valued function unchanged. Scaling each neuron
-    // towards the layer's largest range lets one per-tensor activation scale fit every neuron.
-    let mut c = [[1.0f64; MAX_WIDTH]; MAX_LAYERS + 1];
-    for (k, l) in spec.layers.iter().enumerate().take(spec.layers.len() - 1) {
-        let r = |p: (f64, f64)| p.0.abs().max(p.1.abs());
-        let r_max = pre[k]
-            .iter()
-            .take(l.out_dim)
-            .map(|&p| r(p))
-            .fold(0.0, f64::max);
-        for o in 0..l.out_dim {
-            let r_o = r(pre[k][o]);
-            if r_o > 0.0 && r_max > 0.0 {
-                c[k + 1][o] = libm::sqrt(r_max / r_o).min(1e3);
-                pre[k][o] = (pre[k][o].0 * c[k + 1][o], pre[k][o].1 * c[k + 1][o]);
-            }
-        }
-    }
+    pre_activation_ranges(spec, &x.lo, &x.hi, &mut pre);
 
+    // The head holds the logit scale, known only after the last layer: write it with a placeholder
+    // now (its length does not depend on the value) and again at the end.
     let mut w = Writer::new(out, HEADER_LEN);
-    put_head(&mut w, ModelKind::Int8, spec, &range[..n_in], input_scale)?;
+    put_head(
+        &mut w,
+        ModelKind::Int8,
+        spec,
+        &range[..n_in],
+        &quant_ab[..n_in],
+        1.0,
+    )?;
 
     let mut bound = 0.0f64;
     let mut threshold_int = 0i32;
+    let mut logit_scale = 0.0f32;
     for (k, l) in spec.layers.iter().enumerate() {
-        let last = k + 1 == spec.layers.len();
+        let last = k + 1 == n_layers;
         let (n, m) = (l.in_dim, l.out_dim);
-        let (c_in, c_out) = (c[k], c[k + 1]);
-        let weight = |o: usize, i: usize| l.weight(o, i) as f64 * c_out[o] / c_in[i];
-        // Per-output-channel weight scales and the quantised values' error terms.
-        let mut s_w = [0f32; MAX_WIDTH];
-        let mut q_b = [0i32; MAX_WIDTH];
-        let mut next = Bounds {
-            lo: [0.0; MAX_WIDTH],
-            hi: [0.0; MAX_WIDTH],
-            e_int: [0.0; MAX_WIDTH],
-            e_f32: [0.0; MAX_WIDTH],
+        // Real weight on integer input i, and the bias with the inputs' offsets folded in.
+        let wq = |o: usize, i: usize| l.weight(o, i) as f64 * x.scale[i];
+        let bias_of = |o: usize| {
+            l.bias(o) as f64
+                + (0..n)
+                    .map(|i| l.weight(o, i) as f64 * x.off[i])
+                    .sum::<f64>()
         };
+        let mut u = [0f64; MAX_WIDTH];
+        let mut q_b = [0i32; MAX_WIDTH];
         let mut dz = [0f64; MAX_WIDTH];
         let mut f32_err = [0f64; MAX_WIDTH];
+        let mut z_lo = [0f64; MAX_WIDTH];
+        let mut z_hi = [0f64; MAX_WIDTH];
         for o in 0..m {
-            let row_max = (0..n).map(|i| weight(o, i).abs()).fold(0.0, f64::max);
-            let bias = l.bias(o) as f64 * c_out[o];
-            let for_bias = bias.abs() / (s_in * libm::ldexp(1.0, 29));
-            let s = (row_max / 127.0).max(for_bias);
-            let s = if s > 0.0 { f32_up(s) } else { 1.0 };
+            let row_max = (0..n).map(|i| wq(o, i).abs()).fold(0.0, f64::max);
+            let bias = bias_of(o);
+            let mut s = if row_max > 0.0 {
+                row_max / 127.0
+            } else if bias != 0.0 {
+                bias.abs() / (0.5 * LANE_LIMIT as f64)
+            } else {
+                1.0
+            };
+            // Every accumulator must stay inside ±2^23 for any inputs in [−1024, 1023].
+            let mut tries = 0;
+            let qb = loop {
+                if last {
+                    // The logit scale is stored as f32: make it exact.
+                    s = f32_up(s) as f64;
+                }
+                let qb = libm::round(bias / s);
+                let sum: f64 = (0..n)
+                    .map(|i| libm::round(wq(o, i) / s).clamp(-127.0, 127.0).abs())
+                    .sum();
+                if qb.abs() + 1024.0 * sum < LANE_LIMIT as f64 {
+                    break qb;
+                }
+                s *= 1.0625;
+                tries += 1;
+                if tries > 400 {
+                    return Err(ModelError::LimitsExceeded);
+                }
+            };
             if !(s.is_finite() && s > 0.0) {
                 return Err(ModelError::LimitsExceeded);
             }
-            s_w[o] = s;
-            let s = s as f64;
-            let qb = libm::round(bias / (s_in * s))
-                .clamp(-(MAX_BIAS_MAGNITUDE as f64), MAX_BIAS_MAGNITUDE as f64);
+            u[o] = s;
             q_b[o] = qb as i32;
-            let (mut zlo, mut zhi) = (bias, bias);
-            let mut d = (qb * s_in * s - bias).abs();
-            let mut mag = bias.abs();
+            let (mut zlo, mut zhi) = (l.bias(o) as f64, l.bias(o) as f64);
+            let mut d = (qb * s - bias).abs();
+            let mut mag = (l.bias(o) as f64).abs();
             let mut ef = 0.0;
             for i in 0..n {
-                let wf = weight(o, i);
-                let qw = libm::round(wf / s).clamp(-127.0, 127.0);
-                let a_abs = (b.lo[i].abs().max(b.hi[i].abs()) + b.e_int[i]).min(127.0 * s_in);
-                d += (qw * s - wf).abs() * a_abs + wf.abs() * b.e_int[i];
-                let (p, q) = (wf * b.lo[i], wf * b.hi[i]);
+                let wf = l.weight(o, i) as f64;
+                let qw = libm::round(wq(o, i) / s).clamp(-127.0, 127.0);
+                d += (qw * s - wq(o, i)).abs() * x.q_abs[i] + wf.abs() * x.e_int[i];
+                let (p, q) = (wf * x.lo[i], wf * x.hi[i]);
                 zlo += p.min(q);
                 zhi += p.max(q);
-                mag += wf.abs() * (b.lo[i].abs().max(b.hi[i].abs()) + b.e_f32[i]);
-                ef += wf.abs() * b.e_f32[i];
+                mag += wf.abs() * (x.lo[i].abs().max(x.hi[i].abs()) + x.e_f32[i]);
+                ef += wf.abs() * x.e_f32[i];
             }
             dz[o] = d;
             // f32 reference: propagated error plus the rounding of this dot product (and of the slope).
             f32_err[o] = ef + gamma(n) * mag + libm::ldexp(1.0, -23) * mag;
             // Both the whole-box interval and the union over sub-boxes contain the true range.
-            next.lo[o] = zlo.max(pre[k][o].0);
-            next.hi[o] = zhi.min(pre[k][o].1);
+            z_lo[o] = zlo.max(pre[k][o].0);
+            z_hi[o] = zhi.min(pre[k][o].1);
         }
-        // Layer record: out_dim, activation, weights, channels, out_scale.
+        // Layer record: out_dim, activation, weights, pair records, shift.
         w.put(&(m as u32))?;
         w.put(&l.activation)?;
-        w.put_bytes_with(n * m, |region| {
-            for (kk, byte) in region.iter_mut().enumerate() {
-                let (o, i) = (kk / n, kk % n);
-                let q = libm::round(weight(o, i) / s_w[o] as f64).clamp(-127.0, 127.0);
-                *byte = (q as i8) as u8;
+        let qw = |o: usize, i: usize| -> i32 {
+            if o < m {
+                libm::round(wq(o, i) / u[o]).clamp(-127.0, 127.0) as i32
+            } else {
+                0
             }
-            Ok(())
-        })?;
+        };
+        let groups = m.div_ceil(INT8_GROUP);
         if last {
-            let ls = s_in * s_w[0] as f64;
+            // Output layer: i8 weights and an i32 bias.
+            w.put_bytes_with(n, |region| {
+                for (i, byte) in region.iter_mut().enumerate() {
+                    *byte = qw(0, i) as i8 as u8;
+                }
+                Ok(())
+            })?;
+            w.put_bytes_with(INT8_OUTPUT_LEN, |r| {
+                r.copy_from_slice(&q_b[0].to_le_bytes());
+                Ok(())
+            })?;
+        } else {
+            // Per group of four channels and per pair of inputs (i, i+1): W01(i), W23(i), W01(i+1),
+            // W23(i+1), with Wcd(i) = w[c,i] + w[d,i]·2^24; an odd in_dim gets a zero input.
+            let n2 = n.next_multiple_of(2);
+            w.put_bytes_with(groups * n2 * 8, |region| {
+                for (kk, word) in region.chunks_exact_mut(4).enumerate() {
+                    let (g, j, k) = (kk / (4 * n2 / 2), (kk / 4) % (n2 / 2), kk % 4);
+                    let (i, c) = (2 * j + k / 2, INT8_GROUP * g + 2 * (k % 2));
+                    let v = if i < n {
+                        qw(c, i).wrapping_add(qw(c + 1, i).wrapping_shl(24))
+                    } else {
+                        0
+                    };
+                    word.copy_from_slice(&v.to_le_bytes());
+                }
+                Ok(())
+            })?;
+        }
+        let put_groups = |w: &mut Writer<'_>, mults: &[i32; MAX_WIDTH]| {
+            w.put_bytes_with(groups * INT8_GROUP_LEN, |region| {
+                for (g, rec) in region.chunks_exact_mut(INT8_GROUP_LEN).enumerate() {
+                    let bias = |c: usize| i64::from(if c < m { q_b[c] } else { 0 });
+                    let mult = |c: usize| if c < m { mults[c] } else { 0 };
+                    for p in 0..2 {
+                        let c = INT8_GROUP * g + 2 * p;
+                        let init = (bias(c) + (1 << 23)) + (bias(c + 1) << 24);
+                        rec[8 * p..8 * p + 8].copy_from_slice(&init.to_le_bytes());
+                    }
+                    for k in 0..INT8_GROUP {
+                        let c = INT8_GROUP * g + k;
+                        rec[16 + 4 * k..20 + 4 * k].copy_from_slice(&mult(c).to_le_bytes());
+                    }
+                }
+                Ok(())
+            })
+        };
+        if last {
+            w.put(&0u8)?;
+            let ls = u[0];
+            logit_scale = ls as f32;
+            if !(logit_scale.is_finite() && logit_scale > 0.0) {
+                return Err(ModelError::LimitsExceeded);
+            }
+            let ls = logit_scale as f64;
             let d = spec.threshold as f64;
             let ld = libm::log(d / (1.0 - d));
             let t = libm::floor(ld / ls) + 1.0; // acc ≥ t  ⇔  acc · ls > logit(d)
@@ -641,85 +858,97 @@ pub fn encode_int8<S: AsRef<[f32]>>(
                 return Err(ModelError::LimitsExceeded);
             }
             threshold_int = t as i32;
-            w.put_bytes_with(INT8_CHANNEL_LEN, |c| {
-                c.fill(0);
-                c[0..4].copy_from_slice(&q_b[0].to_le_bytes());
-                c[4..8].copy_from_slice(&s_w[0].to_le_bytes());
-                Ok(())
-            })?;
-            w.put(&0.0f32)?;
+            // The accumulator times the f32 logit scale is the int8 logit; its unit differs from u[0]
+            // by the f32 rounding, which scales the whole logit (relative 2^-24).
+            let max_logit = z_lo[0].abs().max(z_hi[0].abs()) + dz[0];
             // The threshold compare is exact in the integer domain; the f32 reference computes logit(d)
             // in f32 (a few ulp).
-            bound = dz[0] + f32_err[0] + 1e-6 * (1.0 + ld.abs());
+            bound = dz[0]
+                + f32_err[0]
+                + max_logit * ((ls - u[0]).abs() / u[0])
+                + 1e-6 * (1.0 + ld.abs());
             break;
         }
-        // Activation scale of this layer's output: the int8-path pre-activation can reach
-        // [zlo − Δz, zhi + Δz]; keep half an LSB of headroom so requantisation never clamps.
-        let act = |z: f64| {
-            if z >= 0.0 {
-                z
+        // Output activation scales, per channel: φ(ẑ) stays within R_o over the box.
+        let slope = l.activation.negative_slope() as f64;
+        let act = |z: f64| if z >= 0.0 { z } else { z * slope };
+        let mut reach = [0f64; MAX_WIDTH];
+        for o in 0..m {
+            reach[o] = act(z_lo[o] - dz[o]).abs().max(act(z_hi[o] + dz[o]).abs());
+        }
+        let r_max = reach[..m].iter().copied().fold(0.0, f64::max);
+        let mut s_out = [0f64; MAX_WIDTH];
+        let mut mult = [0f64; MAX_WIDTH];
+        let mut m_max = 0.0f64;
+        for o in 0..m {
+            // Halfway between a per-channel scale (R_o) and a per-layer one (R_max): fine activation
+            // steps for small channels without making the next layer's weights too uneven.
+            let r = if reach[o] > 0.0 {
+                libm::sqrt(reach[o] * r_max).max(r_max * 1e-3)
+            } else if r_max > 0.0 {
+                r_max
             } else {
-                z * l.activation.negative_slope() as f64
-            }
-        };
-        let reach = (0..m)
-            .map(|o| {
-                act(next.lo[o] - dz[o])
-                    .abs()
-                    .max(act(next.hi[o] + dz[o]).abs())
-            })
-            .fold(0.0, f64::max);
-        let s_out = if reach > 0.0 {
-            f32_up(reach / 126.5)
-        } else {
-            1.0 / 127.0
-        };
-        if !(s_out.is_finite() && s_out > 0.0) {
+                1.0
+            };
+            let so = (r / Q_TARGET).max(u[o] / M_MAX);
+            s_out[o] = so;
+            mult[o] = u[o] / so;
+            m_max = m_max.max(mult[o]);
+        }
+        // Per-layer shift: the largest r with every multiplier below 2^31.
+        let mut shift = SHIFT_RANGE.1 as i32;
+        while shift > SHIFT_RANGE.0 as i32 && m_max * libm::ldexp(1.0, 32 + shift) >= 2147483647.0 {
+            shift -= 1;
+        }
+        if m_max * libm::ldexp(1.0, 32 + shift) >= 2147483647.0 {
             return Err(ModelError::LimitsExceeded);
         }
-        let s_out64 = s_out as f64;
-        let slope = l.activation.negative_slope() as f64;
-        let mut records = [[0u8; INT8_CHANNEL_LEN]; MAX_WIDTH];
+        let sigma = sigma_of(l.activation.negative_slope());
+        let unit = libm::ldexp(1.0, -(32 + shift));
+        let mut mults = [0i32; MAX_WIDTH];
+        let mut next = NO_INPUTS;
         for o in 0..m {
-            let s = s_w[o] as f64;
-            let m_pos = s_in * s / s_out64;
-            let (mp, sp) = fixed_point(m_pos)?;
-            let (mn, sn) = fixed_point(m_pos * slope)?;
-            let real = |mult: i32, shift: u8| mult as f64 * libm::ldexp(1.0, -(shift as i32));
-            // Largest accumulator of either sign inside the box, and the error of the fixed-point
-            // multiplier (positive or slope-scaled negative) at that accumulator.
-            let acc_pos = (next.hi[o] + dz[o]).max(0.0) / (s_in * s) + 1.0;
-            let acc_neg = (dz[o] - next.lo[o]).max(0.0) / (s_in * s) + 1.0;
-            let (rp, rn) = (real(mp, sp), real(mn, sn));
-            if acc_pos * rp > 127.5 || acc_neg * rn > 127.5 {
+            let mi = libm::round(mult[o] * libm::ldexp(1.0, 32 + shift)) as i32;
+            mults[o] = mi;
+            let m_pos = mi as f64 * unit;
+            let m_neg = negative_mult(mi, sigma) as f64 * unit;
+            // Largest accumulator of either sign inside the box.
+            let acc_pos = (z_hi[o] + dz[o]).max(0.0) / u[o];
+            let acc_neg = (dz[o] - z_lo[o]).max(0.0) / u[o];
+            if acc_pos * m_pos + 0.5 > 1023.0 || (sigma != 0 && acc_neg * m_neg + 0.5 > 1024.0) {
                 return Err(ModelError::LimitsExceeded);
             }
-            let mult_err = ((rp - m_pos).abs() * acc_pos).max((rn - m_pos * slope).abs() * acc_neg);
-            next.e_int[o] = dz[o] + s_out64 * (0.5 + mult_err);
-            next.e_f32[o] = f32_err[o];
-            next.lo[o] = act(next.lo[o]);
-            next.hi[o] = act(next.hi[o]);
-            let r = &mut records[o];
-            r[0..4].copy_from_slice(&q_b[o].to_le_bytes());
-            r[4..8].copy_from_slice(&s_w[o].to_le_bytes());
-            r[8..12].copy_from_slice(&mp.to_le_bytes());
-            r[12..16].copy_from_slice(&mn.to_le_bytes());
-            r[16] = sp;
-            r[17] = sn;
-        }
-        w.put_bytes_with(m * INT8_CHANNEL_LEN, |c| {
-            for (dst, src) in c.chunks_exact_mut(INT8_CHANNEL_LEN).zip(&records) {
-                dst.copy_from_slice(src);
+            let mut mult_err = (m_pos - mult[o]).abs() * acc_pos;
+            if sigma != 0 {
+                mult_err = mult_err.max((m_neg - mult[o] * slope).abs() * acc_neg);
             }
-            Ok(())
-        })?;
-        w.put(&s_out)?;
-        b = next;
-        s_in = s_out64;
+            let e = dz[o] + s_out[o] * (0.5 + mult_err);
+            let (lo, hi) = (act(z_lo[o]), act(z_hi[o]));
+            next.off[o] = 0.0;
+            next.scale[o] = s_out[o];
+            next.lo[o] = lo;
+            next.hi[o] = hi;
+            next.e_int[o] = e;
+            next.e_f32[o] = f32_err[o];
+            next.q_abs[o] = ((lo.abs().max(hi.abs()) + e) / s_out[o]).min(1024.0);
+        }
+        put_groups(&mut w, &mults)?;
+        w.put(&(shift as u8))?;
+        x = next;
     }
     let bound = f32_up(bound * (1.0 + 1e-6));
     put_tail(&mut w, spec, threshold_int, bound, meta)?;
     let body_len = w.pos() - HEADER_LEN;
+    // Now that the logit scale is known, rewrite the head (same length: only an f32 changes).
+    let mut head = Writer::new(out, HEADER_LEN);
+    put_head(
+        &mut head,
+        ModelKind::Int8,
+        spec,
+        &range[..n_in],
+        &quant_ab[..n_in],
+        logit_scale,
+    )?;
     finish_frame(out, body_len)
 }
 
@@ -727,43 +956,135 @@ pub fn encode_int8<S: AsRef<[f32]>>(
 mod tests {
     use super::*;
 
-    #[test]
-    fn requantise_rounds_half_up_and_clamps() {
-        // mult/2^shift = 0.5
-        assert_eq!(requantise(3, 1 << 30, 31), 2); // 1.5 -> 2
-        assert_eq!(requantise(-3, 1 << 30, 31), -1); // -1.5 -> -1
-        assert_eq!(requantise(5, 1 << 30, 31), 3); // 2.5 -> 3
-        assert_eq!(requantise(4, 1 << 30, 31), 2);
-        assert_eq!(requantise(1000, 1 << 30, 31), 127);
-        assert_eq!(requantise(-1000, 1 << 30, 31), -127);
-        assert_eq!(requantise(i32::MIN, i32::MAX, 1), -127);
-        assert_eq!(requantise(i32::MAX, i32::MAX, 62), 1); // ≈ 0.99999999 rounds to 1
-        assert_eq!(requantise(1000, 1 << 30, 62), 0);
-        assert_eq!(requantise(7, 0, 1), 0);
-    }
+    extern crate std;
+    use std::vec::Vec;
 
-    #[test]
-    fn dot_and_input() {
-        let w = [(-2i8) as u8, 3, 127];
-        assert_eq!(dot_i8(&w, &[5, -1, 1]), -10 - 3 + 127);
-        assert_eq!(dot_i8(&w, &[1]), -2);
-        assert_eq!(quantise_input(126.6), 127);
-        assert_eq!(quantise_input(1e9), 127);
-        assert_eq!(quantise_input(-1e9), -127);
-        assert_eq!(quantise_input(-0.5), -1);
-        assert_eq!(quantise_input(0.49), 0);
-    }
-
-    #[test]
-    fn fixed_point_is_accurate() {
-        for &m in &[1e-9, 3.7e-4, 0.01, 0.5, 0.999_999_9, 1.0, 3.0, 1000.0] {
-            let (mult, shift) = fixed_point(m).unwrap();
-            assert!((1 << 30..=i32::MAX).contains(&mult), "m={m} mult={mult}");
-            let got = mult as f64 * libm::ldexp(1.0, -(shift as i32));
-            assert!(((got - m) / m).abs() < 1e-9, "m={m} got={got}");
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> i32 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 32) as i32
         }
-        assert_eq!(fixed_point(0.0).unwrap(), (0, 1));
-        assert_eq!(fixed_point(1e-20).unwrap(), (0, 1));
-        assert_eq!(fixed_point(1e12), Err(ModelError::LimitsExceeded));
+    }
+
+    #[test]
+    fn requantise_rounds_half_up_clamps_and_applies_the_slope() {
+        // m · 2^-(32+r) = 2^30 · 2^-33 = 1/8.
+        let (m, r) = (1 << 30, 1);
+        assert_eq!(requantise(12, m, r, 0), 2); // 1.5 -> 2
+        assert_eq!(requantise(20, m, r, 0), 3); // 2.5 -> 3
+        assert_eq!(requantise(19, m, r, 0), 2); // 2.375 -> 2
+        assert_eq!(requantise(-12, m, r, 0), 0); // ReLU
+        assert_eq!(requantise(100_000, m, r, 0), 1023); // clamp
+        let identity = sigma_of(1.0);
+        assert_eq!(requantise(-12, m, r, identity), -1); // -1.5 -> -1 (round half up)
+        assert_eq!(requantise(-20, m, r, identity), -2); // -2.5 -> -2
+        assert_eq!(requantise(-100_000, m, r, identity), -1024);
+        // LeakyReLU 0.25: the negative side has its own multiplier, a single rounding.
+        let quarter = sigma_of(0.25);
+        assert_eq!(negative_mult(m, quarter), 1 << 28);
+        assert_eq!(requantise(-48, m, r, quarter), -1); // -1.5 -> -1
+        assert_eq!(requantise(-56, m, r, quarter), -2); // -1.75 -> -2
+        assert_eq!(requantise(56, m, r, quarter), 7);
+        assert_eq!(requantise(7, 0, 1, 0), 0);
+    }
+
+    #[test]
+    fn requantise_matches_exact_rational_rounding() {
+        let mut g = Lcg(7);
+        for _ in 0..20_000 {
+            let acc = g.next() >> 9; // |acc| < 2^23
+            let m = g.next() & i32::MAX;
+            let shift = 1 + (g.next() as u32 % 30);
+            let exact = (i64::from(acc) * i64::from(m) + (1i64 << (31 + shift))) >> (32 + shift);
+            let want = exact.clamp(0, 1023) as i16;
+            assert_eq!(requantise(acc, m, shift, 0), want, "{acc} {m} {shift}");
+        }
+    }
+
+    #[test]
+    fn mul_hi_16x16_is_exact() {
+        let mut g = Lcg(3);
+        let mut cases: Vec<(i32, i32)> = (0..50_000).map(|_| (g.next(), g.next())).collect();
+        cases.extend([
+            (i32::MIN, i32::MAX),
+            (i32::MAX, i32::MAX),
+            (-1, 1),
+            (-1, i32::MAX),
+            (0, 5),
+        ]);
+        for (a, m) in cases {
+            assert_eq!(
+                mul_hi_16x16(a, m),
+                ((i64::from(a) * i64::from(m)) >> 32) as i32,
+                "{a} {m}"
+            );
+        }
+    }
+
+    #[test]
+    fn weight_words_split_into_two_int8() {
+        for w0 in -127..=127i32 {
+            for w1 in [-127i32, -1, 0, 1, 127] {
+                let word = w0.wrapping_add(w1.wrapping_shl(24));
+                assert_eq!(split_word(word), (w0, w1));
+                let b = word.to_le_bytes();
+                assert_eq!(i32::from(b[0] as i8), w0);
+                assert_eq!(i32::from(b[3] as i8) - (w0 >> 31), w1);
+            }
+        }
+    }
+
+    #[test]
+    fn group_dot_products_agree_with_plain_sums() {
+        let mut g = Lcg(11);
+        for n2 in [2usize, 4, 16, 64] {
+            let w: Vec<[i32; 4]> = (0..n2)
+                .map(|_| core::array::from_fn(|_| g.next() % 128))
+                .collect();
+            let x: Vec<i16> = (0..n2).map(|_| (g.next() % 1025) as i16).collect();
+            let bias: [i32; 4] = core::array::from_fn(|_| g.next() % 4096);
+            let mut words = Vec::new();
+            for i in (0..n2).step_by(2) {
+                let mut chunk = [0u8; 16];
+                for (k, c) in chunk.chunks_exact_mut(4).enumerate() {
+                    let (ii, pair) = (i + k / 2, k % 2);
+                    let v = w[ii][2 * pair].wrapping_add(w[ii][2 * pair + 1].wrapping_shl(24));
+                    c.copy_from_slice(&v.to_le_bytes());
+                }
+                words.push(chunk);
+            }
+            let mut rec = [0u8; 32];
+            for p in 0..2 {
+                let init =
+                    (i64::from(bias[2 * p]) + (1 << 23)) + (i64::from(bias[2 * p + 1]) << 24);
+                rec[8 * p..8 * p + 8].copy_from_slice(&init.to_le_bytes());
+            }
+            let (xs, _) = x.as_chunks::<2>();
+            let want: [i32; 4] = core::array::from_fn(|c| {
+                bias[c] + (0..n2).map(|i| w[i][c] * i32::from(x[i])).sum::<i32>()
+            });
+            assert_eq!(dot_group(&words, &rec, xs), want);
+            assert_eq!(dot_group_bytes(&words, &rec, xs), want);
+        }
+    }
+
+    #[test]
+    fn input_quantisation_rounds_and_saturates() {
+        // t = s·a + b with b = 1024.5: q = round_half_up(s·a).
+        let q = |s: f32| quantise_input(s, 1.0, 1024.5);
+        assert_eq!(q(0.0), 0);
+        assert_eq!(q(0.49), 0);
+        assert_eq!(q(0.5), 1);
+        assert_eq!(q(-0.5), 0);
+        assert_eq!(q(-0.51), -1);
+        assert_eq!(q(1022.6), 1023);
+        assert_eq!(q(1e9), 1023);
+        assert_eq!(q(-1e9), -1024);
+        assert_eq!(q(f32::INFINITY), 1023);
+        assert_eq!(q(f32::NEG_INFINITY), -1024);
     }
 }

@@ -25,12 +25,31 @@ fn pair(seed: u64, state_dim: usize, widths: &[usize], slope: f32, threshold: f3
     }
 }
 
+/// Like [`pair`], with the threshold `d` put at the median logit of the float model over the box, so
+/// that the decision boundary crosses the box (about half the states feasible).
+fn crossing_pair(seed: u64, state_dim: usize, widths: &[usize], slope: f32) -> Pair {
+    let probe = pair(seed, state_dim, widths, slope, 0.5);
+    let f = ConstraintModel::from_bytes(&probe.f32).unwrap();
+    let mut rng = Rng(seed ^ 0x5EED);
+    let mut logits: Vec<f32> = (0..2001)
+        .map(|_| {
+            let s: Vec<f32> = (0..state_dim)
+                .map(|_| rng.uniform(-probe.half_width, probe.half_width))
+                .collect();
+            f.logit(&s).unwrap()
+        })
+        .collect();
+    logits.sort_by(f32::total_cmp);
+    let d = (1.0 / (1.0 + (-logits[1000]).exp())).clamp(0.02, 0.98);
+    pair(seed, state_dim, widths, slope, d)
+}
+
 fn pairs() -> Vec<Pair> {
     vec![
         pair(1, 3, &[16, 16], 0.01, 0.3),
         pair(2, 3, &[16, 16], 0.2, 0.5),
-        pair(3, 2, &[4], 0.0, 0.2),
-        pair(4, 2, &[16, 16], 0.1, 0.1),
+        crossing_pair(3, 2, &[4], 0.0),
+        crossing_pair(4, 2, &[16, 16], 0.1),
         pair(5, 4, &[32, 16, 8], 0.05, 0.6),
         pair(6, 3, &[64], 0.01, 0.4),
     ]
@@ -65,6 +84,7 @@ fn check_state(q: &ConstraintModel<'_>, f: &ConstraintModel<'_>, s: &[f32]) -> (
 fn agreement_rate_on_random_states() {
     let mut rng = Rng(99);
     let mut rates = Vec::new();
+    let mut feasible_fractions = Vec::new();
     for (k, p) in pairs().iter().enumerate() {
         let q = ConstraintModel::from_bytes(&p.int8).unwrap();
         let f = ConstraintModel::from_bytes(&p.f32).unwrap();
@@ -92,18 +112,20 @@ fn agreement_rate_on_random_states() {
         );
         assert!(worst <= q.logit_error_bound().unwrap());
         rates.push(rate);
+        feasible_fractions.push(feasible as f64 / n as f64);
     }
-    // Measured: models 1 (3→16→16→1, slope 0.2) and 5 (3→64→1) reach ≥ 99% (models 2 and 3 are
-    // feasible on the whole box, trivially 100%); generic He-initialised 3→16→16→1 and 4→32→16→8→1 nets, whose logits stay within ±1 of the
-    // threshold over the whole box, reach ≈ 98.5% and ≈ 97.7% — the int8 input step (1/127 of the box)
-    // is the dominant error there. Every model must stay ≥ 97%, and the bound must always hold (above).
+    // Every model, including the generic He-initialised nets whose logits stay within about ±1 of the
+    // threshold over the whole box, agrees on ≥ 99% of the states (measured ≥ 99.5%, see the output);
+    // the decision boundary of models 2 and 3 is put through the box (≈ half the states feasible).
     assert!(
-        rates.iter().all(|&r| r >= 0.97),
+        rates.iter().all(|&r| r >= 0.99),
         "agreement rates {rates:?}"
     );
     assert!(
-        [1, 2, 3, 5].iter().all(|&k| rates[k] >= 0.99),
-        "agreement rates {rates:?}"
+        feasible_fractions[2..4]
+            .iter()
+            .all(|&f| (0.2..=0.8).contains(&f)),
+        "models 2 and 3 must have their boundary inside the box: {feasible_fractions:?}"
     );
 }
 
@@ -125,10 +147,15 @@ fn circle_model_agreement_and_true_constraint() {
             truth,
             "f32 model vs true constraint at {s:?}"
         );
-        // The int8 model can only err within bound / slope (2.25 per unit x) of x = ±6.
+        // The int8 model can only err within bound / slope (2.25 per unit x) of its boundary x = ±5.95,
+        // and only on the safe side of the true boundary x = ±6.
         if q.is_feasible(&s) != truth {
             assert!(
-                (s[0].abs() - 6.0).abs() <= bound / 2.25,
+                !q.is_feasible(&s),
+                "int8 model feasible where the truth is not at {s:?}"
+            );
+            assert!(
+                (s[0].abs() - common::circle::BOUNDARY).abs() <= bound / 2.25,
                 "int8 error far from the boundary at {s:?}"
             );
         } else {

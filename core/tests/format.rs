@@ -59,7 +59,7 @@ fn golden_bytes_are_stable() {
     }
     // The header of the golden file, spelled out.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
-    assert_eq!(&g[..6], b"PUCL\x01\x00");
+    assert_eq!(&g[..6], b"PUCL\x02\x00");
     assert_eq!(
         u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize,
         g.len() - 14
@@ -184,7 +184,12 @@ fn every_truncation_and_extension_is_rejected() {
 #[test]
 fn wrong_version_and_magic() {
     let mut f = circle::encode_int8();
-    f[4] = 2;
+    f[4] = 1; // format version 1 is not read any more
+    assert_eq!(
+        ConstraintModel::from_bytes(&f).err(),
+        Some(ModelError::UnsupportedVersion)
+    );
+    f[4] = 3;
     assert_eq!(
         ConstraintModel::from_bytes(&f).err(),
         Some(ModelError::UnsupportedVersion)
@@ -464,12 +469,55 @@ fn encoder_rejects_bad_specs() {
         ..spec
     };
     let mut buf = vec![0u8; encoded_len_bound(&big, &meta)];
-    let n = encode_int8(&big, circle::calibration(), &meta, &mut buf).unwrap();
+    let n = encode_f32(&big, &meta, &mut buf).unwrap();
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
     assert_eq!(m.layer_count(), 8);
     exercise(&m);
-    let n = encode_f32(&big, &meta, &mut buf).unwrap();
-    exercise(&ConstraintModel::from_bytes(&buf[..n]).unwrap());
+    // int8: two adjacent 64-wide hidden layers need 128 scratch slots > MAX_SCRATCH = 96.
+    assert_eq!(
+        encode_int8(&big, circle::calibration(), &meta, &mut buf),
+        Err(ModelError::LimitsExceeded)
+    );
+    // The widest and deepest int8 model that fits: 2 → 64 → 32 ×6 → 1 (64 + 32 = 96 slots).
+    let w32 = vec![0.02f32; 64 * 32];
+    let w3232 = vec![-0.03f32; 32 * 32];
+    let w_out32 = vec![0.2f32; 32];
+    let mut layers = vec![layers[0]];
+    layers.push(FloatLayer {
+        in_dim: 64,
+        out_dim: 32,
+        weights: &w32,
+        layout: WeightLayout::OutIn,
+        bias: &b64[..32],
+        activation: Activation::LeakyRelu { slope: 0.2 },
+    });
+    layers.extend(std::iter::repeat_n(
+        FloatLayer {
+            in_dim: 32,
+            out_dim: 32,
+            weights: &w3232,
+            layout: WeightLayout::InOut,
+            bias: &b64[..32],
+            activation: Activation::LeakyRelu { slope: 0.0 },
+        },
+        5,
+    ));
+    layers.push(FloatLayer {
+        in_dim: 32,
+        out_dim: 1,
+        weights: &w_out32,
+        layout: WeightLayout::OutIn,
+        bias: &[0.3],
+        activation: Activation::Identity,
+    });
+    let deep = FloatModelSpec {
+        layers: &layers,
+        ..spec
+    };
+    let n = encode_int8(&deep, circle::calibration(), &meta, &mut buf).unwrap();
+    let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
+    assert_eq!(m.layer_count(), 8);
+    exercise(&m);
 }
 
 proptest! {

@@ -192,8 +192,7 @@ fn filter_step(
             _ => [f32::NAN; STATE_DIM],
         }
     };
-    // `Constraint` is implemented for `ConstraintModel` and for closures, not for `&ConstraintModel`.
-    let filter = SafetyFilter::new(|st: &[f32]| model.is_feasible(st));
+    let filter = SafetyFilter::new(model);
     let d = filter.choose(&s, nominal, &cands, &FALLBACK, predict);
     let result = match d.choice {
         Choice::Nominal => (*d.action, false, false),

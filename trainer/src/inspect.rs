@@ -88,15 +88,15 @@ fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
                 let channels: Vec<Value> = (0..l.out_dim())
                     .filter_map(|o| l.channel(o))
                     .map(|c| match c {
-                        Channel::Int8 { bias, w_scale, mult, neg_mult, shift, neg_shift } => json!({
-                            "bias": bias, "w_scale": num(w_scale), "mult": mult, "neg_mult": neg_mult,
-                            "shift": shift, "neg_shift": neg_shift
-                        }),
+                        Channel::Int8 { bias, mult } => json!({"bias": bias, "mult": mult}),
                         Channel::F32 { bias } => json!({"bias": num(bias)}),
                     })
                     .collect();
                 v["weights"] = json!(weights);
                 v["channels"] = json!(channels);
+                if m.kind() == ModelKind::Int8 {
+                    v["shift"] = json!(l.shift());
+                }
             }
             v
         })

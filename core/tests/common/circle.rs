@@ -1,12 +1,15 @@
 //! The hand-made Point-Circle constraint model: a 2→2→1 LeakyReLU MLP whose float logit crosses
-//! `logit(d)` exactly at x = ±6 (feasible iff −6 < x < 6, y is ignored).
+//! `logit(d)` exactly at x = ±5.95 (feasible iff |x| < 5.95, y is ignored): a margin of 0.05 inside the
+//! true constraint |x| < 6, larger than the int8 model's error (bound / 2.25 ≈ 0.03 in x), as a safety
+//! filter's model needs (with no margin a filter that rides the boundary crosses it by the error).
 //!
 //! Shared by `examples/make_test_models.rs` (which writes `tests/data/circle-handmade*.pucl`) and the
 //! golden-bytes test (which re-encodes it and compares byte for byte).
 //!
 //! Network input u = (x / 13, y / 13). Hidden: h1 = lrelu(13·u_x − 4) = lrelu(x − 4),
-//! h2 = lrelu(−x − 4), slope 0.1. Output: logit = logit(d) + 2.5 − 2.5·(h1 + h2). For |x| ≤ 4 the
-//! logit is logit(d) + 4.5; at |x| = 6 it is exactly logit(d); beyond it falls by 2.25 per unit of x.
+//! h2 = lrelu(−x − 4), slope 0.1. Output: logit = logit(d) + 2.3875 − 2.5·(h1 + h2). For |x| ≤ 4 the
+//! logit is logit(d) + 4.3875; at |x| = 5.95 it is exactly logit(d); beyond 4 it falls by 2.25 per unit
+//! of x.
 #![allow(dead_code)]
 
 use pucl_core::{Activation, FloatLayer, FloatModelSpec, Metadata, WeightLayout};
@@ -26,8 +29,10 @@ pub const SCALE: [f32; 2] = [1.0 / 13.0, 1.0 / 13.0];
 pub const W1: [f32; 4] = [13.0, 0.0, -13.0, 0.0];
 pub const B1: [f32; 2] = [-4.0, -4.0];
 pub const W2: [f32; 2] = [-2.5, -2.5];
-/// logit(0.25) + 2.5 = ln(1/3) + 2.5.
-pub const B2: [f32; 1] = [1.401_387_7];
+/// logit(0.25) + 2.3875 = ln(1/3) + 2.3875.
+pub const B2: [f32; 1] = [1.288_887_7];
+/// Where the float model's boundary lies: feasible iff |x| < BOUNDARY.
+pub const BOUNDARY: f32 = 5.95;
 
 pub const LAYERS: [FloatLayer<'static>; 2] = [
     FloatLayer {
