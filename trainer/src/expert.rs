@@ -33,13 +33,15 @@ pub struct ExpertConfig {
 
 impl ExpertConfig {
     /// The settings used for the committed demonstrations of a built-in environment: Point-Circle
-    /// 20 × 150 steps, Point-Obstacle 6 × 175 steps.
+    /// 20 × 150 steps after 1M training steps with the paper's w_p = 0.5; Point-Obstacle 6 × 175
+    /// steps after 2M steps with w_p = 5 (with the paper's w_p = 1 the expert learns to cut
+    /// through the obstacle from starts below it; a stronger penalty makes it go around).
     pub fn for_env(name: &str) -> Self {
         let ppo = PpoConfig::for_env(name);
         match name {
             "point-obstacle" => ExpertConfig {
-                ppo,
-                timesteps: 1_000_000,
+                ppo: PpoConfig { penalty_weight: 5.0, ..ppo },
+                timesteps: 2_000_000,
                 demos: obstacle::DEMO_COUNT,
                 demo_len: obstacle::EPISODE_LEN,
                 deterministic: true,
