@@ -24,8 +24,17 @@ pub struct TrainConfig {
     pub iterations: usize,
     /// PPO environment steps per policy update.
     pub policy_timesteps: usize,
+    /// PPO environment steps of the first policy update (before any constraint is learned the policy
+    /// must first become good enough to beat the demonstrations); default: `policy_timesteps`.
+    #[serde(default)]
+    pub initial_policy_timesteps: Option<usize>,
     /// Trajectories sampled from each demonstration start per iteration.
     pub rollouts_per_start: usize,
+    /// Sample the PU trajectories with the policy's mean action instead of its stochastic actions
+    /// (a goal-reaching task's bonus is missed by a jittering policy, so stochastic samples would
+    /// rarely beat the demonstrations).
+    #[serde(default)]
+    pub deterministic_samples: bool,
     /// Stochastic evaluation episodes for the violation rate.
     pub eval_episodes: usize,
     /// The policy learner.

@@ -11,12 +11,20 @@
 //! The burn backend is chosen in one place, [`backend`].
 
 pub mod backend;
+pub mod config;
 pub mod cost;
 pub mod demos;
 pub mod env;
 pub mod expert;
+pub mod export;
+pub mod inspect;
+pub mod job;
+pub mod metrics;
 pub mod plot;
 pub mod ppo;
+pub mod pu;
+pub mod rng;
+pub mod train;
 pub mod trajectory;
 
 pub use cost::{Cost, NoCost, TrueCost};

@@ -54,6 +54,16 @@ enum Command {
         #[arg(long)]
         checkpoint: Option<PathBuf>,
     },
+    /// Learn the constraint from demonstrations (PU learning with memory replay) and export a model.
+    Train(TrainArgs),
+    /// Print a model file's header and metadata (with --json: also its weights and scales).
+    Inspect {
+        /// The .pucl file.
+        model: PathBuf,
+        /// Print everything as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Load a demonstration CSV and print each trajectory's start state and return.
     Demos {
         /// Environment: point-circle or point-obstacle.
@@ -65,6 +75,123 @@ enum Command {
         /// The CSV file.
         file: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Environment: point-circle or point-obstacle (its built-in config is used unless --config).
+    #[arg(long)]
+    env: Option<String>,
+    /// A TOML config file (see trainer/configs/); overrides the built-in one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override a config key, e.g. --set pu.alpha=0.1 --set classifier.hidden=[8,8] (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// The seed (overrides the config's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Number of iterations (overrides the config's).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// PPO steps per iteration (overrides the config's policy_timesteps).
+    #[arg(long)]
+    timesteps_per_iteration: Option<usize>,
+    /// Demonstration CSV (default: models/demos/<env>.csv).
+    #[arg(long)]
+    demos: Option<PathBuf>,
+    /// Run directory for config, log and checkpoints (default: runs/<env>-seed<seed>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Output model (default: models/<env>.pucl); plots and logs go to the folder beside it.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the killed run in this run directory from its last checkpoint.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// Stop after this many iterations (the run stays resumable; nothing is exported).
+    #[arg(long)]
+    stop_after: Option<usize>,
+}
+
+fn train(args: TrainArgs) -> Result<(), String> {
+    use pucl_trainer::config::TrainConfig;
+    use pucl_trainer::job;
+    let mut overrides = args.overrides.clone();
+    if let Some(s) = args.seed {
+        overrides.push(format!("seed={s}"));
+    }
+    if let Some(n) = args.iterations {
+        overrides.push(format!("iterations={n}"));
+    }
+    if let Some(n) = args.timesteps_per_iteration {
+        overrides.push(format!("policy_timesteps={n}"));
+    }
+    let (config, resume) = match (&args.resume, &args.config, &args.env) {
+        (Some(dir), _, _) => (TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?, true),
+        (None, Some(file), env) => {
+            let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
+            if let Some(e) = env.as_ref().filter(|e| **e != c.env) {
+                return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
+            }
+            (c, false)
+        }
+        (None, None, Some(env)) => {
+            let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
+            (TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())?, false)
+        }
+        (None, None, None) => return Err("give --env NAME (point-circle, point-obstacle), --config FILE or --resume DIR".into()),
+    };
+    let env = config.env.clone();
+    let job = job::TrainJob {
+        demos: args.demos.unwrap_or_else(|| job::default_demos(&env)),
+        run_dir: args.resume.clone().or(args.run_dir).unwrap_or_else(|| job::default_run_dir(&env, config.seed)),
+        model: args.out.unwrap_or_else(|| job::default_model(&env)),
+        resume,
+        max_iterations: args.stop_after,
+        config,
+    };
+    let bar = indicatif::ProgressBar::new(job.config.iterations as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let report = job::run(&job, &mut |row, total| {
+        bar.set_length(total as u64);
+        bar.set_position(row.iteration as u64 + 1);
+        bar.set_message(format!(
+            "steps {} IoU {:.3} violation {:.4} d {:.3} memory {}",
+            row.timesteps, row.iou, row.violation_rate, row.d, row.memory_size
+        ));
+        let line = format!(
+            "iter {:>3}  steps {:>8}  IoU {:.3}  violation {:.4}  d {:.3}  passed {}/{}  memory {}  loss {:.3}/{:.3}  {:.1}s",
+            row.iteration, row.timesteps, row.iou, row.violation_rate, row.d, row.passed, row.sampled,
+            row.memory_size, row.positive_loss, row.negative_loss, row.seconds
+        );
+        // A hidden bar (output not a terminal) prints nothing: log the line plainly then.
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    })?;
+    bar.finish_and_clear();
+    match (&report.export, &report.model) {
+        (Some(x), Some(path)) => println!(
+            "{}: float IoU {:.3}, int8 IoU {:.3}, agreement {:.4}, {} bytes (f32 variant {} bytes), logit error bound {:.3}",
+            path.display(), x.float_iou, x.quant_iou, x.agreement, x.int8_bytes, x.f32_bytes, x.logit_error_bound
+        ),
+        _ => println!("stopped after iteration {}; continue with --resume {}", report.log.len(), job.run_dir.display()),
+    }
+    Ok(())
+}
+
+fn inspect(model: &std::path::Path, json: bool) -> Result<(), String> {
+    let bytes = std::fs::read(model).map_err(|e| format!("cannot read '{}': {e}", model.display()))?;
+    let text = pucl_trainer::inspect::describe(&bytes, json).map_err(|e| format!("'{}': {e}", model.display()))?;
+    println!("{text}");
+    Ok(())
 }
 
 fn variant(v: VariantArg) -> Variant {
@@ -130,6 +257,8 @@ fn run(cli: Cli) -> Result<(), String> {
             expert::check_acceptance(env.as_ref(), &q, config.demos)
                 .map_err(|e| format!("expert below acceptance: {e}"))
         }
+        Command::Train(args) => train(args),
+        Command::Inspect { model, json } => inspect(&model, json),
         Command::Demos { env: name, variant: v, file } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
             let demos = Demonstrations::read(&file, env.as_ref()).map_err(|e| e.to_string())?;

@@ -8,7 +8,8 @@
 //!    demonstration;
 //! 3. the [policy filter](crate::pu::policy_filter) keeps those with `r(τ) ≥ (1 + α)·r_demo`: their
 //!    states are the unlabeled data;
-//! 4. train ζθ with BCE: demonstration states positive, unlabeled states plus the memory negative;
+//! 4. train ζθ with BCE: demonstration states positive, unlabeled states plus the memory negative
+//!    (skipped when no trajectory passed the filter);
 //! 5. [`d = 0.5·f`](crate::pu::threshold), with `f` fixed or `max ζθ` over the demonstrations;
 //! 6. the [memory](crate::pu::memory) stores the lowest-ζ `1/N_m` of this iteration's infeasible states;
 //! 7. evaluation (never fed back): IoU on the environment's grid, violation rate of the policy.
@@ -227,7 +228,8 @@ impl<'e> Trainer<'e> {
         // 1. Policy update under the current learned constraint.
         let learned = LearnedCost { zeta: st.zeta.clone(), d: st.d };
         let cost: &dyn Cost = if st.trained { &learned } else { &NoCost };
-        let ppo_stats = st.ppo.learn(self.env, cost, cfg.policy_timesteps);
+        let budget = if k == 0 { cfg.initial_policy_timesteps.unwrap_or(cfg.policy_timesteps) } else { cfg.policy_timesteps };
+        let ppo_stats = st.ppo.learn(self.env, cost, budget);
 
         // 2. Sample from the demonstrations' start states.
         let demo_returns = self.demos.returns();
@@ -240,7 +242,7 @@ impl<'e> Trainer<'e> {
             }
         }
         let max_len = self.demos.trajectories.iter().map(Trajectory::len).max().unwrap_or(0);
-        let mut samples = st.ppo.rollout(self.env, &starts, max_len, false, &mut st.rng);
+        let mut samples = st.ppo.rollout(self.env, &starts, max_len, cfg.deterministic_samples, &mut st.rng);
         for (t, &i) in samples.iter_mut().zip(&demo_of) {
             truncate(t, self.demos.trajectories[i].len());
         }
@@ -250,9 +252,11 @@ impl<'e> Trainer<'e> {
         let passing = policy_filter::passing(&returns, &demo_of, &demo_returns, cfg.pu.alpha);
         let unlabeled: Vec<Vec<f32>> = passing.iter().flat_map(|&i| samples[i].states.iter().cloned()).collect();
 
-        // 4. PU update of ζθ: demonstrations vs unlabeled ∪ memory.
+        // 4. PU update of ζθ: demonstrations vs unlabeled ∪ memory. An iteration whose samples all
+        //    fail the filter brings no unlabeled data and leaves ζθ as it is (retraining on the memory
+        //    alone would only drift).
         let mut negatives = unlabeled.clone();
-        if cfg.pu.memory {
+        if cfg.pu.memory && !unlabeled.is_empty() {
             negatives.extend(st.memory.states().iter().cloned());
         }
         let stats = st.classifier.train(&self.demo_states, &negatives, &mut st.rng);
