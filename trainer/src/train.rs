@@ -29,6 +29,7 @@ use crate::config::TrainConfig;
 use crate::cost::{Cost, NoCost};
 use crate::demos::{write_atomic, Demonstrations};
 use crate::env::{Environment, Grid};
+use crate::metrics;
 use crate::ppo::Ppo;
 use crate::pu::classifier::Normalisation;
 use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, LearnedCost, Memory};
@@ -446,17 +447,12 @@ fn evaluate(
     let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
     let starts: Vec<Vec<f32>> = (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect();
     let episodes = ppo.rollout(env, &starts, env.episode_len(), false, &mut eval_rng);
-    let (mut sum, mut n) = (0.0f32, 0usize);
-    for t in &episodes {
-        for s in t.states.iter().skip(1).chain(std::iter::once(&t.final_state)) {
-            match env.true_cost(s) {
-                Some(c) => sum += c,
-                None => return (iou, f32::NAN),
-            }
-            n += 1;
-        }
-    }
-    (iou, if n == 0 { f32::NAN } else { sum / n as f32 })
+    // The true cost of every state reached (after each step), per episode.
+    let costs: Option<Vec<Vec<f32>>> = episodes
+        .iter()
+        .map(|t| t.states.iter().skip(1).chain(std::iter::once(&t.final_state)).map(|s| env.true_cost(s)).collect())
+        .collect();
+    (iou, costs.map_or(f32::NAN, |c| metrics::violation_rate(&c)))
 }
 
 /// The run directory's standard files.

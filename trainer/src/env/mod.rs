@@ -100,20 +100,6 @@ pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, Env
     }
 }
 
-/// The mean true cost over `states` (a flat batch), or `None` when the environment has no true cost.
-pub fn violation_rate(env: &dyn Environment, states: &[f32]) -> Option<f32> {
-    let d = env.state_dim();
-    let n = states.len() / d;
-    if n == 0 {
-        return Some(0.0);
-    }
-    let mut sum = 0.0;
-    for s in states.chunks_exact(d) {
-        sum += env.true_cost(s)?;
-    }
-    Some(sum / n as f32)
-}
-
 /// One axis of a [`Grid`]: the values `start + i·step` for `i in 0..count` of state entry `index`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridAxis {
@@ -199,12 +185,7 @@ impl Grid {
     /// If `predicted_infeasible` does not have one entry per grid point.
     pub fn iou(&self, predicted_infeasible: &[bool]) -> f32 {
         assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
-        let (mut inter, mut union) = (0usize, 0usize);
-        for (&t, &p) in self.infeasible.iter().zip(predicted_infeasible) {
-            inter += (t && p) as usize;
-            union += (t || p) as usize;
-        }
-        if union == 0 { 1.0 } else { inter as f32 / union as f32 }
+        crate::metrics::iou(predicted_infeasible, &self.infeasible)
     }
 }
 

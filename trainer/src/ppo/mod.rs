@@ -24,6 +24,7 @@ pub use normalize::RunningMeanStd;
 use crate::backend;
 use crate::cost::Cost;
 use crate::env::{Environment, VecEnv, VecEnvState, VecStep};
+use crate::rng::RngState;
 use crate::trajectory::Trajectory;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -158,28 +159,6 @@ pub struct PpoStats {
     pub std: Vec<f32>,
     /// Wall-clock environment steps per second of this call (rollout + update).
     pub steps_per_second: f64,
-}
-
-/// The state of a ChaCha8 stream, for checkpoints.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct RngState {
-    seed: [u8; 32],
-    stream: u64,
-    word_pos_hi: u64,
-    word_pos_lo: u64,
-}
-
-impl RngState {
-    fn of(rng: &ChaCha8Rng) -> Self {
-        let pos = rng.get_word_pos();
-        RngState { seed: rng.get_seed(), stream: rng.get_stream(), word_pos_hi: (pos >> 64) as u64, word_pos_lo: pos as u64 }
-    }
-    fn restore(&self) -> ChaCha8Rng {
-        let mut rng = ChaCha8Rng::from_seed(self.seed);
-        rng.set_stream(self.stream);
-        rng.set_word_pos(((self.word_pos_hi as u128) << 64) | self.word_pos_lo as u128);
-        rng
-    }
 }
 
 /// Everything [`Ppo::save`] writes.
