@@ -136,7 +136,12 @@ mod tests {
         assert_eq!(v["kind"], "int8");
         let layers = v["layers"].as_array().unwrap();
         assert_eq!(layers.last().unwrap()["out"], 1);
-        assert!(layers[0]["weights"].as_array().unwrap().iter().flatten().all(|w| w.as_f64().unwrap().abs() <= 127.0));
+        assert!(layers[0]["weights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter())
+            .all(|w| w.as_f64().unwrap().abs() <= 127.0));
         assert!(describe(&bytes[..bytes.len() - 1], false).is_err());
     }
 }

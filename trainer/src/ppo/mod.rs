@@ -43,7 +43,7 @@ const CHECKPOINT_VERSION: u32 = 1;
 /// PPO hyperparameters. Defaults: the paper's table (16,16 networks, lr 3e-4, entropy 0.01) and
 /// CleanRL's PPO defaults elsewhere.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
     /// Hidden layer sizes of both the policy and the value network.
     pub hidden: Vec<usize>,
