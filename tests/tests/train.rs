@@ -75,7 +75,7 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     let (a, b) = (&straight.state, &resumed.state);
     assert_eq!(a.zeta, b.zeta, "ζθ differs");
     assert_eq!((a.d, a.f, a.trained), (b.d, b.f, b.trained));
-    assert_eq!(a.memory, b.memory, "memory differs");
+    assert_eq!(a.learner, b.learner, "memory differs");
     assert_eq!(a.last_samples, b.last_samples, "policy samples differ");
     let strip = |log: &[pucl_trainer::train::IterationLog]| {
         log.iter().map(|r| pucl_trainer::train::IterationLog { seconds: 0.0, ..r.clone() }).collect::<Vec<_>>()

@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Variant;
+use crate::learners::{MeclConfig, Method};
 use crate::ppo::PpoConfig;
 use crate::pu::{ClassifierConfig, PuConfig};
 
@@ -20,6 +21,9 @@ pub struct TrainConfig {
     pub variant: String,
     /// The one seed that drives the run.
     pub seed: u64,
+    /// The constraint learner: `pu` (default), `pu-no-memory`, `mecl`, `bc` or `bc2`.
+    #[serde(default)]
+    pub method: Method,
     /// Number of policy/constraint alternations.
     pub iterations: usize,
     /// PPO environment steps per policy update.
@@ -43,6 +47,9 @@ pub struct TrainConfig {
     pub classifier: ClassifierConfig,
     /// Policy filter, threshold and memory.
     pub pu: PuConfig,
+    /// The MECL baseline's own settings (used only when `method = "mecl"`).
+    #[serde(default)]
+    pub mecl: MeclConfig,
 }
 
 fn default_variant() -> String {
@@ -110,8 +117,29 @@ impl TrainConfig {
         }
         let config: TrainConfig =
             toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        let config = config.with_method(config.method);
         config.validate().map_err(invalid)?;
         Ok(config)
+    }
+
+    /// The configuration for a run of `method`: the method's own settings (the `[mecl]` table's
+    /// `hidden`, `lr`, `penalty_weight`) replace the shared ones, so that the configuration saved with
+    /// a run shows what it really used.
+    pub fn with_method(&self, method: Method) -> TrainConfig {
+        let mut c = self.clone();
+        c.method = method;
+        if method == Method::Mecl {
+            if let Some(h) = &c.mecl.hidden {
+                c.classifier.hidden = h.clone();
+            }
+            if let Some(lr) = c.mecl.lr {
+                c.classifier.lr = lr;
+            }
+            if let Some(w) = c.mecl.penalty_weight {
+                c.ppo.penalty_weight = w;
+            }
+        }
+        c
     }
 
     /// The environment variant.

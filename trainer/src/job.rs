@@ -156,7 +156,7 @@ fn write_plots(trainer: &Trainer<'_>, env: &dyn Environment, dir: &Path) -> Resu
     let log = &st.log;
     let xs: Vec<f64> = log.iter().map(|r| r.timesteps as f64).collect();
     let series = |label: &str, ys: Vec<f64>| Series { label: label.into(), x: xs.clone(), mean: ys, std: None };
-    let method = if trainer.config.pu.memory { "PU + memory" } else { "PU (no memory)" };
+    let method = trainer.config.method.label();
     plot::curves(&dir.join("iou.png"), &format!("{}: IoU", env.name()), "IoU", &[series(
         method,
         log.iter().map(|r| r.iou as f64).collect(),
@@ -191,7 +191,7 @@ pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Resul
         threshold: st.d,
         demos: &xy(trainer.demo_states()),
         policy: &xy(&st.last_samples),
-        memory: &xy(st.memory.states()),
+        memory: &xy(st.learner.memory.states()),
     };
     plot::constraint_heatmap(path, &spec).map_err(|e| e.to_string())
 }

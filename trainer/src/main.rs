@@ -56,6 +56,9 @@ enum Command {
     },
     /// Learn the constraint from demonstrations (PU learning with memory replay) and export a model.
     Train(TrainArgs),
+    /// Compare constraint learners (pu, pu-no-memory, mecl, bc, bc2) over several seeds: per-run
+    /// logs, mean ± std curves, a markdown table and snapshots of the learned constraint.
+    Experiment(ExperimentArgs),
     /// Print a model file's header and metadata (with --json: also its weights and scales).
     Inspect {
         /// The .pucl file.
@@ -114,33 +117,141 @@ struct TrainArgs {
     stop_after: Option<usize>,
 }
 
+#[derive(clap::Args)]
+struct ExperimentArgs {
+    /// Environment: point-circle or point-obstacle (its built-in config is used unless --config).
+    #[arg(long)]
+    env: Option<String>,
+    /// A TOML config file (see trainer/configs/); overrides the built-in one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override a config key for every run, e.g. --set classifier.epochs=50 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// The learners to compare, comma-separated: pu, pu-no-memory, mecl, bc, bc2.
+    #[arg(long, value_delimiter = ',', default_value = "pu,pu-no-memory,mecl,bc,bc2")]
+    methods: Vec<pucl_trainer::learners::Method>,
+    /// Number of seeds (0, 1, …, N−1) per method.
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// Number of iterations (overrides the config's).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// PPO steps per iteration (overrides the config's policy_timesteps).
+    #[arg(long)]
+    timesteps_per_iteration: Option<usize>,
+    /// Demonstration CSV (default: models/demos/<env>.csv).
+    #[arg(long)]
+    demos: Option<PathBuf>,
+    /// Output folder (default: docs/results/<env>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Iterations (from 0) at which the first seed's learned constraint is drawn (default: four,
+    /// evenly spaced, the last included).
+    #[arg(long, value_delimiter = ',')]
+    snapshots: Option<Vec<usize>>,
+    /// Only rebuild summary.csv, results.md and the curves from the runs' log.csv files.
+    #[arg(long)]
+    aggregate_only: bool,
+}
+
+/// The configuration from --config / --env plus the flag overrides.
+fn configure(
+    env: Option<&str>,
+    file: Option<&std::path::Path>,
+    mut overrides: Vec<String>,
+    seed: Option<u64>,
+    iterations: Option<usize>,
+    timesteps_per_iteration: Option<usize>,
+) -> Result<pucl_trainer::config::TrainConfig, String> {
+    use pucl_trainer::config::TrainConfig;
+    if let Some(s) = seed {
+        overrides.push(format!("seed={s}"));
+    }
+    if let Some(n) = iterations {
+        overrides.push(format!("iterations={n}"));
+    }
+    if let Some(n) = timesteps_per_iteration {
+        overrides.push(format!("policy_timesteps={n}"));
+    }
+    match (file, env) {
+        (Some(file), env) => {
+            let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
+            if let Some(e) = env.filter(|e| *e != c.env) {
+                return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
+            }
+            Ok(c)
+        }
+        (None, Some(env)) => {
+            let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
+            TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())
+        }
+        (None, None) => Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into()),
+    }
+}
+
+fn experiment(args: ExperimentArgs) -> Result<(), String> {
+    use pucl_trainer::experiment::{self, Experiment};
+    let base = configure(
+        args.env.as_deref(),
+        args.config.as_deref(),
+        args.overrides,
+        None,
+        args.iterations,
+        args.timesteps_per_iteration,
+    )?;
+    if args.seeds == 0 {
+        return Err("--seeds must be at least 1".into());
+    }
+    let env = base.env.clone();
+    let last = base.iterations - 1;
+    let exp = Experiment {
+        methods: args.methods,
+        seeds: (0..args.seeds).collect(),
+        demos: args.demos.unwrap_or_else(|| pucl_trainer::job::default_demos(&env)),
+        out: args.out.unwrap_or_else(|| PathBuf::from(format!("docs/results/{env}"))),
+        jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        snapshots: args.snapshots.unwrap_or_else(|| (1..=4).map(|q| q * last / 4).collect()),
+        base,
+    };
+    let summaries = if args.aggregate_only {
+        experiment::aggregate(&exp.out, &exp.base, &exp.methods, &exp.seeds)?
+    } else {
+        eprintln!(
+            "{}: {} methods × {} seeds, {} at once, into {}",
+            env,
+            exp.methods.len(),
+            exp.seeds.len(),
+            exp.jobs,
+            exp.out.display()
+        );
+        experiment::run(&exp, &|line| eprintln!("{line}"))?
+    };
+    print!("{}", experiment::results_markdown(&exp.base, &exp.methods, &exp.seeds, &summaries));
+    println!("\nwritten: {}/{{results.md,summary.csv,iou.png,violation.png,runs/,snapshots/}}", exp.out.display());
+    Ok(())
+}
+
 fn train(args: TrainArgs) -> Result<(), String> {
     use pucl_trainer::config::TrainConfig;
     use pucl_trainer::job;
-    let mut overrides = args.overrides.clone();
-    if let Some(s) = args.seed {
-        overrides.push(format!("seed={s}"));
-    }
-    if let Some(n) = args.iterations {
-        overrides.push(format!("iterations={n}"));
-    }
-    if let Some(n) = args.timesteps_per_iteration {
-        overrides.push(format!("policy_timesteps={n}"));
-    }
-    let (config, resume) = match (&args.resume, &args.config, &args.env) {
-        (Some(dir), _, _) => (TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?, true),
-        (None, Some(file), env) => {
-            let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
-            if let Some(e) = env.as_ref().filter(|e| **e != c.env) {
-                return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
-            }
-            (c, false)
-        }
-        (None, None, Some(env)) => {
-            let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
-            (TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())?, false)
-        }
-        (None, None, None) => return Err("give --env NAME (point-circle, point-obstacle), --config FILE or --resume DIR".into()),
+    let (config, resume) = match &args.resume {
+        Some(dir) => (TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?, true),
+        None => (
+            configure(
+                args.env.as_deref(),
+                args.config.as_deref(),
+                args.overrides.clone(),
+                args.seed,
+                args.iterations,
+                args.timesteps_per_iteration,
+            )
+            .map_err(|e| if e.starts_with("give --env") { format!("{e} or --resume DIR") } else { e })?,
+            false,
+        ),
     };
     let env = config.env.clone();
     let job = job::TrainJob {
@@ -258,6 +369,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 .map_err(|e| format!("expert below acceptance: {e}"))
         }
         Command::Train(args) => train(args),
+        Command::Experiment(args) => experiment(args),
         Command::Inspect { model, json } => inspect(&model, json),
         Command::Demos { env: name, variant: v, file } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;

@@ -1,20 +1,20 @@
-//! The paper's loop: alternate a PPO-penalty policy update under the learned constraint with a PU
-//! update of ζθ, keeping a constraint memory across iterations.
+//! The paper's loop: alternate a PPO-penalty policy update under the learned constraint with an
+//! update of ζθ by the run's [constraint learner](crate::learners) (PU with memory replay by default).
 //!
 //! One iteration:
 //! 1. PPO-penalty for `policy_timesteps` steps with `c_θ(s) = 1[ζθ(s) ≤ d]` (no cost before the first
 //!    constraint update);
 //! 2. sample `rollouts_per_start` trajectories from every demonstration's start state, as long as that
 //!    demonstration;
-//! 3. the [policy filter](crate::pu::policy_filter) keeps those with `r(τ) ≥ (1 + α)·r_demo`: their
-//!    states are the unlabeled data;
-//! 4. train ζθ with BCE: demonstration states positive, unlabeled states plus the memory negative
-//!    (skipped when no trajectory passed the filter);
-//! 5. [`d = 0.5·f`](crate::pu::threshold), with `f` fixed or `max ζθ` over the demonstrations;
-//! 6. the [memory](crate::pu::memory) stores the lowest-ζ `1/N_m` of this iteration's infeasible states;
-//! 7. evaluation (never fed back): IoU on the environment's grid, violation rate of the policy.
+//! 3. the learner updates ζθ from the demonstrations and the samples. For PU: the
+//!    [policy filter](crate::pu::policy_filter) keeps the samples with `r(τ) ≥ (1 + α)·r_demo` (the
+//!    unlabeled data); ζθ is trained with BCE, demonstration states positive, unlabeled states plus the
+//!    memory negative (skipped when no trajectory passed the filter);
+//!    [`d = 0.5·f`](crate::pu::threshold); the [memory](crate::pu::memory) stores the lowest-ζ `1/N_m`
+//!    of this iteration's infeasible states;
+//! 4. evaluation (never fed back): IoU on the environment's grid, violation rate of the policy.
 //!
-//! The true constraint is used in step 7 only. Every iteration ends with a checkpoint from which
+//! The true constraint is used in step 4 only. Every iteration ends with a checkpoint from which
 //! [`Trainer::resume`] continues bit-identically.
 
 use std::fs;
@@ -29,10 +29,11 @@ use crate::config::TrainConfig;
 use crate::cost::{Cost, NoCost};
 use crate::demos::{write_atomic, Demonstrations};
 use crate::env::{Environment, Grid};
+use crate::learners::{ConstraintLearner, LearnerState, UpdateInput};
 use crate::metrics;
 use crate::ppo::Ppo;
 use crate::pu::classifier::Normalisation;
-use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, LearnedCost, Memory};
+use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost};
 use crate::rng::{self, RngState};
 use crate::trajectory::Trajectory;
 
@@ -60,13 +61,14 @@ pub struct IterationLog {
     pub memory_size: usize,
     /// Sampled trajectories.
     pub sampled: usize,
-    /// Trajectories that passed the policy filter.
+    /// Trajectories whose states the learner used as negatives (PU: those that passed the policy
+    /// filter; the baselines: all).
     pub passed: usize,
-    /// Unlabeled states (from passing trajectories).
+    /// States used as negatives, memory included.
     pub unlabeled_states: usize,
-    /// Mean BCE over demonstration states (last epoch).
+    /// Mean loss term of the demonstration states (last epoch; BCE, or MECL's expert term).
     pub positive_loss: f32,
-    /// Mean BCE over negative states (last epoch).
+    /// Mean loss term of the negative states (last epoch; BCE, or MECL's weighted nominal term).
     pub negative_loss: f32,
     /// Mean return of the sampled trajectories.
     pub sample_return: f32,
@@ -142,8 +144,8 @@ pub struct TrainState {
     pub d: f32,
     /// Whether ζθ has had at least one update (before that the policy trains without cost).
     pub trained: bool,
-    /// The constraint memory.
-    pub memory: Memory,
+    /// What the constraint learner carries between iterations (the memory).
+    pub learner: LearnerState,
     /// The loop's random stream (rollout noise, minibatch shuffles).
     pub rng: ChaCha8Rng,
     /// Index of the next iteration.
@@ -162,6 +164,7 @@ pub struct Trainer<'e> {
     demos: Demonstrations,
     demo_states: Vec<Vec<f32>>,
     grid: Option<Grid>,
+    learner: Box<dyn ConstraintLearner>,
     /// The evolving state.
     pub state: TrainState,
 }
@@ -176,22 +179,23 @@ impl<'e> Trainer<'e> {
         let classifier =
             Classifier::new(config.classifier.clone(), inputs, norm, &backend::autodiff_device(), &mut init_rng);
         let zeta = classifier.to_float();
-        let f = config.pu.label_frequency.resolve(&zeta.zetas(&demo_states));
+        let learner = config.method.learner(&config);
+        let (f, d) = learner.threshold(&zeta, &demo_states);
         let ppo = Ppo::new(config.ppo.clone(), env, config.seed.wrapping_add(STREAM_PPO));
         let state = TrainState {
             ppo,
             classifier,
             zeta,
             f,
-            d: threshold::threshold(f),
+            d,
             trained: false,
-            memory: Memory::new(),
+            learner: LearnerState::default(),
             rng: init_rng,
             iteration: 0,
             log: Vec::new(),
             last_samples: Vec::new(),
         };
-        Ok(Trainer { grid: env.grid(), config, env, demos, demo_states, state })
+        Ok(Trainer { grid: env.grid(), config, env, demos, demo_states, learner, state })
     }
 
     /// The environment.
@@ -249,34 +253,22 @@ impl<'e> Trainer<'e> {
         }
         let returns: Vec<f32> = samples.iter().map(|t| t.episode_return).collect();
 
-        // 3. Policy filter → unlabeled states.
-        let passing = policy_filter::passing(&returns, &demo_of, &demo_returns, cfg.pu.alpha);
-        let unlabeled: Vec<Vec<f32>> = passing.iter().flat_map(|&i| samples[i].states.iter().cloned()).collect();
+        // 3. Constraint update by the run's learner.
+        let input = UpdateInput {
+            iteration: k,
+            demo_states: &self.demo_states,
+            samples: &samples,
+            demo_of: &demo_of,
+            demo_returns: &demo_returns,
+        };
+        let out = self.learner.update(&mut st.classifier, &st.zeta, &mut st.learner, &input, &mut st.rng);
+        st.trained |= out.stats.steps > 0;
+        st.zeta = out.zeta;
+        st.f = out.f;
+        st.d = out.d;
+        let stats = out.stats;
 
-        // 4. PU update of ζθ: demonstrations vs unlabeled ∪ memory. An iteration whose samples all
-        //    fail the filter brings no unlabeled data and leaves ζθ as it is (retraining on the memory
-        //    alone would only drift).
-        let mut negatives = unlabeled.clone();
-        if cfg.pu.memory && !unlabeled.is_empty() {
-            negatives.extend(st.memory.states().iter().cloned());
-        }
-        let stats = st.classifier.train(&self.demo_states, &negatives, &mut st.rng);
-        if stats.steps > 0 {
-            st.trained = true;
-            st.zeta = st.classifier.to_float();
-        }
-
-        // 5. Threshold.
-        st.f = cfg.pu.label_frequency.resolve(&st.zeta.zetas(&self.demo_states));
-        st.d = threshold::threshold(st.f);
-
-        // 6. Memory replay: the lowest-ζ 1/N_m of this iteration's infeasible states.
-        if cfg.pu.memory {
-            let zetas = st.zeta.zetas(&unlabeled);
-            st.memory.add_iteration(k, &unlabeled, &zetas, st.d, cfg.pu.memory_fraction);
-        }
-
-        // 7. Evaluation against the true constraint (reported, never used for learning).
+        // 4. Evaluation against the true constraint (reported, never used for learning).
         let (iou, violation_rate) = evaluate(self.env, self.grid.as_ref(), &st.ppo, &st.zeta, st.d, cfg, k);
 
         st.log.push(IterationLog {
@@ -286,10 +278,10 @@ impl<'e> Trainer<'e> {
             violation_rate,
             d: st.d,
             f: st.f,
-            memory_size: st.memory.len(),
+            memory_size: st.learner.memory.len(),
             sampled: samples.len(),
-            passed: passing.len(),
-            unlabeled_states: unlabeled.len(),
+            passed: out.used_trajectories,
+            unlabeled_states: out.negative_states,
             positive_loss: stats.positive_loss,
             negative_loss: stats.negative_loss,
             sample_return: mean(&returns),
@@ -322,7 +314,7 @@ impl<'e> Trainer<'e> {
             f: st.f,
             d: st.d,
             trained: st.trained,
-            memory: st.memory.clone(),
+            learner: st.learner.clone(),
             rng: RngState::of(&st.rng),
             iteration: st.iteration,
             log: st.log.clone(),
@@ -374,17 +366,18 @@ impl<'e> Trainer<'e> {
             f: saved.f,
             d: saved.d,
             trained: saved.trained,
-            memory: saved.memory,
+            learner: saved.learner,
             rng: saved.rng.restore(),
             iteration: saved.iteration,
             log: saved.log,
             last_samples: saved.last_samples,
         };
-        Ok(Trainer { grid: env.grid(), config: saved.config, env, demos, demo_states, state })
+        let learner = saved.config.method.learner(&saved.config);
+        Ok(Trainer { grid: env.grid(), config: saved.config, env, demos, demo_states, learner, state })
     }
 }
 
-const CHECKPOINT_VERSION: u32 = 1;
+const CHECKPOINT_VERSION: u32 = 2;
 
 #[derive(Serialize, Deserialize)]
 struct SavedState {
@@ -394,7 +387,7 @@ struct SavedState {
     f: f32,
     d: f32,
     trained: bool,
-    memory: Memory,
+    learner: LearnerState,
     rng: RngState,
     iteration: usize,
     log: Vec<IterationLog>,

@@ -280,8 +280,24 @@ impl Classifier {
         stats
     }
 
+    /// One Adam step on a loss built from the network (for learners with their own loss, such as
+    /// MECL); returns the loss value.
+    pub(crate) fn gradient_step(&mut self, loss: impl FnOnce(&ZetaNet, &Device) -> Tensor<1>) -> f32 {
+        let loss = loss(&self.net, &self.device);
+        let value = loss.clone().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        let net = std::mem::replace(&mut self.net, placeholder(&self.device));
+        self.net = self.optim.step(self.config.lr, net, grads);
+        value
+    }
+
+    /// Width of the network's input (the selected state entries).
+    pub fn input_width(&self) -> usize {
+        self.inputs.len()
+    }
+
     /// The selected, normalised inputs of many states, flattened row-major.
-    fn features(&self, states: &[Vec<f32>]) -> Vec<f32> {
+    pub(crate) fn features(&self, states: &[Vec<f32>]) -> Vec<f32> {
         states
             .iter()
             .flat_map(|s| self.inputs.iter().enumerate().map(|(k, &i)| (s[i] - self.norm.mean[k]) / self.norm.scale[k]))

@@ -28,15 +28,9 @@ pub struct PuConfig {
     pub alpha: f32,
     /// Label frequency `f` (a number in (0, 1]) or `"max-demo"` to estimate it; `d = 0.5·f`.
     pub label_frequency: LabelFrequency,
-    /// Memory fraction `N_m`: each iteration stores the lowest-ζ `1/N_m` of its infeasible states.
+    /// Memory fraction `N_m`: each iteration stores the lowest-ζ `1/N_m` of its infeasible states
+    /// (the no-memory ablation is the method `pu-no-memory`).
     pub memory_fraction: f32,
-    /// Constraint memory replay on (the method) or off (the ablation).
-    #[serde(default = "yes")]
-    pub memory: bool,
-}
-
-fn yes() -> bool {
-    true
 }
 
 /// The learned constraint as a PPO cost: 1 where `ζθ(s) ≤ d`, else 0.

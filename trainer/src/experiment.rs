@@ -1,0 +1,329 @@
+//! `pucl experiment`: several constraint learners × several seeds on one environment, each run with
+//! the same policy learner, configuration and budget, in parallel.
+//!
+//! Files under the output folder:
+//! - `runs/<method>-seed<seed>/log.csv` and `config.toml`: every run's per-iteration log and exact
+//!   configuration (a run whose finished log and configuration are already there is reused);
+//! - `summary.csv`: one row per run with its final and late-phase figures;
+//! - `results.md`: the table of those figures, mean ± std over seeds per method;
+//! - `iou.png`, `violation.png`: curves over timesteps, mean ± std over seeds, one line per method;
+//! - `snapshots/<method>-iter<k>.png`: the learned constraint of the first seed at a few iterations
+//!   (the paper's forgetting figure).
+//!
+//! The table and curves are computed from the per-run `log.csv` files ([`aggregate`]), so they can
+//! be regenerated from the CSVs alone and always match them.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::config::TrainConfig;
+use crate::demos::{write_atomic, Demonstrations};
+use crate::env::by_name;
+use crate::job::constraint_plot;
+use crate::learners::Method;
+use crate::plot::{self, Series};
+use crate::train::{log_csv, Trainer};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct Experiment {
+    /// The configuration every run starts from (its `method` and `seed` are replaced per run).
+    pub base: TrainConfig,
+    /// The learners to compare.
+    pub methods: Vec<Method>,
+    /// The seeds; every method runs with each.
+    pub seeds: Vec<u64>,
+    /// The demonstration CSV.
+    pub demos: PathBuf,
+    /// The output folder.
+    pub out: PathBuf,
+    /// Runs at once (each run is single-threaded at heart; one per core is right).
+    pub jobs: usize,
+    /// The iterations (from 0) at which the first seed's learned constraint is drawn.
+    pub snapshots: Vec<usize>,
+}
+
+/// The figures of one finished run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSummary {
+    /// The learner.
+    pub method: Method,
+    /// The seed.
+    pub seed: u64,
+    /// Environment steps of the whole run.
+    pub timesteps: usize,
+    /// IoU after the last iteration.
+    pub final_iou: f64,
+    /// Violation rate after the last iteration.
+    pub final_violation: f64,
+    /// Mean IoU over the last quarter of the iterations.
+    pub late_iou: f64,
+    /// Mean violation rate over the last quarter of the iterations.
+    pub late_violation: f64,
+    /// Wall-clock seconds of all iterations.
+    pub seconds: f64,
+}
+
+/// Mean and (population) standard deviation.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+/// The run folder of one method and seed.
+pub fn run_dir(out: &Path, method: Method, seed: u64) -> PathBuf {
+    out.join("runs").join(format!("{method}-seed{seed}"))
+}
+
+/// The per-iteration columns the aggregation needs, as read back from a `log.csv`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LogColumns {
+    /// Timesteps after each iteration.
+    pub timesteps: Vec<f64>,
+    /// IoU after each iteration.
+    pub iou: Vec<f64>,
+    /// Violation rate after each iteration.
+    pub violation: Vec<f64>,
+    /// Seconds of each iteration.
+    pub seconds: Vec<f64>,
+}
+
+/// Reads the columns of a run's `log.csv` by header name.
+pub fn read_log(path: &Path) -> Result<LogColumns, String> {
+    let text = fs::read_to_string(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| format!("'{}': no column '{name}'", path.display()))
+    };
+    let (t, i, v, s) = (col("timesteps")?, col("iou")?, col("violation_rate")?, col("seconds")?);
+    let mut cols = LogColumns::default();
+    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let fields: Vec<&str> = line.split(',').collect();
+        let get = |k: usize| -> Result<f64, String> {
+            fields
+                .get(k)
+                .and_then(|f| f.trim().parse::<f64>().ok())
+                .ok_or_else(|| format!("'{}' line {}: bad or missing field {}", path.display(), n + 2, header[k]))
+        };
+        cols.timesteps.push(get(t)?);
+        cols.iou.push(get(i)?);
+        cols.violation.push(get(v)?);
+        cols.seconds.push(get(s)?);
+    }
+    Ok(cols)
+}
+
+impl RunSummary {
+    /// The figures of a run from its log columns.
+    pub fn from_log(method: Method, seed: u64, log: &LogColumns) -> Self {
+        let n = log.iou.len();
+        let late = n - n.div_ceil(4).min(n);
+        let late_mean = |v: &[f64]| mean_std(&v[late..]).0;
+        RunSummary {
+            method,
+            seed,
+            timesteps: log.timesteps.last().copied().unwrap_or(0.0) as usize,
+            final_iou: log.iou.last().copied().unwrap_or(f64::NAN),
+            final_violation: log.violation.last().copied().unwrap_or(f64::NAN),
+            late_iou: late_mean(&log.iou),
+            late_violation: late_mean(&log.violation),
+            seconds: log.seconds.iter().sum(),
+        }
+    }
+}
+
+/// The configuration of one run of the experiment.
+pub fn run_config(base: &TrainConfig, method: Method, seed: u64) -> TrainConfig {
+    TrainConfig { seed, ..base.with_method(method) }
+}
+
+/// Runs (or reuses) every run, then writes the table and the curves. `progress` receives one line
+/// per finished iteration or run, from any thread. Errors are one line.
+pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<RunSummary>, String> {
+    if exp.methods.is_empty() || exp.seeds.is_empty() {
+        return Err("an experiment needs at least one method and one seed".into());
+    }
+    // Validate the inputs once before anything runs.
+    let demo_text = fs::read_to_string(&exp.demos)
+        .map_err(|e| format!("cannot read demonstrations '{}': {e}", exp.demos.display()))?;
+    let env = by_name(&exp.base.env, exp.base.variant()?).map_err(|e| e.to_string())?;
+    Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref()).map_err(|e| e.to_string())?;
+    fs::create_dir_all(exp.out.join("runs")).map_err(|e| format!("cannot create '{}': {e}", exp.out.display()))?;
+
+    let mut runs: Vec<(Method, u64)> = Vec::new();
+    for &seed in &exp.seeds {
+        for &m in &exp.methods {
+            runs.push((m, seed));
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(exp.jobs.max(1))
+        .build()
+        .map_err(|e| format!("cannot start {} worker threads: {e}", exp.jobs))?;
+    let results: Vec<Result<(), String>> = pool.install(|| {
+        runs.par_iter().map(|&(m, seed)| run_one(exp, &demo_text, m, seed, progress)).collect()
+    });
+    results.into_iter().collect::<Result<Vec<()>, String>>()?;
+    aggregate(&exp.out, &exp.base, &exp.methods, &exp.seeds)
+}
+
+/// One run: train `method` with `seed` to the end, logging every iteration.
+fn run_one(exp: &Experiment, demo_text: &str, method: Method, seed: u64, progress: &(dyn Fn(String) + Sync)) -> Result<(), String> {
+    let config = run_config(&exp.base, method, seed);
+    let dir = run_dir(&exp.out, method, seed);
+    let config_text = config.to_toml();
+    let log_path = dir.join("log.csv");
+    if fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(config_text.as_str())
+        && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations)
+    {
+        progress(format!("{method} seed {seed}: reused the finished run in {}", dir.display()));
+        return Ok(());
+    }
+    let env = by_name(&config.env, config.variant()?).map_err(|e| e.to_string())?;
+    let demos = Demonstrations::parse(demo_text, &exp.demos.display().to_string(), env.as_ref())
+        .map_err(|e| e.to_string())?;
+    let mut trainer = Trainer::new(config.clone(), env.as_ref(), demos).map_err(|e| e.to_string())?;
+    fs::create_dir_all(&dir).map_err(|e| format!("cannot create '{}': {e}", dir.display()))?;
+    // The log goes first: a config.toml beside a partial log never looks finished.
+    let _ = fs::remove_file(&log_path);
+    write_atomic(&dir.join("config.toml"), config_text.as_bytes()).map_err(|e| e.to_string())?;
+    let started = Instant::now();
+    let snapshot_dir = exp.out.join("snapshots");
+    while !trainer.finished() {
+        let row = trainer.step().clone();
+        write_atomic(&log_path, log_csv(&trainer.state.log).as_bytes()).map_err(|e| e.to_string())?;
+        if seed == exp.seeds[0] && exp.snapshots.contains(&row.iteration) {
+            fs::create_dir_all(&snapshot_dir).map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
+            let path = snapshot_dir.join(format!("{method}-iter{:03}.png", row.iteration));
+            let title = format!(
+                "{} {}, seed {seed}, iteration {} ({} steps): IoU {:.3}",
+                config.env,
+                method.label(),
+                row.iteration,
+                row.timesteps,
+                row.iou
+            );
+            constraint_plot(&trainer, &path, &title)?;
+        }
+        progress(format!(
+            "{method} seed {seed}: iter {}/{} steps {} IoU {:.3} violation {:.4} ({:.0}s)",
+            row.iteration + 1,
+            config.iterations,
+            row.timesteps,
+            row.iou,
+            row.violation_rate,
+            started.elapsed().as_secs_f64()
+        ));
+    }
+    Ok(())
+}
+
+/// Reads every run's `log.csv` under `out` and writes `summary.csv`, `results.md`, `iou.png` and
+/// `violation.png`. Returns the per-run figures (in method order, then seed order).
+pub fn aggregate(out: &Path, base: &TrainConfig, methods: &[Method], seeds: &[u64]) -> Result<Vec<RunSummary>, String> {
+    let mut summaries = Vec::new();
+    let mut iou_series = Vec::new();
+    let mut violation_series = Vec::new();
+    for &m in methods {
+        let logs: Vec<LogColumns> =
+            seeds.iter().map(|&s| read_log(&run_dir(out, m, s).join("log.csv"))).collect::<Result<_, _>>()?;
+        for (log, &s) in logs.iter().zip(seeds) {
+            summaries.push(RunSummary::from_log(m, s, log));
+        }
+        // Curves over the iterations every seed reached; x = mean timesteps at that iteration.
+        let n = logs.iter().map(|l| l.iou.len()).min().unwrap_or(0);
+        let column = |f: &dyn Fn(&LogColumns) -> &Vec<f64>| -> (Vec<f64>, Vec<f64>) {
+            (0..n).map(|i| mean_std(&logs.iter().map(|l| f(l)[i]).collect::<Vec<_>>())).unzip()
+        };
+        let (x, _) = column(&|l| &l.timesteps);
+        let (im, is) = column(&|l| &l.iou);
+        let (vm, vs) = column(&|l| &l.violation);
+        let std = |v: Vec<f64>| if seeds.len() > 1 { Some(v) } else { None };
+        iou_series.push(Series { label: m.label().into(), x: x.clone(), mean: im, std: std(is) });
+        violation_series.push(Series { label: m.label().into(), x, mean: vm, std: std(vs) });
+    }
+    let spread = if seeds.len() > 1 { format!(", mean ± std over {} seeds", seeds.len()) } else { String::new() };
+    plot::curves(&out.join("iou.png"), &format!("{}: IoU of the learned constraint{spread}", base.env), "IoU", &iou_series)
+        .map_err(|e| e.to_string())?;
+    plot::curves(
+        &out.join("violation.png"),
+        &format!("{}: true-constraint violation rate{spread}", base.env),
+        "violation rate",
+        &violation_series,
+    )
+    .map_err(|e| e.to_string())?;
+    write_atomic(&out.join("summary.csv"), summary_csv(&summaries).as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(&out.join("results.md"), results_markdown(base, methods, seeds, &summaries).as_bytes())
+        .map_err(|e| e.to_string())?;
+    Ok(summaries)
+}
+
+/// `summary.csv`: one row per run.
+pub fn summary_csv(summaries: &[RunSummary]) -> String {
+    let mut s = String::from("method,seed,timesteps,final_iou,final_violation_rate,late_iou,late_violation_rate,seconds\n");
+    for r in summaries {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{:.1}\n",
+            r.method, r.seed, r.timesteps, r.final_iou, r.final_violation, r.late_iou, r.late_violation, r.seconds
+        ));
+    }
+    s
+}
+
+/// The markdown table: per method, mean ± std over seeds of the final and late-phase figures.
+pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], summaries: &[RunSummary]) -> String {
+    let steps = base.initial_policy_timesteps.unwrap_or(base.policy_timesteps)
+        + base.policy_timesteps * base.iterations.saturating_sub(1);
+    let mut s = format!(
+        "# {}: constraint learners compared\n\n{} iterations, {} environment steps per run, seeds {:?}. \
+         Final = after the last iteration; late = mean over the last quarter of the iterations. \
+         Violation rate in % of steps of {} stochastic evaluation episodes. Mean ± std over seeds.\n\n",
+        base.env, base.iterations, steps, seeds, base.eval_episodes
+    );
+    s.push_str("| method | IoU (final) | violation % (final) | IoU (late) | violation % (late) | runs |\n");
+    s.push_str("|---|---|---|---|---|---|\n");
+    for &m in methods {
+        let rows: Vec<&RunSummary> = summaries.iter().filter(|r| r.method == m).collect();
+        let stat = |f: &dyn Fn(&RunSummary) -> f64, scale: f64| {
+            let (mean, std) = mean_std(&rows.iter().map(|r| f(r) * scale).collect::<Vec<_>>());
+            if scale == 1.0 { format!("{mean:.3} ± {std:.3}") } else { format!("{mean:.2} ± {std:.2}") }
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            m.label(),
+            stat(&|r| r.final_iou, 1.0),
+            stat(&|r| r.final_violation, 100.0),
+            stat(&|r| r.late_iou, 1.0),
+            stat(&|r| r.late_violation, 100.0),
+            rows.len()
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_std_and_late_window() {
+        assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 1.0));
+        let log = LogColumns {
+            timesteps: vec![1.0, 2.0, 3.0, 4.0, 5.0],
+            iou: vec![0.0, 0.0, 0.0, 0.5, 1.0],
+            violation: vec![1.0; 5],
+            seconds: vec![2.0; 5],
+        };
+        let r = RunSummary::from_log(Method::Pu, 0, &log);
+        // ⌈5/4⌉ = 2 last iterations.
+        assert_eq!((r.final_iou, r.late_iou, r.timesteps, r.seconds), (1.0, 0.75, 5, 10.0));
+    }
+}

@@ -1,0 +1,181 @@
+//! Constraint learners behind one trait: the paper's PU learning with memory replay, and the
+//! baselines it is compared with, all driven by the same policy learner and budget.
+//!
+//! | [`Method`]      | negatives (ζ → 0)                                        | threshold `d`       |
+//! |-----------------|----------------------------------------------------------|---------------------|
+//! | `pu`            | trajectories passing the policy filter ∪ the memory      | `0.5·f`             |
+//! | `pu-no-memory`  | trajectories passing the policy filter                   | `0.5·f`             |
+//! | `mecl`          | every sampled trajectory, importance-weighted (MECL loss) | 0.5                 |
+//! | `bc`            | every sampled trajectory (plain BCE)                     | 0.5                 |
+//! | `bc2`           | every sampled trajectory (plain BCE)                     | 0.2                 |
+//!
+//! Demonstration states are the positives of every method. The learners are stateless apart from
+//! what [`LearnerState`] holds (the memory), so a checkpoint needs nothing else.
+
+mod bc;
+mod mecl;
+mod pu;
+
+use std::fmt;
+use std::str::FromStr;
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::pu::classifier::TrainStats;
+use crate::pu::{Classifier, FloatMlp, Memory};
+use crate::trajectory::Trajectory;
+
+pub use bc::Bc;
+pub use mecl::{Mecl, MeclConfig};
+pub use pu::Pu;
+
+/// Which constraint learner a run uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// PU learning with constraint memory replay (the paper's method).
+    #[default]
+    Pu,
+    /// PU learning without memory replay (the ablation).
+    PuNoMemory,
+    /// Maximum-entropy constraint learning (Anwar et al.), the paper's main baseline.
+    Mecl,
+    /// Binary classification, demonstrations vs all policy samples, threshold 0.5.
+    Bc,
+    /// Binary classification with threshold 0.2 (the paper's appendix).
+    Bc2,
+}
+
+impl Method {
+    /// Every method, in the order of the paper's comparison.
+    pub const ALL: [Method; 5] = [Method::Pu, Method::PuNoMemory, Method::Mecl, Method::Bc, Method::Bc2];
+
+    /// The name used in configs, on the command line and in file names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Pu => "pu",
+            Method::PuNoMemory => "pu-no-memory",
+            Method::Mecl => "mecl",
+            Method::Bc => "bc",
+            Method::Bc2 => "bc2",
+        }
+    }
+
+    /// A label for plots and tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Method::Pu => "PU + memory",
+            Method::PuNoMemory => "PU, no memory",
+            Method::Mecl => "MECL",
+            Method::Bc => "BC (d = 0.5)",
+            Method::Bc2 => "BC2 (d = 0.2)",
+        }
+    }
+
+    /// The learner of this method, configured from a run's configuration.
+    pub fn learner(self, config: &TrainConfig) -> Box<dyn ConstraintLearner> {
+        match self {
+            Method::Pu => Box::new(Pu { config: config.pu.clone(), memory: true }),
+            Method::PuNoMemory => Box::new(Pu { config: config.pu.clone(), memory: false }),
+            Method::Mecl => Box::new(Mecl { config: config.mecl.clone() }),
+            Method::Bc => Box::new(Bc { d: 0.5 }),
+            Method::Bc2 => Box::new(Bc { d: 0.2 }),
+        }
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown method '{s}' (known: {})", known.join(", "))
+        })
+    }
+}
+
+/// What a learner keeps from one iteration to the next (saved in checkpoints).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnerState {
+    /// The constraint memory (empty for methods without memory replay).
+    pub memory: Memory,
+}
+
+/// One iteration's data for a constraint update.
+pub struct UpdateInput<'a> {
+    /// Index of the iteration.
+    pub iteration: usize,
+    /// Every demonstration state (the positives).
+    pub demo_states: &'a [Vec<f32>],
+    /// The policy's sampled trajectories, each cut to the length of its demonstration.
+    pub samples: &'a [Trajectory],
+    /// `samples[i]` started from demonstration `demo_of[i]`.
+    pub demo_of: &'a [usize],
+    /// Return of each demonstration.
+    pub demo_returns: &'a [f32],
+}
+
+/// The result of one constraint update.
+#[derive(Clone, Debug)]
+pub struct UpdateOutput {
+    /// The classifier after the update (float copy).
+    pub zeta: FloatMlp,
+    /// Label frequency `f` (`2·d` for methods with a fixed threshold).
+    pub f: f32,
+    /// Decision threshold: infeasible where `ζ ≤ d`.
+    pub d: f32,
+    /// Trajectories whose states were used as negatives.
+    pub used_trajectories: usize,
+    /// States used as negatives this iteration (memory included).
+    pub negative_states: usize,
+    /// Losses and step count of the update.
+    pub stats: TrainStats,
+}
+
+/// A constraint learner: trains ζθ on one iteration's samples and says where its boundary lies.
+pub trait ConstraintLearner: Send {
+    /// Which method this is.
+    fn method(&self) -> Method;
+
+    /// One constraint update of `classifier` (whose current float copy is `zeta`).
+    fn update(
+        &self,
+        classifier: &mut Classifier,
+        zeta: &FloatMlp,
+        state: &mut LearnerState,
+        input: &UpdateInput<'_>,
+        rng: &mut ChaCha8Rng,
+    ) -> UpdateOutput;
+
+    /// The label frequency and threshold `(f, d)` of a classifier (before any update, too).
+    fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32);
+}
+
+/// The float copy after an update that took gradient steps, else the unchanged one.
+fn updated(classifier: &Classifier, zeta: &FloatMlp, stats: &TrainStats) -> FloatMlp {
+    if stats.steps > 0 { classifier.to_float() } else { zeta.clone() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_names_round_trip() {
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+            let v = toml::Value::try_from(m).unwrap();
+            assert_eq!(v.as_str(), Some(m.name()));
+        }
+        assert!("mec".parse::<Method>().unwrap_err().contains("pu-no-memory"));
+    }
+}
