@@ -17,8 +17,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use rayon::prelude::*;
-
 use crate::config::TrainConfig;
 use crate::demos::{write_atomic, Demonstrations};
 use crate::env::by_name;
@@ -168,10 +166,20 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
         .num_threads(exp.jobs.max(1))
         .build()
         .map_err(|e| format!("cannot start {} worker threads: {e}", exp.jobs))?;
-    let results: Vec<Result<(), String>> = pool.install(|| {
-        runs.par_iter().map(|&(m, seed)| run_one(exp, &demo_text, m, seed, progress)).collect()
+    // Started in order (seed-major), so an interrupted experiment has whole seeds finished.
+    let results: Vec<std::sync::Mutex<Result<(), String>>> = runs.iter().map(|_| std::sync::Mutex::new(Ok(()))).collect();
+    pool.scope_fifo(|scope| {
+        for (&(m, seed), slot) in runs.iter().zip(&results) {
+            let demo_text = &demo_text;
+            scope.spawn_fifo(move |_| {
+                let r = run_one(exp, demo_text, m, seed, progress);
+                *slot.lock().unwrap_or_else(|e| e.into_inner()) = r;
+            });
+        }
     });
-    results.into_iter().collect::<Result<Vec<()>, String>>()?;
+    for r in results {
+        r.into_inner().unwrap_or_else(|e| e.into_inner())?;
+    }
     aggregate(&exp.out, &exp.base, &exp.methods, &exp.seeds)
 }
 

@@ -7,8 +7,8 @@
 //!
 //! over balanced minibatches, where the nominal data is *every* sampled trajectory (no policy filter,
 //! no memory) and `w` is the per-trajectory importance weight `w_τ = M·∏r / Σ∏r` with
-//! `r_t = (ζ_new+ε)/(ζ_old+ε)`. The update stops early once the forward (`mean_τ −log ∏r`) or the
-//! reverse (`Σ_τ p_τ log ∏r`, `p` the normalised weights) KL estimate exceeds `kl_target`.
+//! `r_t = (ζ_new+ε)/(ζ_old+ε)`. The update stops early once either KL estimate of the reference code
+//! ([`importance_weights`]) exceeds `kl_target`.
 //! The policy's cost is `1[ζ ≤ 0.5]`, as in the paper's comparison.
 
 use burn::tensor::{activation, Tensor, TensorData};
@@ -55,20 +55,32 @@ pub struct Mecl {
     pub config: MeclConfig,
 }
 
-/// Per-trajectory importance weights `M·∏r / Σ∏r` and the two KL estimates, from the per-trajectory
-/// sums of `log r_t`. Computed in log space, so long trajectories do not overflow.
-pub fn importance_weights(log_ratio_sums: &[f64]) -> (Vec<f64>, f64, f64) {
+/// Per-trajectory importance weights `w_τ = M·∏r / (Σ∏r + ε)` and the two KL estimates of the
+/// reference implementation, `mean_τ −log(∏r + ε)` and `mean_τ[(∏r − mean ∏r)·log(∏r + ε)] / mean ∏r`,
+/// from the per-trajectory sums of `log r_t` (products are formed once, clamped to e^±700 so that
+/// long trajectories cannot overflow).
+pub fn importance_weights(log_ratio_sums: &[f64], eps: f64) -> (Vec<f64>, f64, f64) {
     let m = log_ratio_sums.len();
     if m == 0 {
         return (Vec::new(), 0.0, 0.0);
     }
-    let max = log_ratio_sums.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let exp: Vec<f64> = log_ratio_sums.iter().map(|l| (l - max).exp()).collect();
-    let total: f64 = exp.iter().sum();
-    let p: Vec<f64> = exp.iter().map(|e| e / total).collect();
-    let forward = log_ratio_sums.iter().map(|l| -l).sum::<f64>() / m as f64;
-    let reverse = p.iter().zip(log_ratio_sums).map(|(p, l)| p * l).sum::<f64>();
-    (p.iter().map(|p| p * m as f64).collect(), forward, reverse)
+    let prod: Vec<f64> = log_ratio_sums.iter().map(|l| l.clamp(-700.0, 700.0).exp()).collect();
+    let total: f64 = prod.iter().sum();
+    let mean = total / m as f64;
+    let forward = prod.iter().map(|p| -(p + eps).ln()).sum::<f64>() / m as f64;
+    let reverse = prod.iter().map(|p| (p - mean) * (p + eps).ln()).sum::<f64>() / m as f64 / mean;
+    (prod.iter().map(|p| m as f64 * p / (total + eps)).collect(), forward, reverse)
+}
+
+/// `log(ζ + ε)` from the logit `z`, computed as `log(1+ε) + log σ(z) − log σ(z − log(ε/(1+ε)))`.
+///
+/// The same value as `log(sigmoid(z) + ε)`, but with a gradient where `sigmoid(z)` rounds to 1 in
+/// f32 (logits above ≈ 17): computed the direct way, as the reference code does, a network whose
+/// logits grow that large on the policy's states can never lower them again and MECL freezes with
+/// every state feasible (seen here on Point-Circle before this form was used).
+fn log_zeta_eps(z: Tensor<2>, eps: f32) -> Tensor<2> {
+    let c = (eps / (1.0 + eps)).ln();
+    activation::log_sigmoid(z.clone()) - activation::log_sigmoid(z.sub_scalar(c)) + (1.0 + eps).ln()
 }
 
 impl ConstraintLearner for Mecl {
@@ -111,7 +123,7 @@ impl ConstraintLearner for Mecl {
                 for ((s, &t), &old) in nominal.iter().zip(&traj_of).zip(&zeta_old) {
                     sums[t] += (current.zeta(s) as f64 + eps).ln() - (old + eps).ln();
                 }
-                let (w, forward_kl, reverse_kl) = importance_weights(&sums);
+                let (w, forward_kl, reverse_kl) = importance_weights(&sums, eps);
                 if forward_kl > cfg.kl_target as f64 || reverse_kl > cfg.kl_target as f64 {
                     break;
                 }
@@ -140,12 +152,13 @@ impl ConstraintLearner for Mecl {
                     let xp = Tensor::<2>::from_data(TensorData::new(xp, [bp, width]), device);
                     let xn = Tensor::<2>::from_data(TensorData::new(xn, [bn, width]), device);
                     let wn = Tensor::<2>::from_data(TensorData::new(wn, [bn, 1]), device);
-                    let ze = activation::sigmoid(net.forward(xp));
-                    let zn = activation::sigmoid(net.forward(xn));
-                    let expert = ze.clone().add_scalar(e).log().mean().neg();
-                    let nominal = zn.clone().add_scalar(e).log().mul(wn).mean();
-                    let regulariser =
-                        (ze.neg().add_scalar(1.0).mean() + zn.neg().add_scalar(1.0).mean()).mul_scalar(reg);
+                    let le = net.forward(xp);
+                    let ln = net.forward(xn);
+                    let expert = log_zeta_eps(le.clone(), e).mean().neg();
+                    let nominal = log_zeta_eps(ln.clone(), e).mul(wn).mean();
+                    // 1 − ζ = σ(−logit), which keeps its gradient where ζ rounds to 1.
+                    let regulariser = (activation::sigmoid(le.neg()).mean() + activation::sigmoid(ln.neg()).mean())
+                        .mul_scalar(reg);
                     terms = (expert.clone().into_scalar::<f32>(), nominal.clone().into_scalar::<f32>());
                     expert + nominal + regulariser
                 });
@@ -178,16 +191,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn log_zeta_eps_matches_the_direct_form() {
+        let device = crate::backend::device();
+        let z = [-40.0f32, -12.0, -3.0, 0.0, 2.5, 9.0, 30.0];
+        let t = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [z.len(), 1]), &device);
+        let got = log_zeta_eps(t, 1e-5).into_data().to_vec::<f32>().unwrap();
+        for (&z, g) in z.iter().zip(got) {
+            let want = ((1.0 / (1.0 + (-(z as f64)).exp())) + 1e-5).ln();
+            assert!((g as f64 - want).abs() < 1e-4, "z = {z}: {g} vs {want}");
+        }
+    }
+
+    #[test]
     fn importance_weights_are_normalised_and_kl_is_zero_without_change() {
-        let (w, fwd, rev) = importance_weights(&[0.0, 0.0, 0.0]);
+        let (w, fwd, rev) = importance_weights(&[0.0, 0.0, 0.0], 0.0);
         assert_eq!(w, vec![1.0, 1.0, 1.0]);
         assert_eq!((fwd, rev), (0.0, 0.0));
-        // A trajectory made e² times likelier gets the weight of e² others; no overflow at ±1000.
-        let (w, fwd, rev) = importance_weights(&[2.0, 0.0]);
+        // A trajectory made e² times likelier gets e² times the weight of the other.
+        let (w, fwd, rev) = importance_weights(&[2.0, 0.0], 0.0);
         let e2 = 2f64.exp();
         assert!((w[0] - 2.0 * e2 / (1.0 + e2)).abs() < 1e-12 && (w.iter().sum::<f64>() - 2.0).abs() < 1e-12);
         assert!((fwd + 1.0).abs() < 1e-12 && rev > 0.0);
-        let (w, ..) = importance_weights(&[1000.0, -1000.0]);
-        assert!(w.iter().all(|x| x.is_finite()) && (w[0] - 2.0).abs() < 1e-12);
+        // No overflow on long trajectories; a collapsed trajectory's KL term is bounded by −log ε.
+        let (w, fwd, _) = importance_weights(&[1000.0, -1000.0], 1e-5);
+        assert!(w.iter().all(|x| x.is_finite()) && (w[0] - 2.0).abs() < 1e-9);
+        assert!(fwd.is_finite());
     }
 }

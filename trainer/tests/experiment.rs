@@ -1,0 +1,107 @@
+//! `pucl experiment` on a tiny budget (2 methods × 2 seeds): every output is written, the table and
+//! the summary agree with the per-run logs, and the runs do not depend on how many run at once.
+
+use std::fs;
+use std::path::Path;
+use std::process::Command;
+
+fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
+    let demos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos/point-circle.csv");
+    let result = Command::new(env!("CARGO_BIN_EXE_pucl"))
+        .args(["experiment", "--env", "point-circle", "--methods", "pu,mecl", "--seeds", "2"])
+        .args(["--iterations", "2", "--timesteps-per-iteration", "2048", "--set", "initial_policy_timesteps=2048"])
+        .args(["--set", "classifier.epochs=5", "--set", "eval_episodes=2", "--jobs", jobs])
+        .arg("--demos")
+        .arg(&demos)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("the pucl binary runs");
+    assert!(result.status.success(), "pucl experiment failed: {}", String::from_utf8_lossy(&result.stderr));
+    String::from_utf8(result.stdout).unwrap()
+}
+
+/// Rows of a CSV as maps from header to field.
+fn csv(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines.map(|l| header.iter().cloned().zip(l.split(',').map(String::from)).collect()).collect()
+}
+
+fn is_png(path: &Path) -> bool {
+    fs::read(path).is_ok_and(|b| b.starts_with(b"\x89PNG\r\n\x1a\n") && b.len() > 1000)
+}
+
+#[test]
+fn tiny_experiment_writes_consistent_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results");
+    let stdout = experiment(&out, "2", &[]);
+
+    for f in ["iou.png", "violation.png", "snapshots/pu-iter001.png", "snapshots/mecl-iter000.png"] {
+        assert!(is_png(&out.join(f)), "{f} is not a PNG");
+    }
+    let summary = csv(&out.join("summary.csv"));
+    assert_eq!(summary.len(), 4);
+    let table = fs::read_to_string(out.join("results.md")).unwrap();
+    assert_eq!(stdout.lines().next(), table.lines().next(), "stdout does not start with the table");
+    for method in ["pu", "mecl"] {
+        let mut finals = Vec::new();
+        for seed in ["0", "1"] {
+            let run = out.join(format!("runs/{method}-seed{seed}"));
+            let log = csv(&run.join("log.csv"));
+            assert_eq!(log.len(), 2, "{method} seed {seed}: {} iterations logged", log.len());
+            let config = fs::read_to_string(run.join("config.toml")).unwrap();
+            assert!(config.contains(&format!("method = \"{method}\"")) && config.contains(&format!("seed = {seed}")));
+            let row = summary.iter().find(|r| r["method"] == method && r["seed"] == seed).expect("summary row");
+            let last = &log[1];
+            assert_eq!(row["final_iou"], last["iou"], "{method} seed {seed}");
+            assert_eq!(row["final_violation_rate"], last["violation_rate"]);
+            assert_eq!(row["timesteps"], last["timesteps"]);
+            finals.push(last["iou"].parse::<f64>().unwrap());
+        }
+        // The table's final-IoU cell is the mean ± std of the two logs' last IoUs.
+        let mean = (finals[0] + finals[1]) / 2.0;
+        let std = (finals[0] - finals[1]).abs() / 2.0;
+        let label = if method == "pu" { "| PU + memory |" } else { "| MECL |" };
+        let line = table.lines().find(|l| l.starts_with(label)).expect("table row");
+        let cell = line.split('|').nth(2).unwrap().trim();
+        assert_eq!(cell, format!("{mean:.3} ± {std:.3}"), "{line}");
+    }
+
+    // The same experiment one run at a time gives the same logs (the timing column aside).
+    let serial = dir.path().join("serial");
+    experiment(&serial, "1", &[]);
+    for run in ["pu-seed0", "pu-seed1", "mecl-seed0", "mecl-seed1"] {
+        let strip = |p: &Path| {
+            csv(&p.join(format!("runs/{run}/log.csv")))
+                .into_iter()
+                .map(|mut r| {
+                    r.remove("seconds");
+                    let mut v: Vec<_> = r.into_iter().collect();
+                    v.sort();
+                    v
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(strip(&out), strip(&serial), "{run} depends on the number of parallel runs");
+    }
+
+    // Rebuilding from the CSVs alone reproduces the table.
+    fs::remove_file(out.join("results.md")).unwrap();
+    experiment(&out, "2", &["--aggregate-only"]);
+    assert_eq!(fs::read_to_string(out.join("results.md")).unwrap(), table);
+}
+
+#[test]
+fn unknown_method_is_one_line() {
+    let result = Command::new(env!("CARGO_BIN_EXE_pucl"))
+        .args(["experiment", "--env", "point-circle", "--methods", "pu,magic"])
+        .output()
+        .unwrap();
+    assert!(!result.status.success());
+    let err = String::from_utf8_lossy(&result.stderr);
+    assert!(err.contains("magic") && err.contains("pu-no-memory"), "{err}");
+}
