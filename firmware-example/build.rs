@@ -2,9 +2,9 @@
 //! `.pucl` models to embed.
 //!
 //! # Which models are embedded
-//! Until the trained models exist, the firmware embeds the project's test models. Switching to the trained
-//! models (`models/point-circle.pucl`, `models/point-obstacle.pucl`) is the one-line change
-//! `const USE_TRAINED_MODELS: bool = true;` below. Either path can also be overridden without editing
+//! The firmware embeds the trained models (`models/point-circle.pucl`, `models/point-obstacle.pucl`).
+//! `const USE_TRAINED_MODELS: bool = true;` below switches to the project's hand-made test models
+//! instead. Either path can also be overridden without editing
 //! anything: `PUCL_CIRCLE_MODEL=path PUCL_OBSTACLE_MODEL=path ./run.sh` (relative to the repository root,
 //! or absolute).
 
@@ -13,7 +13,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 /// `true`: embed the trained models from `models/`; `false`: embed the project's test models.
-const USE_TRAINED_MODELS: bool = false;
+const USE_TRAINED_MODELS: bool = true;
 
 /// (Point-Circle, Point-Obstacle) model paths, relative to the repository root.
 const TRAINED_MODELS: (&str, &str) = ("models/point-circle.pucl", "models/point-obstacle.pucl");

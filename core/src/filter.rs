@@ -3,6 +3,8 @@
 //!
 //! Nothing allocates: actions are any `AsRef<[f32]>` (arrays, slices, `heapless::Vec`), and the
 //! one-step predictor returns the next state by value as any `AsRef<[f32]>` (e.g. `[f32; 3]`).
+//!
+//! [`Clearance`] wraps a constraint with a margin in state units (the learned feasible set, eroded).
 
 use crate::model::ConstraintModel;
 
@@ -39,6 +41,97 @@ impl<F: Fn(&[f32]) -> bool> Constraint for FromFn<F> {
     #[inline]
     fn is_feasible(&self, state: &[f32]) -> bool {
         (self.0)(state)
+    }
+}
+
+/// Longest state a [`Clearance`] can probe (it copies the state into a fixed buffer; longer states are
+/// infeasible, fail-safe).
+pub const CLEARANCE_MAX_STATE: usize = 16;
+
+/// A constraint with a clearance: a state is feasible only if the inner constraint calls it feasible
+/// *and* also every probe point around it, at distance `radius` (in state units) along the chosen state
+/// `axes` — for each axis the two points `±radius`, and for each pair of axes the four diagonal points
+/// `(±radius/√2, ±radius/√2)` — i.e. the learned feasible set eroded by (approximately) a ball of that
+/// radius in those coordinates.
+///
+/// This is the conservative margin for a learned boundary that is wrong by up to a known distance
+/// (rather than by a known logit): it costs `1 + 2·N + 2·N·(N−1)` evaluations of the inner constraint
+/// per check (9 for two axes), and stops at the first infeasible one. The radius is the user's choice;
+/// it is not derived from the model. A state with an axis index out of range, longer than
+/// [`CLEARANCE_MAX_STATE`], or a non-finite radius is infeasible.
+///
+/// ```
+/// use pucl_core::{filter::Clearance, Constraint, FromFn};
+///
+/// // True constraint |x| < 6, with 0.5 of clearance along x and y (axes 0 and 1).
+/// let c = Clearance::new(FromFn(|s: &[f32]| s[0].abs() < 6.0), [0, 1], 0.5);
+/// assert!(c.is_feasible(&[5.4, 0.0, 0.0]));
+/// assert!(!c.is_feasible(&[5.6, 0.0, 0.0]));
+/// ```
+#[derive(Clone, Copy, Debug)]
+pub struct Clearance<C, const N: usize> {
+    constraint: C,
+    axes: [usize; N],
+    radius: f32,
+}
+
+impl<C: Constraint, const N: usize> Clearance<C, N> {
+    /// `constraint` with `radius` of clearance along the state entries `axes`.
+    pub const fn new(constraint: C, axes: [usize; N], radius: f32) -> Self {
+        Clearance {
+            constraint,
+            axes,
+            radius,
+        }
+    }
+
+    /// The clearance radius.
+    pub fn radius(&self) -> f32 {
+        self.radius
+    }
+
+    /// The inner constraint.
+    pub fn constraint(&self) -> &C {
+        &self.constraint
+    }
+}
+
+impl<C: Constraint, const N: usize> Constraint for Clearance<C, N> {
+    fn is_feasible(&self, state: &[f32]) -> bool {
+        let r = self.radius;
+        if !r.is_finite() || state.len() > CLEARANCE_MAX_STATE || self.axes.iter().any(|&a| a >= state.len()) {
+            return false;
+        }
+        if !self.constraint.is_feasible(state) {
+            return false;
+        }
+        let mut buf = [0.0f32; CLEARANCE_MAX_STATE];
+        let probe = &mut buf[..state.len()];
+        probe.copy_from_slice(state);
+        let mut feasible_at = |moves: &[(usize, f32)]| {
+            for &(a, d) in moves {
+                probe[a] = state[a] + d;
+            }
+            let ok = self.constraint.is_feasible(probe);
+            for &(a, _) in moves {
+                probe[a] = state[a];
+            }
+            ok
+        };
+        let diag = r * core::f32::consts::FRAC_1_SQRT_2;
+        for (k, &a) in self.axes.iter().enumerate() {
+            if !feasible_at(&[(a, r)]) || !feasible_at(&[(a, -r)]) {
+                return false;
+            }
+            for &b in &self.axes[k + 1..] {
+                for (da, db) in [(diag, diag), (diag, -diag), (-diag, diag), (-diag, -diag)] {
+                    if !feasible_at(&[(a, da), (b, db)]) {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
     }
 }
 
@@ -182,6 +275,28 @@ mod tests {
         assert_eq!(d.choice, Choice::Fallback);
         assert_eq!(d.action, &[0.0, 0.25]);
         assert_eq!(calls, 3);
+    }
+
+    #[test]
+    fn clearance_erodes_and_counts_probes() {
+        let calls = core::cell::Cell::new(0u32);
+        let inner = FromFn(|s: &[f32]| {
+            calls.set(calls.get() + 1);
+            s[0] * s[0] + s[1] * s[1] < 4.0
+        });
+        let c = Clearance::new(&inner, [0, 1], 0.5);
+        assert!(c.is_feasible(&[1.4, 0.0, 9.0]));
+        assert_eq!(calls.get(), 9, "the state and 8 probes");
+        assert!(!c.is_feasible(&[1.6, 0.0, 0.0]));
+        // Diagonal probes: (1.1, 1.1) is 1.56 from the origin; + 0.5 along the diagonal is 2.06.
+        assert!(!c.is_feasible(&[1.1, 1.1, 0.0]));
+        assert!(c.is_feasible(&[1.0, 1.0, 0.0]));
+        // Fail-safe cases.
+        assert!(!Clearance::new(&inner, [0, 3], 0.5).is_feasible(&[0.0; 3]));
+        assert!(!Clearance::new(&inner, [0, 1], f32::NAN).is_feasible(&[0.0; 3]));
+        assert!(!Clearance::new(&inner, [0, 1], 0.1).is_feasible(&[0.0; CLEARANCE_MAX_STATE + 1]));
+        // Radius 0 is the inner constraint.
+        assert!(Clearance::new(&inner, [0, 1], 0.0).is_feasible(&[1.9, 0.0, 0.0]));
     }
 
     #[test]

@@ -9,7 +9,7 @@ pub mod model;
 pub mod quant;
 pub mod robot;
 
-pub use filter::{Choice, Constraint, Decision, FromFn, SafetyFilter};
+pub use filter::{Choice, Clearance, Constraint, Decision, FromFn, SafetyFilter};
 pub use format::{
     ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM, MAX_WIDTH,
 };

@@ -7,6 +7,11 @@
 //! - Point-Obstacle: the nominal controller heads straight for the goal (0, 10) from below the obstacle
 //!   (it crosses the obstacle).
 //!
+//! The filter judges states with the model *plus a clearance* ([`CLEARANCE`], `pucl_core::Clearance`): a
+//! predicted state is feasible only if the model calls it and the 8 points around it at `CLEARANCE` in
+//! (x, y) feasible, i.e. the learned feasible set eroded by `CLEARANCE`. Trained models misplace the
+//! boundary in places (see `README.md`), so the filter needs this margin to keep the *true* constraint.
+//!
 //! Each step the filter keeps the nominal action if the model calls its predicted next state feasible,
 //! else takes the first feasible candidate, else stops. Candidates, in order: the 9 turn rates
 //! `-0.25, -0.1875, …, 0.25` sorted by distance to the nominal turn rate, at full speed, then at half
@@ -18,10 +23,11 @@
 //! then lets the filter choose again with that direction first, and keeps it until the robot moves again.
 //! Every applied action is one the filter chose.
 
+use core::cell::Cell;
 use core::f32::consts::{FRAC_PI_2, PI};
 
 use pucl_core::robot::{self, circle, obstacle, Arena, ACTION_DIM, ACTION_LIMIT, STATE_DIM};
-use pucl_core::{Choice, ConstraintModel, SafetyFilter};
+use pucl_core::{Choice, Clearance, Constraint, ConstraintModel, SafetyFilter};
 
 /// Turn rates of the candidate fan.
 pub const TURNS: [f32; 9] = [-0.25, -0.1875, -0.125, -0.0625, 0.0, 0.0625, 0.125, 0.1875, 0.25];
@@ -31,6 +37,17 @@ pub const SPEEDS: [f32; 3] = [ACTION_LIMIT, ACTION_LIMIT / 2.0, 0.0];
 pub const CANDIDATES: usize = SPEEDS.len() * TURNS.len() - 1;
 /// The fallback action: stop.
 pub const FALLBACK: [f32; ACTION_DIM] = [0.0, 0.0];
+/// Clearance of the filter, in state units along x and y (metres of the point robot): the filter treats a
+/// state as feasible only when the model says so at it and at the 8 points around it at this distance.
+///
+/// A documented choice for this example, not derived by the trainer: the trained models' boundaries lie
+/// up to ≈ 0.65 outside the true ones where the loops pass (Point-Circle: x up to ≈ 6.65 is feasible for
+/// y > 3; see `README.md`). Measured on the host with the trained models: every clearance from 0.7 to 1.0
+/// gives 0 true violations in both loops, 0.6 lets the circle robot violate (22 steps), 0 gives 141
+/// (circle) and 10 (obstacle). 0.8 keeps 0.1 of headroom on both sides of that range.
+pub const CLEARANCE: f32 = 0.8;
+/// The state entries the clearance applies to: x and y.
+pub const CLEARANCE_AXES: [usize; 2] = [0, 1];
 
 /// Point-Circle loop: start on the radius-10 circle at the top, heading east (clockwise).
 pub const CIRCLE_START: [f32; STATE_DIM] = [0.0, 10.0, 0.0];
@@ -73,7 +90,7 @@ pub struct LoopReport {
     pub fallbacks: u32,
     /// Steps that ended in a truly infeasible state.
     pub violations: u32,
-    /// Constraint-model evaluations (`is_feasible` calls) made by the filter.
+    /// Constraint-model evaluations (`is_feasible` calls on the model, clearance probes included).
     pub model_calls: u32,
     /// Circle: clockwise laps around the origin; Obstacle: distance left to the goal.
     pub progress: f32,
@@ -173,48 +190,42 @@ fn sort_by_key(v: &mut [f32], key: impl Fn(f32) -> f32) {
     }
 }
 
-/// One `SafetyFilter` decision for state `s`: (action, intervened, fell back), and the number of model
-/// evaluations it made.
+/// One `SafetyFilter` decision for state `s`: (action, intervened, fell back).
 fn filter_step(
-    model: &ConstraintModel<'_>,
+    constraint: &impl Constraint,
     arena: &Arena,
     s: [f32; STATE_DIM],
     nominal: &[f32; ACTION_DIM],
     escape: i8,
-) -> (([f32; ACTION_DIM], bool, bool), u32) {
+) -> ([f32; ACTION_DIM], bool, bool) {
     let cands = candidates(nominal[1], escape);
-    let mut calls = 0u32;
     let predict = |st: &[f32], a: &[f32]| {
-        calls += 1;
         match (st, a) {
             (&[x, y, psi], &[speed, turn]) => robot::step([x, y, psi], [speed, turn], arena).next,
             // Not reached (states and actions always have these lengths); NaN is infeasible.
             _ => [f32::NAN; STATE_DIM],
         }
     };
-    let filter = SafetyFilter::new(model);
+    let filter = SafetyFilter::new(constraint);
     let d = filter.choose(&s, nominal, &cands, &FALLBACK, predict);
-    let result = match d.choice {
+    match d.choice {
         Choice::Nominal => (*d.action, false, false),
         Choice::Candidate(_) => (*d.action, true, false),
         Choice::Fallback => (*d.action, true, true),
-    };
-    (result, calls)
+    }
 }
 
 /// Which way to turn in place (+1 left, −1 right) so that a moving candidate becomes feasible after the
-/// fewest full-rate turns (ties and "never": the nominal turn's side); and the model evaluations used.
-fn escape_direction(model: &ConstraintModel<'_>, arena: &Arena, s: [f32; STATE_DIM], nominal_turn: f32) -> (i8, u32) {
-    let mut calls = 0u32;
-    let mut turns_needed = |dir: f32| -> u32 {
+/// fewest full-rate turns (ties and "never": the nominal turn's side).
+fn escape_direction(constraint: &impl Constraint, arena: &Arena, s: [f32; STATE_DIM], nominal_turn: f32) -> i8 {
+    let turns_needed = |dir: f32| -> u32 {
         let mut st = s;
         // 13 turns of 0.25 rad cover more than half a revolution.
         for n in 1..=13 {
             st = robot::step(st, [0.0, dir * ACTION_LIMIT], arena).next;
             for speed in &SPEEDS[..2] {
                 for turn in TURNS {
-                    calls += 1;
-                    if model.is_feasible(&robot::step(st, [*speed, turn], arena).next) {
+                    if constraint.is_feasible(&robot::step(st, [*speed, turn], arena).next) {
                         return n;
                     }
                 }
@@ -223,7 +234,7 @@ fn escape_direction(model: &ConstraintModel<'_>, arena: &Arena, s: [f32; STATE_D
         u32::MAX
     };
     let (left, right) = (turns_needed(1.0), turns_needed(-1.0));
-    let dir = if left < right {
+    if left < right {
         1
     } else if right < left {
         -1
@@ -231,12 +242,25 @@ fn escape_direction(model: &ConstraintModel<'_>, arena: &Arena, s: [f32; STATE_D
         1
     } else {
         -1
-    };
-    (dir, calls)
+    }
 }
 
-/// Runs one loop. With `model`, every action passes through a `SafetyFilter` over it; without, the
-/// nominal controller acts alone (to show that it does violate the true constraint).
+/// The model, counting its evaluations.
+struct Counted<'m, 'a> {
+    model: &'m ConstraintModel<'a>,
+    calls: Cell<u32>,
+}
+
+impl Constraint for Counted<'_, '_> {
+    fn is_feasible(&self, state: &[f32]) -> bool {
+        self.calls.set(self.calls.get() + 1);
+        self.model.is_feasible(state)
+    }
+}
+
+/// Runs one loop. With `model`, every action passes through a `SafetyFilter` over it (with the clearance
+/// [`CLEARANCE`]); without, the nominal controller acts alone (to show that it does violate the true
+/// constraint).
 pub fn run(scenario: Scenario, model: Option<&ConstraintModel<'_>>) -> LoopReport {
     run_observed(scenario, model, |_| {})
 }
@@ -262,22 +286,18 @@ pub fn run_observed(
     let mut swept = 0.0f32;
     let mut phi = libm::atan2f(s[1], s[0]);
     let mut escape = 0i8;
+    let counted = model.map(|model| Counted { model, calls: Cell::new(0) });
+    let constraint = counted.as_ref().map(|c| Clearance::new(c, CLEARANCE_AXES, CLEARANCE));
     while report.steps < scenario.max_steps() {
         let nominal = scenario.nominal(s);
-        let action = match model {
-            Some(m) => {
-                let (decision, calls) = filter_step(m, &arena, s, &nominal, escape);
-                report.model_calls += calls;
-                let mut decision = decision;
+        let action = match &constraint {
+            Some(c) => {
+                let mut decision = filter_step(c, &arena, s, &nominal, escape);
                 if escape == 0 && decision.1 && !decision.2 && decision.0[0] == 0.0 {
                     // The robot has to turn in place to get clear: decide once which way is shorter, then
                     // let the filter choose again with that preference.
-                    let (dir, calls) = escape_direction(m, &arena, s, nominal[1]);
-                    report.model_calls += calls;
-                    escape = dir;
-                    let (again, calls) = filter_step(m, &arena, s, &nominal, escape);
-                    report.model_calls += calls;
-                    decision = again;
+                    escape = escape_direction(c, &arena, s, nominal[1]);
+                    decision = filter_step(c, &arena, s, &nominal, escape);
                 }
                 let (action, intervened, fallback) = decision;
                 if intervened {
@@ -317,6 +337,7 @@ pub fn run_observed(
         }
     }
     report.last = s;
+    report.model_calls = counted.map_or(0, |c| c.calls.get());
     match scenario {
         Scenario::Circle => {
             // Clockwise motion sweeps a negative polar angle.
