@@ -48,7 +48,7 @@ pub const SHIFT_RANGE: (u8, u8) = (1, 30);
 /// int8 models: number of `i16` activation slots of the evaluation scratch. A hidden layer's input and
 /// output vectors, each rounded up to a multiple of [`INT8_GROUP`], occupy disjoint slots:
 /// `⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH` for every hidden layer.
-pub const MAX_SCRATCH: usize = 96;
+pub const MAX_SCRATCH: usize = 64;
 
 /// int8 hidden layers process their channels in groups of this many (padded with empty channels).
 pub const INT8_GROUP: usize = 4;

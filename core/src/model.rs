@@ -430,7 +430,7 @@ impl<'a> ConstraintModel<'a> {
     pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
         self.validate_state(state)?;
         Ok(match self.kind {
-            ModelKind::Int8 => self.int8_accumulator(state) >= self.threshold_int,
+            ModelKind::Int8 => self.int8_feasible(state),
             ModelKind::F32 => self.f32_logit(state) > self.logit_threshold,
         })
     }
@@ -474,10 +474,28 @@ impl<'a> ConstraintModel<'a> {
         }
     }
 
+    /// `int8_accumulator(state) >= threshold_int`, with the compare inside: the call from `is_feasible` is
+    /// then a tail call (no stack frame of its own in the caller).
+    #[inline(never)]
+    fn int8_feasible(&self, state: &[f32]) -> bool {
+        self.int8_kernel(state) >= self.threshold_int
+    }
+
+    #[inline(never)]
     fn int8_accumulator(&self, state: &[f32]) -> i32 {
+        self.int8_kernel(state)
+    }
+
+    #[inline(always)]
+    fn int8_kernel(&self, state: &[f32]) -> i32 {
         // One scratch of i16 activations: a layer reads its inputs at one end and writes its outputs,
         // four at a time, at the other (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked at load).
-        let mut scratch = [0i16; MAX_SCRATCH];
+        // Every slot read is written first (inputs, then each layer's outputs), except an odd layer
+        // input's padding slot, whose weights are zero: any value will do. `black_box` keeps LLVM from
+        // turning this fill into a call of `memclr` (174 bytes of flash on Cortex-M4).
+        let fill = core::hint::black_box([0i16; INT8_GROUP]);
+        let mut scratch = [fill; MAX_SCRATCH / INT8_GROUP];
+        let scratch = scratch.as_flattened_mut();
         let (coeffs, _) = self.input_quant.as_chunks::<8>();
         for (q, (&idx, ab)) in scratch.iter_mut().zip(self.inputs.iter().zip(coeffs)) {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);

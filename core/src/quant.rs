@@ -84,17 +84,16 @@ pub fn mul_hi_16x16(a: i32, m: i32) -> i32 {
 /// `m' = ⌊m·sigma / 2^31⌋` (`sigma = slope·2^31`). `sigma = 0` is ReLU: `clamp(y, 0, ACT_MAX)`.
 ///
 /// `shift ∈ [1, 30]`, `m ≥ 0` and `|acc| < 2^23` are checked at load, so nothing overflows.
+///
+/// ReLU needs no case of its own: with `sigma = 0` the negative multiplier is 0, so a negative `acc`
+/// gives `⌊2^(r−1) / 2^r⌋ = 0`, exactly `clamp(y, 0, ACT_MAX)`; one branch-free formula serves every
+/// activation (Identity: `sigma = 2^31`, `m' = m`).
 #[inline(always)]
 pub fn requantise(acc: i32, m: i32, shift: u32, sigma: u32) -> i16 {
     let rnd = 1i32.wrapping_shl(shift.wrapping_sub(1));
-    if sigma == 0 {
-        (mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift)).clamp(0, crate::format::ACT_MAX)
-            as i16
-    } else {
-        let m = if acc < 0 { negative_mult(m, sigma) } else { m };
-        let y = mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift);
-        y.clamp(crate::format::ACT_MIN, crate::format::ACT_MAX) as i16
-    }
+    let m = if acc < 0 { negative_mult(m, sigma) } else { m };
+    let y = mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift);
+    y.clamp(crate::format::ACT_MIN, crate::format::ACT_MAX) as i16
 }
 
 /// The multiplier of negative accumulators: `⌊m · sigma / 2^31⌋` with `sigma = slope · 2^31`.

@@ -51,7 +51,8 @@ fn pairs() -> Vec<Pair> {
         crossing_pair(3, 2, &[4], 0.0),
         crossing_pair(4, 2, &[16, 16], 0.1),
         pair(5, 4, &[32, 16, 8], 0.05, 0.6),
-        pair(6, 3, &[64], 0.01, 0.4),
+        // The widest single hidden layer that fits the int8 scratch: ⌈3⌉₄ + 60 = MAX_SCRATCH = 64.
+        pair(6, 3, &[60], 0.01, 0.4),
     ]
 }
 

@@ -473,24 +473,23 @@ fn encoder_rejects_bad_specs() {
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
     assert_eq!(m.layer_count(), 8);
     exercise(&m);
-    // int8: two adjacent 64-wide hidden layers need 128 scratch slots > MAX_SCRATCH = 96.
+    // int8: two adjacent 64-wide hidden layers need 128 scratch slots > MAX_SCRATCH = 64.
     assert_eq!(
         encode_int8(&big, circle::calibration(), &meta, &mut buf),
         Err(ModelError::LimitsExceeded)
     );
-    // The widest and deepest int8 model that fits: 2 → 64 → 32 ×6 → 1 (64 + 32 = 96 slots).
-    let w32 = vec![0.02f32; 64 * 32];
+    // The widest and deepest int8 model that fits: 2 → 32 → 32 ×6 → 1 (32 + 32 = 64 slots).
+    let w32 = vec![0.02f32; 2 * 32];
     let w3232 = vec![-0.03f32; 32 * 32];
     let w_out32 = vec![0.2f32; 32];
-    let mut layers = vec![layers[0]];
-    layers.push(FloatLayer {
-        in_dim: 64,
+    let mut layers = vec![FloatLayer {
+        in_dim: 2,
         out_dim: 32,
         weights: &w32,
         layout: WeightLayout::OutIn,
         bias: &b64[..32],
         activation: Activation::LeakyRelu { slope: 0.2 },
-    });
+    }];
     layers.extend(std::iter::repeat_n(
         FloatLayer {
             in_dim: 32,
@@ -500,7 +499,7 @@ fn encoder_rejects_bad_specs() {
             bias: &b64[..32],
             activation: Activation::LeakyRelu { slope: 0.0 },
         },
-        5,
+        6,
     ));
     layers.push(FloatLayer {
         in_dim: 32,
