@@ -187,14 +187,12 @@ pub(crate) fn hidden_layer_i8(
     y: &mut [i16],
 ) {
     let (x, _) = x.as_chunks::<2>();
-    let (mut words, _) = weights.as_chunks::<16>();
+    let (words, _) = weights.as_chunks::<16>();
     let (records, _) = groups.as_chunks::<32>();
     let (outs, _) = y.as_chunks_mut::<4>();
-    for (out, r) in outs.iter_mut().zip(records) {
-        let Some((w, rest)) = words.split_at_checked(x.len()) else {
-            return;
-        };
-        words = rest;
+    // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
+    let per_group = words.chunks_exact(x.len().max(1));
+    for ((out, r), w) in outs.iter_mut().zip(records).zip(per_group) {
         let [a0, a1, b0, b1] = dot_group(w, r, x);
         out[0] = requantise(a0, i32_le(r, 16), shift, sigma);
         out[1] = requantise(a1, i32_le(r, 20), shift, sigma);
