@@ -37,14 +37,15 @@ pub const SPEEDS: [f32; 3] = [ACTION_LIMIT, ACTION_LIMIT / 2.0, 0.0];
 pub const CANDIDATES: usize = SPEEDS.len() * TURNS.len() - 1;
 /// The fallback action: stop.
 pub const FALLBACK: [f32; ACTION_DIM] = [0.0, 0.0];
-/// Clearance of the filter, in state units along x and y (metres of the point robot): the filter treats a
+/// Clearance of the filter, in state units along x and y (the point robot's position units): it treats a
 /// state as feasible only when the model says so at it and at the 8 points around it at this distance.
 ///
 /// A documented choice for this example, not derived by the trainer: the trained models' boundaries lie
-/// up to ≈ 0.65 outside the true ones where the loops pass (Point-Circle: x up to ≈ 6.65 is feasible for
-/// y > 3; see `README.md`). Measured on the host with the trained models: every clearance from 0.7 to 1.0
-/// gives 0 true violations in both loops, 0.6 lets the circle robot violate (22 steps), 0 gives 141
-/// (circle) and 10 (obstacle). 0.8 keeps 0.1 of headroom on both sides of that range.
+/// up to ≈ 0.65 outside the true ones where the loops pass (Point-Circle: x up to ≈ 6.4 is feasible at
+/// y ≈ 3, ≈ 6.65 at y ≈ 13; see `README.md`). Measured on the host with the trained models: every
+/// clearance from 0.7 to 1.0 gives 0 true violations in both loops, 0.6 lets the circle robot violate
+/// (22 steps), 0 gives 141 (circle) and 10 (obstacle). 0.8 keeps 0.1 of headroom above the smallest
+/// clearance that works.
 pub const CLEARANCE: f32 = 0.8;
 /// The state entries the clearance applies to: x and y.
 pub const CLEARANCE_AXES: [usize; 2] = [0, 1];
