@@ -28,7 +28,8 @@ fn read(rel: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// pucl-core's hand-made Point-Circle test model (what the firmware embeds until a trained one exists).
+/// pucl-core's hand-made Point-Circle test model (the firmware embeds the trained `models/point-circle.pucl`;
+/// `firmware-example/build.rs` can switch back to this one).
 const CIRCLE_MODEL: &str = "core/tests/data/circle-handmade.pucl";
 
 #[test]
@@ -133,6 +134,28 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
         if scenario == Scenario::Obstacle {
             let last = visited.last().unwrap();
             assert!(obstacle::distance_to_goal(last[0], last[1]) <= obstacle::GOAL_RADIUS);
+        }
+    }
+}
+
+/// The trained models the firmware embeds: with the loops' clearance neither loop violates the true
+/// constraint (without it they do: 141 and 10 steps, see `firmware-example/README.md`).
+#[test]
+fn trained_models_keep_the_true_constraint_with_the_clearance() {
+    let circle_bytes = read("models/point-circle.pucl");
+    let obstacle_bytes = read("models/point-obstacle.pucl");
+    let circle = ConstraintModel::from_bytes(&circle_bytes).unwrap();
+    let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
+    for (scenario, model) in [(Scenario::Circle, &circle), (Scenario::Obstacle, &obstacle)] {
+        let mut visited = Vec::new();
+        let r = loops::run_observed(scenario, Some(model), |s| visited.push(*s));
+        assert_eq!(r.violations, 0, "{scenario:?}: {r:?}");
+        assert!(r.interventions > 0, "{scenario:?}: {r:?}");
+        for s in &visited {
+            assert!(!scenario.violates(s[0], s[1]), "{scenario:?}: visited {s:?}");
+        }
+        if scenario == Scenario::Circle {
+            assert!(r.success && r.steps == loops::CIRCLE_STEPS, "the filtered robot keeps circling: {r:?}");
         }
     }
 }
