@@ -99,7 +99,10 @@ impl<C: Constraint, const N: usize> Clearance<C, N> {
 impl<C: Constraint, const N: usize> Constraint for Clearance<C, N> {
     fn is_feasible(&self, state: &[f32]) -> bool {
         let r = self.radius;
-        if !r.is_finite() || state.len() > CLEARANCE_MAX_STATE || self.axes.iter().any(|&a| a >= state.len()) {
+        if !r.is_finite()
+            || state.len() > CLEARANCE_MAX_STATE
+            || self.axes.iter().any(|&a| a >= state.len())
+        {
             return false;
         }
         if !self.constraint.is_feasible(state) {
