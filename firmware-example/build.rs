@@ -3,7 +3,7 @@
 //!
 //! # Which models are embedded
 //! The firmware embeds the trained models (`models/point-circle.pucl`, `models/point-obstacle.pucl`).
-//! `const USE_TRAINED_MODELS: bool = true;` below switches to the project's hand-made test models
+//! `const USE_TRAINED_MODELS: bool = false;` below switches to the project's hand-made test models
 //! instead. Either path can also be overridden without editing
 //! anything: `PUCL_CIRCLE_MODEL=path PUCL_OBSTACLE_MODEL=path ./run.sh` (relative to the repository root,
 //! or absolute).
