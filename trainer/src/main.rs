@@ -131,9 +131,12 @@ struct ExperimentArgs {
     /// The learners to compare, comma-separated: pu, pu-no-memory, mecl, bc, bc2.
     #[arg(long, value_delimiter = ',', default_value = "pu,pu-no-memory,mecl,bc,bc2")]
     methods: Vec<pucl_trainer::learners::Method>,
-    /// Number of seeds (0, 1, …, N−1) per method.
+    /// Number of seeds per method.
     #[arg(long, default_value_t = 5)]
     seeds: u64,
+    /// The first seed (the seeds are first, first + 1, …); the first one's constraint is drawn.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Number of iterations (overrides the config's).
     #[arg(long)]
     iterations: Option<usize>,
@@ -210,7 +213,7 @@ fn experiment(args: ExperimentArgs) -> Result<(), String> {
     let last = base.iterations - 1;
     let exp = Experiment {
         methods: args.methods,
-        seeds: (0..args.seeds).collect(),
+        seeds: (args.first_seed..args.first_seed + args.seeds).collect(),
         demos: args.demos.unwrap_or_else(|| pucl_trainer::job::default_demos(&env)),
         out: args.out.unwrap_or_else(|| PathBuf::from(format!("docs/results/{env}"))),
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
