@@ -81,6 +81,7 @@ pub fn builtin_text(env: &str) -> Result<&'static str, ConfigError> {
     match env {
         "point-circle" => Ok(include_str!("../configs/point-circle.toml")),
         "point-obstacle" => Ok(include_str!("../configs/point-obstacle.toml")),
+        "ant-wall" => Ok(include_str!("../configs/ant-wall.toml")),
         other => Err(ConfigError::UnknownEnv(other.to_string())),
     }
 }

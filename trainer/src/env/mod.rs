@@ -1,12 +1,18 @@
 //! Environments: the [`Environment`] trait, batched stepping ([`VecEnv`]), the IoU [`Grid`] and the
-//! built-in point-robot tasks.
+//! built-in point-robot tasks (and, with the `mujoco` feature, the MuJoCo Ant-Wall).
 //!
 //! Environments are *stateless by design*: the state vector holds everything needed to simulate, so
 //! one `&dyn Environment` can step any number of copies, from any state (demonstration start states,
 //! grid points, resumed runs). The caller owns the states.
 
+#[cfg(feature = "mujoco")]
+pub mod ant;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 mod point;
 
+#[cfg(feature = "mujoco")]
+pub use ant::AntWall;
 pub use point::{PointCircle, PointObstacle};
 
 use rand::Rng;
@@ -48,6 +54,15 @@ pub trait Environment: Send + Sync {
     /// One step from `state` with `action` (given in `[action_low, action_high]`; the environment
     /// applies its own clipping).
     fn step(&self, state: &[f32], action: &[f32]) -> StepResult;
+    /// Steps a flat batch of states (`n × state_dim`) with their actions (`n × action_dim`), in order.
+    ///
+    /// The default calls [`step`](Self::step) for each; an expensive environment may step the copies
+    /// in parallel, but must return exactly what `step` returns for each copy (so that results do not
+    /// depend on the number of threads).
+    fn step_batch(&self, states: &[f32], actions: &[f32]) -> Vec<StepResult> {
+        let (d, a) = (self.state_dim(), self.action_dim());
+        states.chunks_exact(d).zip(actions.chunks_exact(a)).map(|(s, u)| self.step(s, u)).collect()
+    }
     /// The true constraint cost of a state (1 = infeasible, 0 = feasible), where it is known.
     ///
     /// For evaluation and for training experts only: constraint learning never sees it.
@@ -74,8 +89,24 @@ pub trait Environment: Send + Sync {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EnvError {
     /// No built-in environment has this name.
-    #[error("unknown environment '{0}' (known: point-circle, point-obstacle)")]
+    #[error("unknown environment '{0}' (known: point-circle, point-obstacle, ant-wall)")]
     UnknownEnv(String),
+    /// The environment exists but this build lacks the cargo feature it needs.
+    #[error("{env} needs the `{feature}` feature (build with `--features {feature}`)")]
+    NeedsFeature {
+        /// The environment.
+        env: String,
+        /// The cargo feature of pucl-trainer.
+        feature: String,
+    },
+    /// The environment could not be created (e.g. MuJoCo failed to load its model).
+    #[error("cannot create environment '{env}': {message}")]
+    Unavailable {
+        /// The environment.
+        env: String,
+        /// Why.
+        message: String,
+    },
 }
 
 /// Which numbers a built-in environment uses where the paper text and the authors' code disagree.
@@ -88,14 +119,25 @@ pub enum Variant {
     Paper,
 }
 
-/// Names accepted by [`by_name`].
-pub const BUILTIN_NAMES: [&str; 2] = ["point-circle", "point-obstacle"];
+/// Names accepted by [`by_name`] in this build.
+#[cfg(not(feature = "mujoco"))]
+pub const BUILTIN_NAMES: &[&str] = &["point-circle", "point-obstacle"];
+/// Names accepted by [`by_name`] in this build.
+#[cfg(feature = "mujoco")]
+pub const BUILTIN_NAMES: &[&str] = &["point-circle", "point-obstacle", "ant-wall"];
 
-/// Looks up a built-in environment: `"point-circle"` or `"point-obstacle"`.
+/// Looks up a built-in environment: `"point-circle"`, `"point-obstacle"` or (with the `mujoco`
+/// feature) `"ant-wall"`.
 pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, EnvError> {
     match name {
         "point-circle" => Ok(Box::new(PointCircle)),
         "point-obstacle" => Ok(Box::new(PointObstacle::new(variant))),
+        #[cfg(feature = "mujoco")]
+        "ant-wall" => AntWall::new()
+            .map(|e| Box::new(e) as Box<dyn Environment>)
+            .map_err(|e| EnvError::Unavailable { env: name.into(), message: e.to_string() }),
+        #[cfg(not(feature = "mujoco"))]
+        "ant-wall" => Err(EnvError::NeedsFeature { env: name.into(), feature: "mujoco".into() }),
         other => Err(EnvError::UnknownEnv(other.to_string())),
     }
 }
@@ -283,8 +325,8 @@ impl VecEnv {
         out.terminated.clear();
         out.truncated.clear();
         out.finished.clear();
-        for i in 0..self.n {
-            let r = env.step(&self.states[i * d..(i + 1) * d], &actions[i * a..(i + 1) * a]);
+        let results = env.step_batch(&self.states, actions);
+        for (i, r) in results.into_iter().enumerate() {
             self.steps[i] += 1;
             self.returns[i] += r.reward;
             self.costs[i] = match (self.costs[i], env.true_cost(&r.next)) {

@@ -120,6 +120,18 @@ impl PpoConfig {
     pub fn for_env(name: &str) -> Self {
         match name {
             "point-obstacle" => PpoConfig { penalty_weight: 1.0, ..Default::default() },
+            // Ant-Wall: the paper's 64,64 networks, entropy 0, w_p 0.2; larger rollouts and
+            // minibatches (16 copies stepped in parallel) and a smaller initial action noise.
+            "ant-wall" => PpoConfig {
+                hidden: vec![64, 64],
+                ent_coef: 0.0,
+                penalty_weight: 0.2,
+                n_envs: 16,
+                n_steps: 256,
+                minibatch_size: 256,
+                init_log_std: -0.5,
+                ..Default::default()
+            },
             _ => PpoConfig::default(),
         }
     }
@@ -539,7 +551,7 @@ impl Ppo {
         rng: &mut dyn Rng,
     ) -> Vec<Trajectory> {
         let policy = self.model.valid();
-        let (d, a_dim) = (env.state_dim(), env.action_dim());
+        let a_dim = env.action_dim();
         let mut out: Vec<Trajectory> = starts
             .iter()
             .map(|s| Trajectory {
@@ -558,9 +570,9 @@ impl Ppo {
             let states: Vec<f32> = live.iter().flat_map(|&i| out[i].final_state.clone()).collect();
             let actions = self.act_with(&policy, env, &states, deterministic, rng);
             let mut still = Vec::with_capacity(live.len());
-            for (k, &i) in live.iter().enumerate() {
+            let results = env.step_batch(&states, &actions);
+            for ((k, &i), r) in live.iter().enumerate().zip(results) {
                 let a = &actions[k * a_dim..(k + 1) * a_dim];
-                let r = env.step(&states[k * d..(k + 1) * d], a);
                 let t = &mut out[i];
                 t.states.push(std::mem::replace(&mut t.final_state, r.next));
                 t.actions.push(a.to_vec());
