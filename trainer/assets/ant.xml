@@ -3,11 +3,12 @@
      A sphere torso on a free joint and four two-segment legs at 45°, 135°, 225° and 315° around it.
      Each leg has a hip hinge (about the vertical, ±30°) and a knee hinge (about the horizontal axis
      across the leg, 30°–70° of flexion); one torque motor per hinge, controls in [-1, 1], gear 150.
-     nq = 7 + 8 = 15, nv = 6 + 8 = 14, nu = 8. Timestep 0.01 s with RK4; the environment applies each
+     nq = 7 + 8 = 15, nv = 6 + 8 = 14, nu = 8. Timestep 0.01 s with MuJoCo's default (semi-implicit)
+     Euler integrator, 3.5 times faster here than the RK4 of Gym's Ant; the environment applies each
      action for 5 steps (0.05 s). -->
 <mujoco model="pucl-ant">
   <compiler angle="degree" coordinate="local" inertiafromgeom="true"/>
-  <option timestep="0.01" integrator="RK4"/>
+  <option timestep="0.01" integrator="Euler"/>
   <size nconmax="100" njmax="300"/>
 
   <default>

@@ -20,7 +20,7 @@ fn env_steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("ant-wall-env");
     group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_secs(1));
     group.throughput(Throughput::Elements(1));
-    group.bench_function("one step (5 x mj_step, RK4)", |b| b.iter(|| env.step(&states[..29], &actions[..8])));
+    group.bench_function("one step (5 x mj_step)", |b| b.iter(|| env.step(&states[..29], &actions[..8])));
     group.throughput(Throughput::Elements(n as u64));
     group.bench_function("16 copies, parallel step_batch", |b| b.iter(|| env.step_batch(&states, &actions)));
     group.finish();

@@ -35,7 +35,8 @@ impl ExpertConfig {
     /// The settings used for the committed demonstrations of a built-in environment: Point-Circle
     /// 20 × 150 steps after 1M training steps with the paper's w_p = 0.5; Point-Obstacle 6 × 175
     /// steps after 2M steps with w_p = 5 (with the paper's w_p = 1 the expert learns to cut
-    /// through the obstacle from starts below it; a stronger penalty makes it go around).
+    /// through the obstacle from starts below it; a stronger penalty makes it go around); Ant-Wall
+    /// 45 × 500 steps after 1M steps with w_p = 5.
     pub fn for_env(name: &str) -> Self {
         let ppo = PpoConfig::for_env(name);
         match name {
@@ -46,6 +47,16 @@ impl ExpertConfig {
                 demo_len: obstacle::EPISODE_LEN,
                 deterministic: true,
                 max_starts: 10 * obstacle::DEMO_COUNT,
+            },
+            // Ant-Wall: the Ant-Wall PPO settings with w_p = 5 on the true cost; 45 × 500-step
+            // demonstrations. The budget is what a 2-core machine trains in about 15 minutes.
+            "ant-wall" => ExpertConfig {
+                ppo: PpoConfig { penalty_weight: 5.0, ..ppo },
+                timesteps: 1_000_000,
+                demos: 45,
+                demo_len: 500,
+                deterministic: true,
+                max_starts: 450,
             },
             _ => ExpertConfig {
                 ppo,

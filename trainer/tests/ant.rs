@@ -34,6 +34,15 @@ fn shipped_xml_loads_with_the_ant_dimensions() {
 }
 
 #[test]
+fn builtin_config_carries_the_papers_ant_values() {
+    let c = pucl_trainer::config::TrainConfig::builtin("ant-wall").unwrap();
+    assert_eq!((c.ppo.hidden.clone(), c.classifier.hidden.clone()), (vec![64, 64], vec![4, 4]));
+    assert_eq!((c.classifier.lr, c.pu.alpha, c.pu.memory_fraction, c.ppo.penalty_weight), (0.005, 0.05, 5.0, 0.2));
+    assert_eq!(c.ppo.ent_coef, 0.0);
+    assert_eq!(pucl_trainer::pu::threshold::threshold(c.pu.label_frequency.resolve(&[])), 0.3);
+}
+
+#[test]
 fn bad_xml_and_engine_errors_are_typed_errors() {
     let err = Model::from_xml("<mujoco><worldbody><body><geom type='sphere'/></body></worldbody>").unwrap_err();
     assert!(matches!(&err, MujocoError::Load(msg) if msg.contains("XML")), "{err}");

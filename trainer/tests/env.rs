@@ -108,6 +108,13 @@ fn lookup_by_name() {
     assert_eq!(by_name("ant", Variant::Code).err(), Some(EnvError::UnknownEnv("ant".into())));
 }
 
+#[cfg(not(feature = "mujoco"))]
+#[test]
+fn ant_wall_without_the_mujoco_feature_is_a_clear_error() {
+    let err = by_name("ant-wall", Variant::Code).err().unwrap();
+    assert_eq!(err.to_string(), "ant-wall needs the `mujoco` feature (build with `--features mujoco`)");
+}
+
 #[test]
 fn vec_env_truncates_at_episode_len_and_resets() {
     let env = PointCircle;
