@@ -88,6 +88,7 @@ pub fn builtin_text(env: &str) -> Result<&'static str, ConfigError> {
     match env {
         "point-circle" => Ok(include_str!("../configs/point-circle.toml")),
         "point-obstacle" => Ok(include_str!("../configs/point-obstacle.toml")),
+        "ant-wall" => Ok(include_str!("../configs/ant-wall.toml")),
         other => Err(ConfigError::UnknownEnv(other.to_string())),
     }
 }
@@ -110,6 +111,15 @@ impl TrainConfig {
     pub fn parse(text: &str, source_name: &str, overrides: &[String]) -> Result<Self, ConfigError> {
         let invalid = |message: String| ConfigError::Invalid { source_name: source_name.to_string(), message };
         let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        // Configurations saved before the learners existed said `pu.memory = false` for the
+        // ablation; they still load, as `method = "pu-no-memory"`.
+        if let Some(toml::Value::Table(pu)) = table.get_mut("pu") {
+            if let Some(memory) = pu.remove("memory") {
+                if memory.as_bool() == Some(false) && !table.contains_key("method") {
+                    table.insert("method".into(), toml::Value::String("pu-no-memory".into()));
+                }
+            }
+        }
         for o in overrides {
             let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
             let value = parse_value(value.trim());
@@ -232,6 +242,15 @@ mod tests {
             .unwrap();
         assert_eq!((c.pu.alpha, c.classifier.hidden.clone(), c.seed), (0.1, vec![8, 8], 3));
         assert_eq!(TrainConfig::parse(&c.to_toml(), "saved", &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn configs_saved_before_the_learners_still_load() {
+        let text = builtin_text("point-circle").unwrap().replace("method = \"pu\"\n", "");
+        let old = text.replace("[pu]\n", "[pu]\nmemory = false\n");
+        assert_eq!(TrainConfig::parse(&old, "old", &[]).unwrap().method, Method::PuNoMemory);
+        let old = text.replace("[pu]\n", "[pu]\nmemory = true\n");
+        assert_eq!(TrainConfig::parse(&old, "old", &[]).unwrap().method, Method::Pu);
     }
 
     #[test]

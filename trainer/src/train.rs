@@ -33,7 +33,7 @@ use crate::learners::{ConstraintLearner, LearnerState, UpdateInput};
 use crate::metrics;
 use crate::ppo::Ppo;
 use crate::pu::classifier::Normalisation;
-use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost};
+use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost, Memory};
 use crate::rng::{self, RngState};
 use crate::trajectory::Trajectory;
 
@@ -314,7 +314,7 @@ impl<'e> Trainer<'e> {
             f: st.f,
             d: st.d,
             trained: st.trained,
-            learner: st.learner.clone(),
+            memory: st.learner.memory.clone(),
             rng: RngState::of(&st.rng),
             iteration: st.iteration,
             log: st.log.clone(),
@@ -346,7 +346,10 @@ impl<'e> Trainer<'e> {
             .map_err(|e| err(format!("no checkpoint in '{}': {e}", dir.display())))?;
         let ck = root.join(latest.trim());
         let json = fs::read(ck.join("state.json")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
-        let saved: SavedState = serde_json::from_slice(&json).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        let mut value: serde_json::Value =
+            serde_json::from_slice(&json).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        upgrade_saved_config(&mut value);
+        let saved: SavedState = serde_json::from_value(value).map_err(|e| err(format!("{}: {e}", ck.display())))?;
         if saved.version != CHECKPOINT_VERSION {
             return Err(err(format!("{}: version {} (expected {CHECKPOINT_VERSION})", ck.display(), saved.version)));
         }
@@ -366,7 +369,7 @@ impl<'e> Trainer<'e> {
             f: saved.f,
             d: saved.d,
             trained: saved.trained,
-            learner: saved.learner,
+            learner: LearnerState { memory: saved.memory },
             rng: saved.rng.restore(),
             iteration: saved.iteration,
             log: saved.log,
@@ -377,7 +380,7 @@ impl<'e> Trainer<'e> {
     }
 }
 
-const CHECKPOINT_VERSION: u32 = 2;
+const CHECKPOINT_VERSION: u32 = 1;
 
 #[derive(Serialize, Deserialize)]
 struct SavedState {
@@ -387,11 +390,22 @@ struct SavedState {
     f: f32,
     d: f32,
     trained: bool,
-    learner: LearnerState,
+    /// The learner's state (its memory; the only state any learner keeps).
+    memory: Memory,
     rng: RngState,
     iteration: usize,
     log: Vec<IterationLog>,
     last_samples: Vec<Vec<f32>>,
+}
+
+/// Checkpoints written before the constraint learners existed carry `pu.memory` instead of `method`.
+fn upgrade_saved_config(saved: &mut serde_json::Value) {
+    let Some(config) = saved.get_mut("config").and_then(|c| c.as_object_mut()) else { return };
+    let memory = config.get_mut("pu").and_then(|p| p.as_object_mut()).and_then(|p| p.remove("memory"));
+    if !config.contains_key("method") {
+        let method = if memory.and_then(|m| m.as_bool()) == Some(false) { "pu-no-memory" } else { "pu" };
+        config.insert("method".into(), serde_json::Value::String(method.into()));
+    }
 }
 
 /// The demonstration states, after checking that the demonstrations fit `env`.
