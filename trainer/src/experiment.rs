@@ -20,7 +20,7 @@ use std::time::Instant;
 use crate::config::TrainConfig;
 use crate::demos::{write_atomic, Demonstrations};
 use crate::env::by_name;
-use crate::job::constraint_plot;
+use crate::job::{constraint_plot, read_demos_text};
 use crate::learners::Method;
 use crate::plot::{self, Series};
 use crate::train::{log_csv, Trainer};
@@ -150,8 +150,7 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
         return Err("an experiment needs at least one method and one seed".into());
     }
     // Validate the inputs once before anything runs.
-    let demo_text = fs::read_to_string(&exp.demos)
-        .map_err(|e| format!("cannot read demonstrations '{}': {e}", exp.demos.display()))?;
+    let demo_text = read_demos_text(&exp.demos, &exp.base.env)?;
     let env = by_name(&exp.base.env, exp.base.variant()?).map_err(|e| e.to_string())?;
     Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref()).map_err(|e| e.to_string())?;
     fs::create_dir_all(exp.out.join("runs")).map_err(|e| format!("cannot create '{}': {e}", exp.out.display()))?;

@@ -68,6 +68,19 @@ pub fn artefact_dir(model: &Path) -> PathBuf {
     model.with_file_name(stem)
 }
 
+/// The text of a demonstration file, or a one-line reason (with a hint to record them where the file
+/// does not exist).
+pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
+    fs::read_to_string(path).map_err(|e| {
+        let hint = if e.kind() == std::io::ErrorKind::NotFound {
+            format!(" (record demonstrations with `pucl expert --env {env} --out {}`)", path.display())
+        } else {
+            String::new()
+        };
+        format!("cannot read demonstrations '{}': {e}{hint}", path.display())
+    })
+}
+
 /// Runs a job; `progress` is called after every iteration. Errors are one line.
 pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Result<JobReport, String> {
     // Validate every input before anything is written.
@@ -79,9 +92,7 @@ pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Re
             .map_err(|e| format!("cannot resume: cannot read '{}': {e}", demos.display()))?;
         (config, text)
     } else {
-        let text = fs::read_to_string(&job.demos)
-            .map_err(|e| format!("cannot read demonstrations '{}': {e}", job.demos.display()))?;
-        (job.config.clone(), text)
+        (job.config.clone(), read_demos_text(&job.demos, &job.config.env)?)
     };
     let variant = config.variant()?;
     let env = by_name(&config.env, variant).map_err(|e| e.to_string())?;
