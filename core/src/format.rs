@@ -16,7 +16,7 @@ use core::fmt;
 /// The four magic bytes that open every `.pucl` file.
 pub const MAGIC: [u8; 4] = *b"PUCL";
 /// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 /// Bytes before the body: magic, version, body length.
 pub const HEADER_LEN: usize = 10;
 /// Bytes after the body: the CRC-32.
@@ -43,8 +43,9 @@ pub const ACT_MAX: i32 = 1023;
 /// lies in `-LANE_LIMIT .. LANE_LIMIT` (`2^23`); the loader checks `|b| + 1024·Σ|w| < 2^23` per channel.
 /// Two channels then share one 64-bit accumulator exactly (the weight word is `w₀ + w₁·2^24`).
 pub const LANE_LIMIT: i32 = 1 << 23;
-/// int8 models: range of the per-layer requantisation shift `r` of hidden layers.
-pub const SHIFT_RANGE: (u8, u8) = (1, 30);
+/// int8 models: the `shift` byte every hidden layer stores: its multipliers are in units of
+/// `2^-HIDDEN_SHIFT` (activation `= round(acc · m · 2^-32)`, see `FORMAT.md`).
+pub const HIDDEN_SHIFT: u8 = 32;
 /// int8 models: number of `i16` activation slots of the evaluation scratch. A hidden layer's input and
 /// output vectors, each rounded up to a multiple of [`INT8_GROUP`], occupy disjoint slots:
 /// `⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH` for every hidden layer.
@@ -366,7 +367,7 @@ mod tests {
         assert_eq!(split_frame(b"PUX"), Err(ModelError::BadMagic));
         assert_eq!(split_frame(b""), Err(ModelError::Truncated));
         let mut bad = buf;
-        bad[4] = 3;
+        bad[4] = 4;
         assert_eq!(split_frame(&bad[..n]), Err(ModelError::UnsupportedVersion));
         let mut bad = buf;
         bad[11] ^= 1;

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::format::{
     split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_GROUP, INT8_GROUP_LEN,
     LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
-    SHIFT_RANGE,
+    HIDDEN_SHIFT,
 };
 use crate::quant;
 
@@ -92,7 +92,7 @@ struct LayerView<'a> {
     /// int8 hidden layers: the requantisation shift `r`.
     shift: u32,
     /// int8 hidden layers: the LeakyReLU slope in units of `2^-31` (0 = ReLU).
-    sigma: u32,
+    sigma: i32,
 }
 
 const EMPTY_LAYER: LayerView<'static> = LayerView {
@@ -307,7 +307,7 @@ impl<'a> ConstraintModel<'a> {
                     let shift_ok = if last {
                         shift == 0
                     } else {
-                        (SHIFT_RANGE.0..=SHIFT_RANGE.1).contains(&shift)
+                        shift == HIDDEN_SHIFT
                     };
                     let values_ok = if last {
                         int8_output_ok(weights, channels)
@@ -527,7 +527,7 @@ impl<'a> ConstraintModel<'a> {
             let Some(x) = x else {
                 return i32::MIN;
             };
-            quant::hidden_layer_i8(l.weights, l.channels, l.shift, l.sigma, x, y);
+            quant::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
             back = next_back;
             n = l.out_dim;
         }
@@ -767,7 +767,7 @@ pub struct Layer<'a> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Channel {
     /// An int8 channel: the accumulator is `bias + Σ_i w[i]·q[i]`; a hidden layer's activation is
-    /// `round(acc · mult · 2^-(32 + shift))` (see [`Layer::shift`]) before the activation function.
+    /// `round(acc · mult · 2^-shift)` (see [`Layer::shift`], 32) before the activation function.
     Int8 {
         /// Bias in accumulator units.
         bias: i32,
@@ -797,7 +797,7 @@ impl Layer<'_> {
         self.activation
     }
 
-    /// int8 hidden layers: the requantisation shift `r` (activation `= round(acc·mult·2^-(32+r))`);
+    /// int8 hidden layers: the exponent of the multipliers, always 32 (activation `= round(acc·mult·2^-32)`);
     /// 0 for the output layer and for f32 models.
     pub fn shift(&self) -> u8 {
         self.shift

@@ -4,10 +4,10 @@
 //! [`quantise_input`], the group dot products and [`requantise`] are the whole int8 arithmetic: inputs
 //! quantised to 11 bits, exact i32 accumulation of int8 × 11-bit products — two channels share one
 //! 64-bit multiply-accumulate, their weights packed in one word `w₀ + w₁·2^24` (see [`split_word`]) — then
-//! per channel a fixed-point multiplier `m·2^-(32+r)` with round-half-up and the activation (LeakyReLU
-//! negative side with its own multiplier derived from `m`, a single rounding), clamped to 11 bits.
-//! On ARMv6-M (no 64-bit multiply) the same sums are formed with 32-bit multiplies and [`mul_hi`] uses
-//! 16×16-bit products; the results are bit-identical.
+//! per channel a fixed-point multiplier `m·2^-32` with round-half-up (Cortex-M4: one `smmulr`) and the
+//! activation (LeakyReLU: negative values are multiplied by the slope and rounded again), clamped to
+//! 11 bits. On ARMv6-M (no 64-bit multiply) the same sums are formed with 32-bit multiplies and
+//! [`mul_hi_round`] uses 16×16-bit products; the results are bit-identical.
 //!
 //! # Encoding (std or no_std callers, no allocation)
 //! Describe a float MLP with [`FloatModelSpec`] (borrowed `f32` slices), then call [`encode_f32`] or
@@ -24,7 +24,7 @@
 use crate::format::{
     finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_GROUP, INT8_GROUP_LEN,
     INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
-    MAX_WIDTH, SHIFT_RANGE, TRAILER_LEN,
+    MAX_WIDTH, HIDDEN_SHIFT, TRAILER_LEN,
 };
 use crate::model::Activation;
 
@@ -48,58 +48,56 @@ pub fn split_word(w: i32) -> (i32, i32) {
     (w0, (w >> 24) - (w0 >> 31))
 }
 
-/// `⌊a·m / 2^32⌋`, the high word of the 64-bit product.
+/// `⌊(a·m + 2^31) / 2^32⌋`: the high word of the 64-bit product, rounded half up (Cortex-M4: `smmulr`).
 #[inline(always)]
-pub fn mul_hi(a: i32, m: i32) -> i32 {
+pub fn mul_hi_round(a: i32, m: i32) -> i32 {
     #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
     {
-        ((i64::from(a) * i64::from(m)) >> 32) as i32
+        ((i64::from(a) * i64::from(m) + (1 << 31)) >> 32) as i32
     }
     // ARMv6-M (no 32×32→64 multiply): four 16×16 products, exact.
     #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
     {
-        mul_hi_16x16(a, m)
+        mul_hi_round_16x16(a, m)
     }
 }
 
-/// [`mul_hi`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction).
+/// [`mul_hi_round`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction).
 #[inline(always)]
-pub fn mul_hi_16x16(a: i32, m: i32) -> i32 {
+pub fn mul_hi_round_16x16(a: i32, m: i32) -> i32 {
     let (ah, al) = (a >> 16, (a & 0xFFFF) as u32);
     let (mh, ml) = (m >> 16, (m & 0xFFFF) as u32);
     let ll = al * ml; // < 2^32
     let lh = ah.wrapping_mul(ml as i32); // |.| < 2^31
     let hl = (al as i32).wrapping_mul(mh); // |.| < 2^31
-                                           // a·m = ah·mh·2^32 + (lh + hl)·2^16 + ll; carry the low parts of the middle terms first.
-    let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF); // < 3·2^16
+    // a·m + 2^31 = ah·mh·2^32 + (lh + hl + 2^15)·2^16 + ll; carry the low parts of the middle terms
+    // first (the floors nest exactly).
+    let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF) + (1 << 15); // < 4·2^16
     ah.wrapping_mul(mh)
         .wrapping_add(lh >> 16)
         .wrapping_add(hl >> 16)
         .wrapping_add(mid >> 16)
 }
 
-/// Fixed-point requantisation of an accumulator to an activation:
-/// `y = ⌊(⌊acc·m'/2^32⌋ + 2^(r−1)) / 2^r⌋` (= round-half-up of `acc · m' · 2^-(32+r)`), clamped to
-/// `ACT_MIN ..= ACT_MAX`, where `m' = m` for `acc ≥ 0` and, for `acc < 0`, the LeakyReLU multiplier
-/// `m' = ⌊m·sigma / 2^31⌋` (`sigma = slope·2^31`). `sigma = 0` is ReLU: `clamp(y, 0, ACT_MAX)`.
+/// Fixed-point requantisation of an accumulator to an activation: `t = ⌊(acc·m + 2^31) / 2^32⌋`
+/// (round-half-up of `acc · m · 2^-32`); for `t < 0` the LeakyReLU slope is applied to the rounded
+/// value, `t' = ⌊(2t·sigma + 2^31) / 2^32⌋` (round-half-up of `t · sigma · 2^-31`, `sigma ≈ slope·2^31`);
+/// the result is clamped to `ACT_MIN ..= ACT_MAX`.
 ///
-/// `shift ∈ [1, 30]`, `m ≥ 0` and `|acc| < 2^23` are checked at load, so nothing overflows.
+/// `m ≥ 0` and `|acc| < 2^23` are checked at load, so nothing overflows (`|t| < 2^22`).
 ///
-/// ReLU needs no case of its own: with `sigma = 0` the negative multiplier is 0, so a negative `acc`
-/// gives `⌊2^(r−1) / 2^r⌋ = 0`, exactly `clamp(y, 0, ACT_MAX)`; one branch-free formula serves every
-/// activation (Identity: `sigma = 2^31`, `m' = m`).
+/// ReLU needs no case of its own: with `sigma = 0` a negative `t` gives `⌊2^31 / 2^32⌋ = 0`; Identity
+/// (`sigma = 2^31 − 1`) gives `t' = t` for every `|t| ≤ 2^29`.
 #[inline(always)]
-pub fn requantise(acc: i32, m: i32, shift: u32, sigma: u32) -> i16 {
-    let rnd = 1i32.wrapping_shl(shift.wrapping_sub(1));
-    let m = if acc < 0 { negative_mult(m, sigma) } else { m };
-    let y = mul_hi(acc, m).wrapping_add(rnd).wrapping_shr(shift);
+pub fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
+    let t = mul_hi_round(acc, m);
+    // `m ≥ 0`: `acc < 0` gives `t ≤ 0`, and `t = 0` maps to 0 either way, so testing `acc` is testing `t`.
+    let y = if acc < 0 {
+        mul_hi_round(t.wrapping_shl(1), sigma)
+    } else {
+        t
+    };
     y.clamp(crate::format::ACT_MIN, crate::format::ACT_MAX) as i16
-}
-
-/// The multiplier of negative accumulators: `⌊m · sigma / 2^31⌋` with `sigma = slope · 2^31`.
-#[inline(always)]
-pub fn negative_mult(m: i32, sigma: u32) -> i32 {
-    ((u64::from(m as u32) * u64::from(sigma)) >> 31) as i32
 }
 
 #[inline(always)]
@@ -181,8 +179,7 @@ fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 pub(crate) fn hidden_layer_i8(
     weights: &[u8],
     groups: &[u8],
-    shift: u32,
-    sigma: u32,
+    sigma: i32,
     x: &[i16],
     y: &mut [i16],
 ) {
@@ -194,10 +191,10 @@ pub(crate) fn hidden_layer_i8(
     let per_group = words.chunks_exact(x.len().max(1));
     for ((out, r), w) in outs.iter_mut().zip(records).zip(per_group) {
         let [a0, a1, b0, b1] = dot_group(w, r, x);
-        out[0] = requantise(a0, i32_le(r, 16), shift, sigma);
-        out[1] = requantise(a1, i32_le(r, 20), shift, sigma);
-        out[2] = requantise(b0, i32_le(r, 24), shift, sigma);
-        out[3] = requantise(b1, i32_le(r, 28), shift, sigma);
+        out[0] = requantise(a0, i32_le(r, 16), sigma);
+        out[1] = requantise(a1, i32_le(r, 20), sigma);
+        out[2] = requantise(b0, i32_le(r, 24), sigma);
+        out[3] = requantise(b1, i32_le(r, 28), sigma);
     }
 }
 
@@ -509,7 +506,7 @@ const SUB_BOXES: f64 = 4096.0;
 /// (one step of headroom below `ACT_MAX`, so that rounding never clamps there).
 const Q_TARGET: f64 = 1022.0;
 
-/// Largest requantisation multiplier `M` (`M · 2^(32+r)` must stay below `2^31` with `r ≥ 1`).
+/// Largest requantisation multiplier `M` (`M · 2^32` must stay below `2^31`).
 const M_MAX: f64 = 0.24;
 
 /// Union over a grid of sub-boxes of the normalised input box of the interval of every pre-activation
@@ -602,10 +599,10 @@ const NO_INPUTS: Inputs = Inputs {
     e_f32: [0.0; MAX_WIDTH],
 };
 
-/// `slope · 2^31`, rounded (what the loader computes from the stored f32 slope).
-pub(crate) fn sigma_of(slope: f32) -> u32 {
-    // Exact: slope is an f32 in [0, 1], so slope · 2^31 is an integer or has ≤ 23 fraction bits.
-    libm::round(slope as f64 * 2147483648.0) as u32
+/// `slope · 2^31`, rounded, at most `2^31 − 1` (what the loader computes from the stored f32 slope).
+pub(crate) fn sigma_of(slope: f32) -> i32 {
+    // slope is an f32 in [0, 1]; `as` saturates slope = 1 to 2^31 − 1 (and maps NaN to 0).
+    libm::round(slope as f64 * 2147483648.0) as i32
 }
 
 /// Writes `spec` as an int8 `.pucl` model into `out`; returns the number of bytes written.
@@ -892,32 +889,34 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             mult[o] = u[o] / so;
             m_max = m_max.max(mult[o]);
         }
-        // Per-layer shift: the largest r with every multiplier below 2^31.
-        let mut shift = SHIFT_RANGE.1 as i32;
-        while shift > SHIFT_RANGE.0 as i32 && m_max * libm::ldexp(1.0, 32 + shift) >= 2147483647.0 {
-            shift -= 1;
-        }
-        if m_max * libm::ldexp(1.0, 32 + shift) >= 2147483647.0 {
+        // Multipliers in units of 2^-32: m = round(M·2^32) < 2^31 since M ≤ M_MAX.
+        if m_max * libm::ldexp(1.0, 32) >= 2147483647.0 {
             return Err(ModelError::LimitsExceeded);
         }
         let sigma = sigma_of(l.activation.negative_slope());
-        let unit = libm::ldexp(1.0, -(32 + shift));
+        let sig = sigma as f64 * libm::ldexp(1.0, -31);
+        let unit = libm::ldexp(1.0, -32);
         let mut mults = [0i32; MAX_WIDTH];
         let mut next = NO_INPUTS;
         for o in 0..m {
-            let mi = libm::round(mult[o] * libm::ldexp(1.0, 32 + shift)) as i32;
+            let mi = libm::round(mult[o] * libm::ldexp(1.0, 32)) as i32;
             mults[o] = mi;
             let m_pos = mi as f64 * unit;
-            let m_neg = negative_mult(mi, sigma) as f64 * unit;
             // Largest accumulator of either sign inside the box.
             let acc_pos = (z_hi[o] + dz[o]).max(0.0) / u[o];
             let acc_neg = (dz[o] - z_lo[o]).max(0.0) / u[o];
-            if acc_pos * m_pos + 0.5 > 1023.0 || (sigma != 0 && acc_neg * m_neg + 0.5 > 1024.0) {
+            // t = round(A·m̂) ∈ [−(acc_neg·m̂ + 1/2), acc_pos·m̂ + 1/2]; negative t become
+            // round(t·sig), |.| ≤ sig·|t| + 1/2. Neither may reach the clamp.
+            if acc_pos * m_pos + 0.5 > 1023.0
+                || (sigma != 0 && sig * (acc_neg * m_pos + 0.5) + 0.5 > 1024.0)
+            {
                 return Err(ModelError::LimitsExceeded);
             }
             let mut mult_err = (m_pos - mult[o]).abs() * acc_pos;
             if sigma != 0 {
-                mult_err = mult_err.max((m_neg - mult[o] * slope).abs() * acc_neg);
+                // Negative side: the second rounding of t (its first rounding error, at most 1/2,
+                // scaled by sig) and the multiplier error of sig·m̂ against slope·M.
+                mult_err = mult_err.max(0.5 * sig + (sig * m_pos - mult[o] * slope).abs() * acc_neg);
             }
             let e = dz[o] + s_out[o] * (0.5 + mult_err);
             let (lo, hi) = (act(z_lo[o]), act(z_hi[o]));
@@ -930,7 +929,7 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             next.q_abs[o] = ((lo.abs().max(hi.abs()) + e) / s_out[o]).min(1024.0);
         }
         put_groups(&mut w, &mults)?;
-        w.put(&(shift as u8))?;
+        w.put(&HIDDEN_SHIFT)?;
         x = next;
     }
     let bound = f32_up(bound * (1.0 + 1e-6));
@@ -969,56 +968,65 @@ mod tests {
 
     #[test]
     fn requantise_rounds_half_up_clamps_and_applies_the_slope() {
-        // m · 2^-(32+r) = 2^30 · 2^-33 = 1/8.
-        let (m, r) = (1 << 30, 1);
-        assert_eq!(requantise(12, m, r, 0), 2); // 1.5 -> 2
-        assert_eq!(requantise(20, m, r, 0), 3); // 2.5 -> 3
-        assert_eq!(requantise(19, m, r, 0), 2); // 2.375 -> 2
-        assert_eq!(requantise(-12, m, r, 0), 0); // ReLU
-        assert_eq!(requantise(100_000, m, r, 0), 1023); // clamp
+        // m · 2^-32 = 2^29 · 2^-32 = 1/8.
+        let m = 1 << 29;
+        assert_eq!(requantise(12, m, 0), 2); // 1.5 -> 2
+        assert_eq!(requantise(20, m, 0), 3); // 2.5 -> 3
+        assert_eq!(requantise(19, m, 0), 2); // 2.375 -> 2
+        assert_eq!(requantise(-12, m, 0), 0); // ReLU
+        assert_eq!(requantise(-3, m, 0), 0); // ReLU, t = 0
+        assert_eq!(requantise(100_000, m, 0), 1023); // clamp
         let identity = sigma_of(1.0);
-        assert_eq!(requantise(-12, m, r, identity), -1); // -1.5 -> -1 (round half up)
-        assert_eq!(requantise(-20, m, r, identity), -2); // -2.5 -> -2
-        assert_eq!(requantise(-100_000, m, r, identity), -1024);
-        // LeakyReLU 0.25: the negative side has its own multiplier, a single rounding.
+        assert_eq!(identity, i32::MAX);
+        assert_eq!(requantise(-12, m, identity), -1); // -1.5 -> -1 (round half up)
+        assert_eq!(requantise(-20, m, identity), -2); // -2.5 -> -2
+        assert_eq!(requantise(-100_000, m, identity), -1024);
+        // LeakyReLU 0.25: the slope is applied to the rounded t, rounding again.
         let quarter = sigma_of(0.25);
-        assert_eq!(negative_mult(m, quarter), 1 << 28);
-        assert_eq!(requantise(-48, m, r, quarter), -1); // -1.5 -> -1
-        assert_eq!(requantise(-56, m, r, quarter), -2); // -1.75 -> -2
-        assert_eq!(requantise(56, m, r, quarter), 7);
-        assert_eq!(requantise(7, 0, 1, 0), 0);
+        assert_eq!(quarter, 1 << 29);
+        assert_eq!(requantise(-48, m, quarter), -1); // t = -6 -> -1.5 -> -1
+        assert_eq!(requantise(-56, m, quarter), -2); // t = -7 -> -1.75 -> -2
+        assert_eq!(requantise(-2, m, quarter), 0); // t = 0
+        assert_eq!(requantise(56, m, quarter), 7);
+        assert_eq!(requantise(7, 0, 0), 0);
     }
 
     #[test]
     fn requantise_matches_exact_rational_rounding() {
         let mut g = Lcg(7);
+        let round = |p: i64| (p + (1i64 << 31)) >> 32; // round half up of p · 2^-32
         for _ in 0..20_000 {
             let acc = g.next() >> 9; // |acc| < 2^23
             let m = g.next() & i32::MAX;
-            let shift = 1 + (g.next() as u32 % 30);
-            let exact = (i64::from(acc) * i64::from(m) + (1i64 << (31 + shift))) >> (32 + shift);
-            let want = exact.clamp(0, 1023) as i16;
-            assert_eq!(requantise(acc, m, shift, 0), want, "{acc} {m} {shift}");
+            let sigma = g.next() & i32::MAX;
+            let t = round(i64::from(acc) * i64::from(m));
+            let relu = t.clamp(0, 1023) as i16;
+            assert_eq!(requantise(acc, m, 0), relu, "{acc} {m}");
+            let leaky = if t < 0 { round(2 * t * i64::from(sigma)) } else { t };
+            let leaky = leaky.clamp(-1024, 1023) as i16;
+            assert_eq!(requantise(acc, m, sigma), leaky, "{acc} {m} {sigma}");
+            let identity = t.clamp(-1024, 1023) as i16;
+            assert_eq!(requantise(acc, m, sigma_of(1.0)), identity, "{acc} {m}");
         }
     }
 
     #[test]
-    fn mul_hi_16x16_is_exact() {
+    fn mul_hi_round_16x16_is_exact() {
         let mut g = Lcg(3);
         let mut cases: Vec<(i32, i32)> = (0..50_000).map(|_| (g.next(), g.next())).collect();
         cases.extend([
             (i32::MIN, i32::MAX),
             (i32::MAX, i32::MAX),
+            (i32::MIN, i32::MIN),
             (-1, 1),
             (-1, i32::MAX),
+            (1, 1 << 30),
             (0, 5),
         ]);
         for (a, m) in cases {
-            assert_eq!(
-                mul_hi_16x16(a, m),
-                ((i64::from(a) * i64::from(m)) >> 32) as i32,
-                "{a} {m}"
-            );
+            let want = ((i64::from(a) * i64::from(m) + (1i64 << 31)) >> 32) as i32;
+            assert_eq!(mul_hi_round_16x16(a, m), want, "{a} {m}");
+            assert_eq!(mul_hi_round(a, m), want, "{a} {m}");
         }
     }
 

@@ -59,7 +59,7 @@ fn golden_bytes_are_stable() {
     }
     // The header of the golden file, spelled out.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
-    assert_eq!(&g[..6], b"PUCL\x02\x00");
+    assert_eq!(&g[..6], b"PUCL\x03\x00");
     assert_eq!(
         u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize,
         g.len() - 14
@@ -184,12 +184,12 @@ fn every_truncation_and_extension_is_rejected() {
 #[test]
 fn wrong_version_and_magic() {
     let mut f = circle::encode_int8();
-    f[4] = 1; // format version 1 is not read any more
+    f[4] = 2; // format versions 1 and 2 are not read any more
     assert_eq!(
         ConstraintModel::from_bytes(&f).err(),
         Some(ModelError::UnsupportedVersion)
     );
-    f[4] = 3;
+    f[4] = 4;
     assert_eq!(
         ConstraintModel::from_bytes(&f).err(),
         Some(ModelError::UnsupportedVersion)
