@@ -117,7 +117,7 @@ fn pair_init(r: &[u8; 32], p: usize) -> i64 {
 /// The two accumulators `(A₀, A₁)` packed in a 64-bit pair accumulator `(A₀ + 2^23) + A₁·2^24`.
 #[inline(always)]
 fn lanes(acc: i64) -> (i32, i32) {
-    ((((acc as i32) ^ (1 << 23)) << 8) >> 8, (acc >> 24) as i32)
+    (((acc as i32) & 0xFF_FFFF) - (1 << 23), (acc >> 24) as i32)
 }
 
 /// The four accumulators of one channel group over the inputs `x` (two at a time); `w` holds per pair of
