@@ -93,6 +93,14 @@ struct LayerView<'a> {
     shift: u32,
     /// int8 hidden layers: the LeakyReLU slope in units of `2^-31` (0 = ReLU).
     sigma: i32,
+    /// int8: where the layer's vectors lie in the evaluation scratch (computed at load). Hidden layers:
+    /// the scratch is split at `split`; the outputs are the front part if `out_front`, else the back
+    /// part, and the inputs are `x_len` slots at `x_off` of the other part. The output layer: its inputs
+    /// are the `x_len` slots at `x_off` of the whole scratch.
+    split: usize,
+    out_front: bool,
+    x_off: usize,
+    x_len: usize,
 }
 
 const EMPTY_LAYER: LayerView<'static> = LayerView {
@@ -103,6 +111,10 @@ const EMPTY_LAYER: LayerView<'static> = LayerView {
     channels: &[],
     shift: 0,
     sigma: 0,
+    split: 0,
+    out_front: false,
+    x_off: 0,
+    x_len: 0,
 };
 
 /// A learned constraint model ζθ, validated and borrowed in place from the bytes of a `.pucl` file.
@@ -282,6 +294,8 @@ impl<'a> ConstraintModel<'a> {
         let layer_count = r.count(MAX_LAYERS)?;
         let mut layers = [EMPTY_LAYER; MAX_LAYERS];
         let mut in_dim = n_in;
+        // int8 scratch layout: a layer's input vector starts at `back` (0: at the front).
+        let mut back = 0usize;
         for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
             let last = index + 1 == layer_count;
             let out_dim = r.count(MAX_WIDTH)?;
@@ -322,6 +336,19 @@ impl<'a> ConstraintModel<'a> {
                     }
                 }
             }
+            let m4 = round4(out_dim);
+            let (split, out_front, x_off, x_len) = if last {
+                (0, false, back, in_dim)
+            } else if back == 0 {
+                (MAX_SCRATCH.saturating_sub(m4), false, 0, in_dim.next_multiple_of(2))
+            } else {
+                (m4, true, back.saturating_sub(m4), in_dim.next_multiple_of(2))
+            };
+            back = if back == 0 {
+                MAX_SCRATCH.saturating_sub(m4)
+            } else {
+                0
+            };
             *slot = LayerView {
                 in_dim,
                 out_dim,
@@ -330,6 +357,10 @@ impl<'a> ConstraintModel<'a> {
                 channels,
                 shift: u32::from(shift),
                 sigma: quant::sigma_of(slope),
+                split,
+                out_front,
+                x_off,
+                x_len,
             };
             in_dim = out_dim;
         }
@@ -503,37 +534,24 @@ impl<'a> ConstraintModel<'a> {
             *q = quant::quantise_input(s, a, b);
         }
         let hidden = self.layer_count.saturating_sub(1);
-        // The current layer input: `n` values at the front, or at `back..` when `back > 0`.
-        let mut back = 0usize;
-        let mut n = self.inputs.len();
         for l in self.layers.iter().take(hidden) {
-            let m4 = round4(l.out_dim);
-            let Some((lo, hi)) =
-                scratch.split_at_mut_checked(if back == 0 { MAX_SCRATCH - m4 } else { m4 })
-            else {
+            // Input and output slots are disjoint (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked
+            // at load); odd input counts read one more (padding) slot, whose weights are zero.
+            let Some((lo, hi)) = scratch.split_at_mut_checked(l.split) else {
                 return i32::MIN;
             };
-            // Odd input counts read one more (padding) slot: its weights are zero.
-            let n2 = n.next_multiple_of(2);
-            let (x, y, next_back) = if back == 0 {
-                (lo.get(..n2), hi, MAX_SCRATCH - m4)
-            } else {
-                (
-                    hi.get(back.wrapping_sub(m4)..back.wrapping_sub(m4).wrapping_add(n2)),
-                    lo,
-                    0,
-                )
-            };
-            let Some(x) = x else {
+            let (x, y) = if l.out_front { (&*hi, lo) } else { (&*lo, hi) };
+            let Some(x) = x.get(l.x_off..l.x_off + l.x_len) else {
                 return i32::MIN;
             };
             quant::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
-            back = next_back;
-            n = l.out_dim;
         }
-        match (self.layers.get(hidden), scratch.get(back..back + n)) {
-            (Some(last), Some(x)) => quant::output_i8(last.weights, last.channels, x),
-            _ => i32::MIN,
+        match self.layers.get(hidden) {
+            Some(last) => match scratch.get(last.x_off..last.x_off + last.x_len) {
+                Some(x) => quant::output_i8(last.weights, last.channels, x),
+                None => i32::MIN,
+            },
+            None => i32::MIN,
         }
     }
 
