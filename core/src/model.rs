@@ -10,9 +10,9 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::format::{
-    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_GROUP, INT8_GROUP_LEN,
-    LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
-    HIDDEN_SHIFT,
+    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, HIDDEN_SHIFT, INT8_GROUP,
+    INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
+    MAX_WIDTH,
 };
 use crate::quant;
 
@@ -340,9 +340,19 @@ impl<'a> ConstraintModel<'a> {
             let (split, out_front, x_off, x_len) = if last {
                 (0, false, back, in_dim)
             } else if back == 0 {
-                (MAX_SCRATCH.saturating_sub(m4), false, 0, in_dim.next_multiple_of(2))
+                (
+                    MAX_SCRATCH.saturating_sub(m4),
+                    false,
+                    0,
+                    in_dim.next_multiple_of(2),
+                )
             } else {
-                (m4, true, back.saturating_sub(m4), in_dim.next_multiple_of(2))
+                (
+                    m4,
+                    true,
+                    back.saturating_sub(m4),
+                    in_dim.next_multiple_of(2),
+                )
             };
             back = if back == 0 {
                 MAX_SCRATCH.saturating_sub(m4)

@@ -22,9 +22,9 @@
 //! and the rigorous logit error bound described in `FORMAT.md`.
 
 use crate::format::{
-    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_GROUP, INT8_GROUP_LEN,
-    INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
-    MAX_WIDTH, HIDDEN_SHIFT, TRAILER_LEN,
+    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP,
+    INT8_GROUP_LEN, INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH,
+    MAX_STATE_DIM, MAX_WIDTH, TRAILER_LEN,
 };
 use crate::model::Activation;
 
@@ -70,8 +70,8 @@ pub fn mul_hi_round_16x16(a: i32, m: i32) -> i32 {
     let ll = al * ml; // < 2^32
     let lh = ah.wrapping_mul(ml as i32); // |.| < 2^31
     let hl = (al as i32).wrapping_mul(mh); // |.| < 2^31
-    // a·m + 2^31 = ah·mh·2^32 + (lh + hl + 2^15)·2^16 + ll; carry the low parts of the middle terms
-    // first (the floors nest exactly).
+                                           // a·m + 2^31 = ah·mh·2^32 + (lh + hl + 2^15)·2^16 + ll; carry the low parts of the middle terms
+                                           // first (the floors nest exactly).
     let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF) + (1 << 15); // < 4·2^16
     ah.wrapping_mul(mh)
         .wrapping_add(lh >> 16)
@@ -176,13 +176,7 @@ fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 /// zero). `y` receives the outputs, four per group: its length is `out_dim` rounded up to a multiple of 4
 /// (the padding channels are empty).
 #[inline(always)]
-pub(crate) fn hidden_layer_i8(
-    weights: &[u8],
-    groups: &[u8],
-    sigma: i32,
-    x: &[i16],
-    y: &mut [i16],
-) {
+pub(crate) fn hidden_layer_i8(weights: &[u8], groups: &[u8], sigma: i32, x: &[i16], y: &mut [i16]) {
     let (x, _) = x.as_chunks::<2>();
     let (words, _) = weights.as_chunks::<16>();
     let (records, _) = groups.as_chunks::<32>();
@@ -916,7 +910,8 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             if sigma != 0 {
                 // Negative side: the second rounding of t (its first rounding error, at most 1/2,
                 // scaled by sig) and the multiplier error of sig·m̂ against slope·M.
-                mult_err = mult_err.max(0.5 * sig + (sig * m_pos - mult[o] * slope).abs() * acc_neg);
+                mult_err =
+                    mult_err.max(0.5 * sig + (sig * m_pos - mult[o] * slope).abs() * acc_neg);
             }
             let e = dz[o] + s_out[o] * (0.5 + mult_err);
             let (lo, hi) = (act(z_lo[o]), act(z_hi[o]));
@@ -1002,7 +997,11 @@ mod tests {
             let t = round(i64::from(acc) * i64::from(m));
             let relu = t.clamp(0, 1023) as i16;
             assert_eq!(requantise(acc, m, 0), relu, "{acc} {m}");
-            let leaky = if t < 0 { round(2 * t * i64::from(sigma)) } else { t };
+            let leaky = if t < 0 {
+                round(2 * t * i64::from(sigma))
+            } else {
+                t
+            };
             let leaky = leaky.clamp(-1024, 1023) as i16;
             assert_eq!(requantise(acc, m, sigma), leaky, "{acc} {m} {sigma}");
             let identity = t.clamp(-1024, 1023) as i16;
