@@ -139,7 +139,7 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
 }
 
 /// The trained models the firmware embeds: with the loops' clearance neither loop violates the true
-/// constraint (without it they do: 141 and 10 steps, see `firmware-example/README.md`).
+/// constraint (without it they do: 141 and 9 steps, see `firmware-example/README.md`).
 #[test]
 fn trained_models_keep_the_true_constraint_with_the_clearance() {
     let circle_bytes = read("models/point-circle.pucl");
