@@ -10,9 +10,9 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::format::{
-    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, INT8_GROUP, INT8_GROUP_LEN,
-    LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
-    SHIFT_RANGE,
+    split_frame, ModelError, ModelKind, Reader, F32_CHANNEL_LEN, HIDDEN_SHIFT, INT8_GROUP,
+    INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
+    MAX_WIDTH,
 };
 use crate::quant;
 
@@ -92,7 +92,15 @@ struct LayerView<'a> {
     /// int8 hidden layers: the requantisation shift `r`.
     shift: u32,
     /// int8 hidden layers: the LeakyReLU slope in units of `2^-31` (0 = ReLU).
-    sigma: u32,
+    sigma: i32,
+    /// int8: where the layer's vectors lie in the evaluation scratch (computed at load). Hidden layers:
+    /// the scratch is split at `split`; the outputs are the front part if `out_front`, else the back
+    /// part, and the inputs are `x_len` slots at `x_off` of the other part. The output layer: its inputs
+    /// are the `x_len` slots at `x_off` of the whole scratch.
+    split: usize,
+    out_front: bool,
+    x_off: usize,
+    x_len: usize,
 }
 
 const EMPTY_LAYER: LayerView<'static> = LayerView {
@@ -103,6 +111,10 @@ const EMPTY_LAYER: LayerView<'static> = LayerView {
     channels: &[],
     shift: 0,
     sigma: 0,
+    split: 0,
+    out_front: false,
+    x_off: 0,
+    x_len: 0,
 };
 
 /// A learned constraint model ζθ, validated and borrowed in place from the bytes of a `.pucl` file.
@@ -282,6 +294,8 @@ impl<'a> ConstraintModel<'a> {
         let layer_count = r.count(MAX_LAYERS)?;
         let mut layers = [EMPTY_LAYER; MAX_LAYERS];
         let mut in_dim = n_in;
+        // int8 scratch layout: a layer's input vector starts at `back` (0: at the front).
+        let mut back = 0usize;
         for (index, slot) in layers.iter_mut().take(layer_count).enumerate() {
             let last = index + 1 == layer_count;
             let out_dim = r.count(MAX_WIDTH)?;
@@ -307,7 +321,7 @@ impl<'a> ConstraintModel<'a> {
                     let shift_ok = if last {
                         shift == 0
                     } else {
-                        (SHIFT_RANGE.0..=SHIFT_RANGE.1).contains(&shift)
+                        shift == HIDDEN_SHIFT
                     };
                     let values_ok = if last {
                         int8_output_ok(weights, channels)
@@ -322,6 +336,29 @@ impl<'a> ConstraintModel<'a> {
                     }
                 }
             }
+            let m4 = round4(out_dim);
+            let (split, out_front, x_off, x_len) = if last {
+                (0, false, back, in_dim)
+            } else if back == 0 {
+                (
+                    MAX_SCRATCH.saturating_sub(m4),
+                    false,
+                    0,
+                    in_dim.next_multiple_of(2),
+                )
+            } else {
+                (
+                    m4,
+                    true,
+                    back.saturating_sub(m4),
+                    in_dim.next_multiple_of(2),
+                )
+            };
+            back = if back == 0 {
+                MAX_SCRATCH.saturating_sub(m4)
+            } else {
+                0
+            };
             *slot = LayerView {
                 in_dim,
                 out_dim,
@@ -330,6 +367,10 @@ impl<'a> ConstraintModel<'a> {
                 channels,
                 shift: u32::from(shift),
                 sigma: quant::sigma_of(slope),
+                split,
+                out_front,
+                x_off,
+                x_len,
             };
             in_dim = out_dim;
         }
@@ -503,37 +544,24 @@ impl<'a> ConstraintModel<'a> {
             *q = quant::quantise_input(s, a, b);
         }
         let hidden = self.layer_count.saturating_sub(1);
-        // The current layer input: `n` values at the front, or at `back..` when `back > 0`.
-        let mut back = 0usize;
-        let mut n = self.inputs.len();
         for l in self.layers.iter().take(hidden) {
-            let m4 = round4(l.out_dim);
-            let Some((lo, hi)) =
-                scratch.split_at_mut_checked(if back == 0 { MAX_SCRATCH - m4 } else { m4 })
-            else {
+            // Input and output slots are disjoint (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked
+            // at load); odd input counts read one more (padding) slot, whose weights are zero.
+            let Some((lo, hi)) = scratch.split_at_mut_checked(l.split) else {
                 return i32::MIN;
             };
-            // Odd input counts read one more (padding) slot: its weights are zero.
-            let n2 = n.next_multiple_of(2);
-            let (x, y, next_back) = if back == 0 {
-                (lo.get(..n2), hi, MAX_SCRATCH - m4)
-            } else {
-                (
-                    hi.get(back.wrapping_sub(m4)..back.wrapping_sub(m4).wrapping_add(n2)),
-                    lo,
-                    0,
-                )
-            };
-            let Some(x) = x else {
+            let (x, y) = if l.out_front { (&*hi, lo) } else { (&*lo, hi) };
+            let Some(x) = x.get(l.x_off..l.x_off + l.x_len) else {
                 return i32::MIN;
             };
-            quant::hidden_layer_i8(l.weights, l.channels, l.shift, l.sigma, x, y);
-            back = next_back;
-            n = l.out_dim;
+            quant::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
         }
-        match (self.layers.get(hidden), scratch.get(back..back + n)) {
-            (Some(last), Some(x)) => quant::output_i8(last.weights, last.channels, x),
-            _ => i32::MIN,
+        match self.layers.get(hidden) {
+            Some(last) => match scratch.get(last.x_off..last.x_off + last.x_len) {
+                Some(x) => quant::output_i8(last.weights, last.channels, x),
+                None => i32::MIN,
+            },
+            None => i32::MIN,
         }
     }
 
@@ -767,7 +795,7 @@ pub struct Layer<'a> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Channel {
     /// An int8 channel: the accumulator is `bias + Σ_i w[i]·q[i]`; a hidden layer's activation is
-    /// `round(acc · mult · 2^-(32 + shift))` (see [`Layer::shift`]) before the activation function.
+    /// `round(acc · mult · 2^-shift)` (see [`Layer::shift`], 32) before the activation function.
     Int8 {
         /// Bias in accumulator units.
         bias: i32,
@@ -797,7 +825,7 @@ impl Layer<'_> {
         self.activation
     }
 
-    /// int8 hidden layers: the requantisation shift `r` (activation `= round(acc·mult·2^-(32+r))`);
+    /// int8 hidden layers: the exponent of the multipliers, always 32 (activation `= round(acc·mult·2^-32)`);
     /// 0 for the output layer and for f32 models.
     pub fn shift(&self) -> u8 {
         self.shift
