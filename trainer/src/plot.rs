@@ -498,13 +498,15 @@ fn write_png_atomically(
         move |source| PlotError::Io { path: p, source }
     };
     // Creating the file first turns an unwritable directory into a clear I/O error.
-    fs::File::create(&tmp).map_err(io(&tmp))?;
+    let file = fs::File::create(&tmp).map_err(io(&tmp))?;
+    let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
     let rendered = {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
         let r = draw(&root).and_then(|()| root.present().map_err(|e| e.to_string()));
-        drop(root); // the backend is gone (and has flushed) before the file is touched below
+        drop(root); // the backend is gone before its buffer is read below
         r
-    };
+    }
+    .and_then(|()| encode_png(file, size, &pixels).map_err(|e| format!("PNG encoding: {e}")));
     let finished = rendered
         .map_err(|message| PlotError::Backend {
             path: path.to_path_buf(),
@@ -520,6 +522,48 @@ fn write_png_atomically(
         let _ = fs::remove_file(&tmp);
     }
     finished
+}
+
+/// Writes RGB pixels as a PNG: indexed colour where the picture has at most 256 colours (curves),
+/// else RGB; best compression with adaptive filtering either way (heatmaps are several times smaller
+/// than plotters' own encoding).
+fn encode_png(file: fs::File, size: (u32, u32), rgb: &[u8]) -> Result<(), png::EncodingError> {
+    let mut palette: Vec<[u8; 3]> = Vec::new();
+    let mut index = std::collections::HashMap::new();
+    let mut indexed = Vec::with_capacity(rgb.len() / 3);
+    for px in rgb.chunks_exact(3) {
+        let c = [px[0], px[1], px[2]];
+        let next = palette.len();
+        let i = *index.entry(c).or_insert(next);
+        if i == next {
+            if next == 256 {
+                break;
+            }
+            palette.push(c);
+        }
+        indexed.push(i as u8);
+    }
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    encoder.set_compression(png::Compression::Best);
+    encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let fits = indexed.len() * 3 == rgb.len();
+    if fits {
+        encoder.set_color(png::ColorType::Indexed);
+        encoder.set_palette(palette.concat());
+    } else {
+        encoder.set_color(png::ColorType::Rgb);
+    }
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header()?;
+    if fits {
+        writer.write_image_data(&indexed)?;
+    } else {
+        // Smooth gradients (heatmaps): 5 bits per channel, invisible on a colour scale but half the
+        // bytes after compression.
+        let posterised: Vec<u8> = rgb.iter().map(|&v| (v & 0xF8) | (v >> 5)).collect();
+        writer.write_image_data(&posterised)?;
+    }
+    writer.finish()
 }
 
 // ---------------------------------------------------------------------------------------------
