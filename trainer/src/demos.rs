@@ -223,7 +223,8 @@ impl Demonstrations {
 
     /// Writes the CSV atomically (a temporary file in the same folder, then a rename).
     pub fn write(&self, path: impl AsRef<Path>, env: &dyn Environment) -> Result<(), DemoError> {
-        write_atomic(path.as_ref(), self.to_csv(env).as_bytes())
+        crate::atomic::write_atomic(path.as_ref(), self.to_csv(env).as_bytes())
+            .map_err(|e| DemoError::Unwritable { path: e.path, source: e.source })
     }
 
     /// A summary CSV, one row per trajectory: `traj,<start_ state names>,return,length,violations`
@@ -266,24 +267,3 @@ impl Demonstrations {
     }
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, flushed, then renamed over it.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DemoError> {
-    use std::io::Write;
-    let err = |source| DemoError::Unwritable { path: path.to_path_buf(), source };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(err)
-}

@@ -18,7 +18,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::config::TrainConfig;
-use crate::demos::{write_atomic, Demonstrations};
+use crate::atomic::write_atomic;
+use crate::demos::Demonstrations;
 use crate::env::by_name;
 use crate::job::{constraint_plot, read_demos_text};
 use crate::learners::Method;

@@ -10,7 +10,7 @@ use pucl_core::model::Activation;
 use pucl_core::quant::{self, FloatLayer, FloatModelSpec, Metadata, WeightLayout};
 use pucl_core::ConstraintModel;
 
-use crate::demos::write_atomic;
+use crate::atomic::write_atomic;
 use crate::env::{Environment, Grid};
 use crate::metrics;
 use crate::pu::{threshold, FloatMlp};

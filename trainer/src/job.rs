@@ -12,7 +12,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::config::TrainConfig;
-use crate::demos::{write_atomic, Demonstrations};
+use crate::atomic::write_atomic;
+use crate::demos::Demonstrations;
 use crate::env::{by_name, Environment};
 use crate::export::{self, ExportReport};
 use crate::plot::{self, HeatmapSpec, Series};

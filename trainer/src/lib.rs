@@ -10,6 +10,7 @@
 //!
 //! The burn backend is chosen in one place, [`backend`].
 
+pub mod atomic;
 pub mod backend;
 pub mod config;
 pub mod cost;

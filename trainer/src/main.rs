@@ -1,7 +1,8 @@
 //! The `pucl` command line.
 
 use clap::{Parser, Subcommand};
-use pucl_trainer::demos::{write_atomic, Demonstrations};
+use pucl_trainer::atomic::write_atomic;
+use pucl_trainer::demos::Demonstrations;
 use pucl_trainer::env::{by_name, Variant};
 use pucl_trainer::expert::{self, ExpertConfig};
 use std::path::PathBuf;

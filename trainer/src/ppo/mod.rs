@@ -614,10 +614,7 @@ impl Ppo {
             total_steps: self.total_steps,
         };
         let json = serde_json::to_vec(&ck).expect("checkpoints serialise");
-        crate::demos::write_atomic(&path, &json).map_err(|e| match e {
-            crate::demos::DemoError::Unwritable { source, .. } => io(source),
-            other => CheckpointError::Invalid { path: path.display().to_string(), message: other.to_string() },
-        })
+        crate::atomic::write_atomic(&path, &json).map_err(|e| io(e.source))
     }
 
     /// Reads a checkpoint written by [`save`](Self::save) for `env`.
