@@ -195,7 +195,7 @@ mod tests {
         let device = crate::backend::device();
         let z = [-40.0f32, -12.0, -3.0, 0.0, 2.5, 9.0, 30.0];
         let t = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [z.len(), 1]), &device);
-        let got = log_zeta_eps(t, 1e-5).into_data().to_vec::<f32>().unwrap();
+        let got = log_zeta_eps(t, 1e-5).into_data().try_to_vec::<f32>().unwrap();
         for (&z, g) in z.iter().zip(got) {
             let want = ((1.0 / (1.0 + (-(z as f64)).exp())) + 1e-5).ln();
             assert!((g as f64 - want).abs() < 1e-4, "z = {z}: {g} vs {want}");
