@@ -288,8 +288,8 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
 
 /// The markdown table: per method, mean ± std over seeds of the final and late-phase figures.
 pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], summaries: &[RunSummary]) -> String {
-    let steps = base.initial_policy_timesteps.unwrap_or(base.policy_timesteps)
-        + base.policy_timesteps * base.iterations.saturating_sub(1);
+    // PPO rounds each update up to whole rollouts: report what the runs did.
+    let steps = summaries.iter().map(|r| r.timesteps).max().unwrap_or(0);
     let mut s = format!(
         "# {}: constraint learners compared\n\n{} iterations, {} environment steps per run, seeds {:?}. \
          Final = after the last iteration; late = mean over the last quarter of the iterations. \
