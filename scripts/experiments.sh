@@ -1,13 +1,26 @@
 #!/usr/bin/env bash
-# Regenerates every figure and table of docs/results/ (issue 6): five constraint learners × five seeds
-# on Point-Circle and Point-Obstacle, with the budgets this project's 2-core machine allows
-# (Point-Circle 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5 steps). Finished runs are
-# reused, so an interrupted invocation continues where it stopped. Extra arguments go to both calls
-# (e.g. --jobs 4).
+# Regenerates every figure and table of docs/results/ (issues 6 and 7): five constraint learners × five
+# seeds on Point-Circle and Point-Obstacle, and PU vs MECL × two seeds on Ant-Wall, with the budgets this
+# project's 2-core machine allows (Point-Circle 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5
+# steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
+# continues where it stopped. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
+# arguments go to every `pucl experiment` call (e.g. --jobs 4).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-cargo build --release -p pucl-trainer --bin pucl
+FEATURES=()
+[ "${PUCL_SKIP_ANT:-0}" = 1 ] || FEATURES=(--features mujoco)
+cargo build --release -p pucl-trainer --bin pucl "${FEATURES[@]}"
 PUCL="${PUCL:-target/release/pucl}"
 METHODS=pu,pu-no-memory,mecl,bc,bc2
 "$PUCL" experiment --env point-circle --methods "$METHODS" --seeds 5 --iterations 10 --out docs/results/point-circle "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds 5 --iterations 10 --out docs/results/point-obstacle "$@"
+if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
+    # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
+    [ -f models/demos/ant-wall.csv ] || "$PUCL" expert --env ant-wall
+    "$PUCL" experiment --env ant-wall --methods pu,mecl --seeds 2 --out docs/results/ant-wall "$@"
+fi
+# The learned constraint of Point-Circle seed 1 at every iteration (the memory's failure case, docs/results/README.md).
+"$PUCL" experiment --env point-circle --methods pu,pu-no-memory --seeds 1 --first-seed 1 --iterations 10 \
+    --snapshots 0,1,2,3,5,9 --out target/point-circle-seed1 "$@"
+mkdir -p docs/results/point-circle/seed1
+cp target/point-circle-seed1/snapshots/*.png docs/results/point-circle/seed1/
