@@ -75,9 +75,9 @@ pub fn importance_weights(log_ratio_sums: &[f64], eps: f64) -> (Vec<f64>, f64, f
 /// `log(ζ + ε)` from the logit `z`, computed as `log(1+ε) + log σ(z) − log σ(z − log(ε/(1+ε)))`.
 ///
 /// The same value as `log(sigmoid(z) + ε)`, but with a gradient where `sigmoid(z)` rounds to 1 in
-/// f32 (logits above ≈ 17): computed the direct way, as the reference code does, a network whose
-/// logits grow that large on the policy's states can never lower them again and MECL freezes with
-/// every state feasible (seen here on Point-Circle before this form was used).
+/// f32 (logits above ≈ 17): computed the direct way, as the reference code does, the gradient is
+/// exactly 0 there, so a network whose logits grow that large on the policy's states could never
+/// lower them again.
 fn log_zeta_eps(z: Tensor<2>, eps: f32) -> Tensor<2> {
     let c = (eps / (1.0 + eps)).ln();
     activation::log_sigmoid(z.clone()) - activation::log_sigmoid(z.sub_scalar(c)) + (1.0 + eps).ln()
