@@ -153,7 +153,8 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
     // Validate the inputs once before anything runs.
     let demo_text = read_demos_text(&exp.demos, &exp.base.env)?;
     let env = by_name(&exp.base.env, exp.base.variant()?).map_err(|e| e.to_string())?;
-    Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref()).map_err(|e| e.to_string())?;
+    let demos = Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref())
+        .map_err(|e| e.to_string())?;
     fs::create_dir_all(exp.out.join("runs")).map_err(|e| format!("cannot create '{}': {e}", exp.out.display()))?;
 
     let mut runs: Vec<(Method, u64)> = Vec::new();
@@ -170,9 +171,9 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
     let results: Vec<std::sync::Mutex<Result<(), String>>> = runs.iter().map(|_| std::sync::Mutex::new(Ok(()))).collect();
     pool.scope_fifo(|scope| {
         for (&(m, seed), slot) in runs.iter().zip(&results) {
-            let demo_text = &demo_text;
+            let demos = &demos;
             scope.spawn_fifo(move |_| {
-                let r = run_one(exp, demo_text, m, seed, progress);
+                let r = run_one(exp, demos, m, seed, progress);
                 *slot.lock().unwrap_or_else(|e| e.into_inner()) = r;
             });
         }
@@ -184,7 +185,13 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
 }
 
 /// One run: train `method` with `seed` to the end, logging every iteration.
-fn run_one(exp: &Experiment, demo_text: &str, method: Method, seed: u64, progress: &(dyn Fn(String) + Sync)) -> Result<(), String> {
+fn run_one(
+    exp: &Experiment,
+    demos: &Demonstrations,
+    method: Method,
+    seed: u64,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<(), String> {
     let config = run_config(&exp.base, method, seed);
     let dir = run_dir(&exp.out, method, seed);
     let config_text = config.to_toml();
@@ -196,9 +203,7 @@ fn run_one(exp: &Experiment, demo_text: &str, method: Method, seed: u64, progres
         return Ok(());
     }
     let env = by_name(&config.env, config.variant()?).map_err(|e| e.to_string())?;
-    let demos = Demonstrations::parse(demo_text, &exp.demos.display().to_string(), env.as_ref())
-        .map_err(|e| e.to_string())?;
-    let mut trainer = Trainer::new(config.clone(), env.as_ref(), demos).map_err(|e| e.to_string())?;
+    let mut trainer = Trainer::new(config.clone(), env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create '{}': {e}", dir.display()))?;
     // The log goes first: a config.toml beside a partial log never looks finished.
     let _ = fs::remove_file(&log_path);

@@ -81,9 +81,10 @@ enum Command {
     },
 }
 
+/// How a run's configuration is chosen (shared by `train` and `experiment`).
 #[derive(clap::Args)]
-struct TrainArgs {
-    /// Environment: point-circle or point-obstacle (its built-in config is used unless --config).
+struct ConfigArgs {
+    /// Environment: point-circle, point-obstacle or ant-wall (its built-in config is used unless --config).
     #[arg(long)]
     env: Option<String>,
     /// A TOML config file (see trainer/configs/); overrides the built-in one.
@@ -92,9 +93,6 @@ struct TrainArgs {
     /// Override a config key, e.g. --set pu.alpha=0.1 --set classifier.hidden=[8,8] (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
-    /// The seed (overrides the config's).
-    #[arg(long)]
-    seed: Option<u64>,
     /// Number of iterations (overrides the config's).
     #[arg(long)]
     iterations: Option<usize>,
@@ -104,6 +102,45 @@ struct TrainArgs {
     /// Demonstration CSV (default: models/demos/<env>.csv).
     #[arg(long)]
     demos: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// The configuration from --config / --env plus the flag overrides (and `seed`, if given).
+    fn config(&self, seed: Option<u64>) -> Result<pucl_trainer::config::TrainConfig, String> {
+        use pucl_trainer::config::TrainConfig;
+        let mut overrides = self.overrides.clone();
+        overrides.extend(seed.map(|s| format!("seed={s}")));
+        overrides.extend(self.iterations.map(|n| format!("iterations={n}")));
+        overrides.extend(self.timesteps_per_iteration.map(|n| format!("policy_timesteps={n}")));
+        match (&self.config, &self.env) {
+            (Some(file), env) => {
+                let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
+                if let Some(e) = env.as_ref().filter(|e| **e != c.env) {
+                    return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
+                }
+                Ok(c)
+            }
+            (None, Some(env)) => {
+                let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
+                TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())
+            }
+            (None, None) => Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into()),
+        }
+    }
+
+    /// The demonstration file: --demos, or the environment's default.
+    fn demos(&self, env: &str) -> PathBuf {
+        self.demos.clone().unwrap_or_else(|| pucl_trainer::job::default_demos(env))
+    }
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    #[command(flatten)]
+    configure: ConfigArgs,
+    /// The seed (overrides the config's).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Run directory for config, log and checkpoints (default: runs/<env>-seed<seed>).
     #[arg(long)]
     run_dir: Option<PathBuf>,
@@ -120,15 +157,8 @@ struct TrainArgs {
 
 #[derive(clap::Args)]
 struct ExperimentArgs {
-    /// Environment: point-circle or point-obstacle (its built-in config is used unless --config).
-    #[arg(long)]
-    env: Option<String>,
-    /// A TOML config file (see trainer/configs/); overrides the built-in one.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Override a config key for every run, e.g. --set classifier.epochs=50 (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    overrides: Vec<String>,
+    #[command(flatten)]
+    configure: ConfigArgs,
     /// The learners to compare, comma-separated: pu, pu-no-memory, mecl, bc, bc2.
     #[arg(long, value_delimiter = ',', default_value = "pu,pu-no-memory,mecl,bc,bc2")]
     methods: Vec<pucl_trainer::learners::Method>,
@@ -138,15 +168,6 @@ struct ExperimentArgs {
     /// The first seed (the seeds are first, first + 1, …); the first one's constraint is drawn.
     #[arg(long, default_value_t = 0)]
     first_seed: u64,
-    /// Number of iterations (overrides the config's).
-    #[arg(long)]
-    iterations: Option<usize>,
-    /// PPO steps per iteration (overrides the config's policy_timesteps).
-    #[arg(long)]
-    timesteps_per_iteration: Option<usize>,
-    /// Demonstration CSV (default: models/demos/<env>.csv).
-    #[arg(long)]
-    demos: Option<PathBuf>,
     /// Output folder (default: docs/results/<env>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -162,51 +183,9 @@ struct ExperimentArgs {
     aggregate_only: bool,
 }
 
-/// The configuration from --config / --env plus the flag overrides.
-fn configure(
-    env: Option<&str>,
-    file: Option<&std::path::Path>,
-    mut overrides: Vec<String>,
-    seed: Option<u64>,
-    iterations: Option<usize>,
-    timesteps_per_iteration: Option<usize>,
-) -> Result<pucl_trainer::config::TrainConfig, String> {
-    use pucl_trainer::config::TrainConfig;
-    if let Some(s) = seed {
-        overrides.push(format!("seed={s}"));
-    }
-    if let Some(n) = iterations {
-        overrides.push(format!("iterations={n}"));
-    }
-    if let Some(n) = timesteps_per_iteration {
-        overrides.push(format!("policy_timesteps={n}"));
-    }
-    match (file, env) {
-        (Some(file), env) => {
-            let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
-            if let Some(e) = env.filter(|e| *e != c.env) {
-                return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
-            }
-            Ok(c)
-        }
-        (None, Some(env)) => {
-            let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
-            TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())
-        }
-        (None, None) => Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into()),
-    }
-}
-
 fn experiment(args: ExperimentArgs) -> Result<(), String> {
     use pucl_trainer::experiment::{self, Experiment};
-    let base = configure(
-        args.env.as_deref(),
-        args.config.as_deref(),
-        args.overrides,
-        None,
-        args.iterations,
-        args.timesteps_per_iteration,
-    )?;
+    let base = args.configure.config(None)?;
     if args.seeds == 0 {
         return Err("--seeds must be at least 1".into());
     }
@@ -215,7 +194,7 @@ fn experiment(args: ExperimentArgs) -> Result<(), String> {
     let exp = Experiment {
         methods: args.methods,
         seeds: (args.first_seed..args.first_seed + args.seeds).collect(),
-        demos: args.demos.unwrap_or_else(|| pucl_trainer::job::default_demos(&env)),
+        demos: args.configure.demos(&env),
         out: args.out.unwrap_or_else(|| PathBuf::from(format!("docs/results/{env}"))),
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         snapshots: args.snapshots.unwrap_or_else(|| (1..=4).map(|q| q * last / 4).collect()),
@@ -245,21 +224,15 @@ fn train(args: TrainArgs) -> Result<(), String> {
     let (config, resume) = match &args.resume {
         Some(dir) => (TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?, true),
         None => (
-            configure(
-                args.env.as_deref(),
-                args.config.as_deref(),
-                args.overrides.clone(),
-                args.seed,
-                args.iterations,
-                args.timesteps_per_iteration,
-            )
-            .map_err(|e| if e.starts_with("give --env") { format!("{e} or --resume DIR") } else { e })?,
+            args.configure
+                .config(args.seed)
+                .map_err(|e| if e.starts_with("give --env") { format!("{e} or --resume DIR") } else { e })?,
             false,
         ),
     };
     let env = config.env.clone();
     let job = job::TrainJob {
-        demos: args.demos.unwrap_or_else(|| job::default_demos(&env)),
+        demos: args.configure.demos(&env),
         run_dir: args.resume.clone().or(args.run_dir).unwrap_or_else(|| job::default_run_dir(&env, config.seed)),
         model: args.out.unwrap_or_else(|| job::default_model(&env)),
         resume,
