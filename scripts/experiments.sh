@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Regenerates every figure and table of docs/results/ (issues 6 and 7): five constraint learners × five
-# seeds on Point-Circle and Point-Obstacle, and PU vs MECL × two seeds on Ant-Wall, with the budgets this
-# project's 2-core machine allows (Point-Circle 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5
-# steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
+# Regenerates every figure and table of docs/results/ (issues 6, 7 and 11): five constraint learners
+# (pu, pu-no-memory, pucl, mecl, bc2) × ten seeds (0-9) on Point-Circle and Point-Obstacle, and PU vs
+# MECL × two seeds on Ant-Wall, with the budgets this project's 2-core machine allows (Point-Circle
+# 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5 steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
 # continues where it stopped. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
 # arguments go to every `pucl experiment` call (e.g. --jobs 4).
 set -euo pipefail
@@ -11,9 +11,10 @@ FEATURES=()
 [ "${PUCL_SKIP_ANT:-0}" = 1 ] || FEATURES=(--features mujoco)
 cargo build --release -p pucl-trainer --bin pucl "${FEATURES[@]}"
 PUCL="${PUCL:-target/release/pucl}"
-METHODS=pu,pu-no-memory,mecl,bc,bc2
-"$PUCL" experiment --env point-circle --methods "$METHODS" --seeds 5 --iterations 10 --out docs/results/point-circle "$@"
-"$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds 5 --iterations 10 --out docs/results/point-obstacle "$@"
+METHODS="${PUCL_METHODS:-pucl,pu,pu-no-memory,mecl,bc2}"
+SEEDS="${PUCL_SEEDS:-10}"
+"$PUCL" experiment --env point-circle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle "$@"
+"$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
     [ -f models/demos/ant-wall.csv ] || "$PUCL" expert --env ant-wall

@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Variant;
-use crate::learners::{MeclConfig, Method};
+use crate::learners::{MeclConfig, Method, PuclConfig};
 use crate::ppo::PpoConfig;
 use crate::pu::{ClassifierConfig, PuConfig};
 
@@ -50,6 +50,9 @@ pub struct TrainConfig {
     /// The MECL baseline's own settings (used only when `method = "mecl"`).
     #[serde(default)]
     pub mecl: MeclConfig,
+    /// The `pucl` learner's own settings (used only when `method = "pucl"`).
+    #[serde(default)]
+    pub pucl: PuclConfig,
 }
 
 fn default_variant() -> String {
@@ -149,6 +152,12 @@ impl TrainConfig {
                 c.ppo.penalty_weight = w;
             }
         }
+        if method == Method::Pucl {
+            if let Some(h) = &c.pucl.hidden {
+                c.classifier.hidden = h.clone();
+            }
+            c.classifier.label_smoothing = c.pucl.label_smoothing;
+        }
         c
     }
 
@@ -165,6 +174,7 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), String> {
         self.variant()?;
         self.pu.label_frequency.validate()?;
+        self.pucl.validate()?;
         let positive = [
             ("iterations", self.iterations),
             ("rollouts_per_start", self.rollouts_per_start),

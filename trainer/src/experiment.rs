@@ -62,18 +62,48 @@ pub struct RunSummary {
     pub late_iou: f64,
     /// Mean violation rate over the last quarter of the iterations.
     pub late_violation: f64,
+    /// Fraction of evaluation episodes with any violation, after the last iteration.
+    pub final_episodes_violating: f64,
+    /// False-feasible fraction on the grid after the last iteration.
+    pub final_false_feasible: f64,
+    /// Intrusion depth on the grid after the last iteration (state units).
+    pub final_intrusion_depth: f64,
+    /// False-infeasible fraction on the grid after the last iteration.
+    pub final_false_infeasible: f64,
     /// Wall-clock seconds of all iterations.
     pub seconds: f64,
 }
 
-/// Mean and (population) standard deviation.
+/// Mean and sample standard deviation (`n − 1` in the denominator; 0 for one value).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN);
     }
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
-    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+    if v.len() == 1 {
+        return (m, 0.0);
+    }
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
+}
+
+/// Mean and the half-width of its two-sided 95 % Student-t confidence interval over the values
+/// (`t₀.₉₇₅(n − 1) · s / √n`, sample standard deviation; NaN half-width for fewer than two values).
+pub fn mean_ci95(v: &[f64]) -> (f64, f64) {
+    let (m, s) = mean_std(v);
+    if v.len() < 2 {
+        return (m, f64::NAN);
+    }
+    (m, t975(v.len() - 1) * s / (v.len() as f64).sqrt())
+}
+
+/// The 97.5th percentile of Student's t with `df` degrees of freedom.
+fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    if df == 0 { f64::NAN } else { T.get(df - 1).copied().unwrap_or(1.960) }
 }
 
 /// The run folder of one method and seed.
@@ -92,6 +122,14 @@ pub struct LogColumns {
     pub violation: Vec<f64>,
     /// Seconds of each iteration.
     pub seconds: Vec<f64>,
+    /// Fraction of episodes with any violation (NaN in logs written before it was measured).
+    pub episodes_violating: Vec<f64>,
+    /// False-feasible fraction (NaN in older logs).
+    pub false_feasible: Vec<f64>,
+    /// Intrusion depth (NaN in older logs).
+    pub intrusion_depth: Vec<f64>,
+    /// False-infeasible fraction (NaN in older logs).
+    pub false_infeasible: Vec<f64>,
 }
 
 /// Reads the columns of a run's `log.csv` by header name.
@@ -103,6 +141,8 @@ pub fn read_log(path: &Path) -> Result<LogColumns, String> {
         header.iter().position(|h| *h == name).ok_or_else(|| format!("'{}': no column '{name}'", path.display()))
     };
     let (t, i, v, s) = (col("timesteps")?, col("iou")?, col("violation_rate")?, col("seconds")?);
+    // Safety columns, absent from logs written before they were measured.
+    let optional = ["episodes_violating", "false_feasible", "intrusion_depth", "false_infeasible"].map(|n| col(n).ok());
     let mut cols = LogColumns::default();
     for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let fields: Vec<&str> = line.split(',').collect();
@@ -116,6 +156,11 @@ pub fn read_log(path: &Path) -> Result<LogColumns, String> {
         cols.iou.push(get(i)?);
         cols.violation.push(get(v)?);
         cols.seconds.push(get(s)?);
+        let opt = |k: Option<usize>| k.map_or(Ok(f64::NAN), get);
+        cols.episodes_violating.push(opt(optional[0])?);
+        cols.false_feasible.push(opt(optional[1])?);
+        cols.intrusion_depth.push(opt(optional[2])?);
+        cols.false_infeasible.push(opt(optional[3])?);
     }
     Ok(cols)
 }
@@ -134,6 +179,10 @@ impl RunSummary {
             final_violation: log.violation.last().copied().unwrap_or(f64::NAN),
             late_iou: late_mean(&log.iou),
             late_violation: late_mean(&log.violation),
+            final_episodes_violating: log.episodes_violating.last().copied().unwrap_or(f64::NAN),
+            final_false_feasible: log.false_feasible.last().copied().unwrap_or(f64::NAN),
+            final_intrusion_depth: log.intrusion_depth.last().copied().unwrap_or(f64::NAN),
+            final_false_infeasible: log.false_infeasible.last().copied().unwrap_or(f64::NAN),
             seconds: log.seconds.iter().sum(),
         }
     }
@@ -263,7 +312,8 @@ pub fn aggregate(out: &Path, base: &TrainConfig, methods: &[Method], seeds: &[u6
         iou_series.push(Series { label: m.label().into(), x: x.clone(), mean: im, std: std(is) });
         violation_series.push(Series { label: m.label().into(), x, mean: vm, std: std(vs) });
     }
-    let spread = if seeds.len() > 1 { format!(", mean ± std over {} seeds", seeds.len()) } else { String::new() };
+    let spread =
+        if seeds.len() > 1 { format!(", mean ± sample std over {} seeds", seeds.len()) } else { String::new() };
     plot::curves(&out.join("iou.png"), &format!("{}: IoU of the learned constraint{spread}", base.env), "IoU", &iou_series)
         .map_err(|e| e.to_string())?;
     plot::curves(
@@ -281,43 +331,90 @@ pub fn aggregate(out: &Path, base: &TrainConfig, methods: &[Method], seeds: &[u6
 
 /// `summary.csv`: one row per run.
 pub fn summary_csv(summaries: &[RunSummary]) -> String {
-    let mut s = String::from("method,seed,timesteps,final_iou,final_violation_rate,late_iou,late_violation_rate,seconds\n");
+    let mut s = String::from(
+        "method,seed,timesteps,final_iou,final_violation_rate,late_iou,late_violation_rate,\
+         final_episodes_violating,final_false_feasible,final_intrusion_depth,final_false_infeasible,seconds\n",
+    );
     for r in summaries {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{:.1}\n",
-            r.method, r.seed, r.timesteps, r.final_iou, r.final_violation, r.late_iou, r.late_violation, r.seconds
+            "{},{},{},{},{},{},{},{},{},{},{},{:.1}\n",
+            r.method,
+            r.seed,
+            r.timesteps,
+            r.final_iou,
+            r.final_violation,
+            r.late_iou,
+            r.late_violation,
+            r.final_episodes_violating,
+            r.final_false_feasible,
+            r.final_intrusion_depth,
+            r.final_false_infeasible,
+            r.seconds
         ));
     }
     s
 }
 
-/// The markdown table: per method, mean ± std over seeds of the final and late-phase figures.
+/// The markdown tables: per method, mean ± 95 % CI (Student t over seeds, sample standard deviation)
+/// of the final and late-phase figures and of the final safety figures, then every seed's values.
 pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], summaries: &[RunSummary]) -> String {
     // PPO rounds each update up to whole rollouts: report what the runs did.
     let steps = summaries.iter().map(|r| r.timesteps).max().unwrap_or(0);
     let mut s = format!(
         "# {}: constraint learners compared\n\n{} iterations, {} environment steps per run, seeds {:?}. \
          Final = after the last iteration; late = mean over the last quarter of the iterations. \
-         Violation rate in % of steps of {} stochastic evaluation episodes. Mean ± std over seeds.\n\n",
+         Violation rate in % of steps of {} stochastic evaluation episodes from the demonstrations' start \
+         states. Mean ± half-width of the 95 % CI over seeds (Student t, sample standard deviation).\n\n",
         base.env, base.iterations, steps, seeds, base.eval_episodes
     );
+    let rows_of = |m: Method| summaries.iter().filter(|r| r.method == m).collect::<Vec<&RunSummary>>();
+    let stat = |rows: &[&RunSummary], f: &dyn Fn(&RunSummary) -> f64, scale: f64, digits: usize| {
+        let v: Vec<f64> = rows.iter().map(|r| f(r) * scale).filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return "—".to_string();
+        }
+        let (mean, half) = mean_ci95(&v);
+        if half.is_finite() { format!("{mean:.digits$} ± {half:.digits$}") } else { format!("{mean:.digits$}") }
+    };
     s.push_str("| method | IoU (final) | violation % (final) | IoU (late) | violation % (late) | runs |\n");
     s.push_str("|---|---|---|---|---|---|\n");
     for &m in methods {
-        let rows: Vec<&RunSummary> = summaries.iter().filter(|r| r.method == m).collect();
-        let stat = |f: &dyn Fn(&RunSummary) -> f64, scale: f64| {
-            let (mean, std) = mean_std(&rows.iter().map(|r| f(r) * scale).collect::<Vec<_>>());
-            if scale == 1.0 { format!("{mean:.3} ± {std:.3}") } else { format!("{mean:.2} ± {std:.2}") }
-        };
+        let rows = rows_of(m);
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
             m.label(),
-            stat(&|r| r.final_iou, 1.0),
-            stat(&|r| r.final_violation, 100.0),
-            stat(&|r| r.late_iou, 1.0),
-            stat(&|r| r.late_violation, 100.0),
+            stat(&rows, &|r| r.final_iou, 1.0, 3),
+            stat(&rows, &|r| r.final_violation, 100.0, 2),
+            stat(&rows, &|r| r.late_iou, 1.0, 3),
+            stat(&rows, &|r| r.late_violation, 100.0, 2),
             rows.len()
         ));
+    }
+    s.push_str(
+        "\nSafety and liveness of the learned constraint on the IoU grid after the last iteration \
+         (false-feasible: truly infeasible points called feasible; intrusion: deepest such point, state units; \
+         false-infeasible: truly feasible points called infeasible), and episodes with any violation.\n\n",
+    );
+    s.push_str("| method | false-feasible % | intrusion depth | false-infeasible % | episodes violating % |\n");
+    s.push_str("|---|---|---|---|---|\n");
+    for &m in methods {
+        let rows = rows_of(m);
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            m.label(),
+            stat(&rows, &|r| r.final_false_feasible, 100.0, 2),
+            stat(&rows, &|r| r.final_intrusion_depth, 1.0, 2),
+            stat(&rows, &|r| r.final_false_infeasible, 100.0, 2),
+            stat(&rows, &|r| r.final_episodes_violating, 100.0, 1),
+        ));
+    }
+    s.push_str("\nPer seed (final IoU / violation % / intrusion depth):\n\n");
+    for &m in methods {
+        let cells: Vec<String> = rows_of(m)
+            .iter()
+            .map(|r| format!("{}: {:.3} / {:.2} / {:.2}", r.seed, r.final_iou, r.final_violation * 100.0, r.final_intrusion_depth))
+            .collect();
+        s.push_str(&format!("- {}: {}\n", m.label(), cells.join("; ")));
     }
     s
 }
@@ -328,12 +425,15 @@ mod tests {
 
     #[test]
     fn mean_std_and_late_window() {
-        assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 1.0));
+        assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 2f64.sqrt()));
+        let (m, h) = mean_ci95(&[1.0, 3.0]);
+        assert!((m - 2.0).abs() < 1e-12 && (h - 12.706).abs() < 1e-9, "t(1) · √2 / √2");
         let log = LogColumns {
             timesteps: vec![1.0, 2.0, 3.0, 4.0, 5.0],
             iou: vec![0.0, 0.0, 0.0, 0.5, 1.0],
             violation: vec![1.0; 5],
             seconds: vec![2.0; 5],
+            ..LogColumns::default()
         };
         let r = RunSummary::from_log(Method::Pu, 0, &log);
         // ⌈5/4⌉ = 2 last iterations.

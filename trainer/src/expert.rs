@@ -29,11 +29,17 @@ pub struct ExpertConfig {
     /// Start states drawn at most, in total; trajectories that visit a truly infeasible state are
     /// rejected and another start is drawn.
     pub max_starts: usize,
+    /// Experts trained (seeds `seed`, `seed + 1`, …); the demonstrations are recorded by the one
+    /// whose demonstrations (same start states for all) earn the highest mean return. PPO from one
+    /// seed can settle on a poor local optimum: on Point-Circle the seed-0 expert drives every start
+    /// to the same entry of the circle (bottom right), so its demonstrations never reach the upper
+    /// half of the walls.
+    pub members: usize,
 }
 
 impl ExpertConfig {
     /// The settings used for the committed demonstrations of a built-in environment: Point-Circle
-    /// 20 × 150 steps after 1M training steps with the paper's w_p = 0.5; Point-Obstacle 6 × 175
+    /// 20 × 150 steps, the best of three experts trained 1M steps each with the paper's w_p = 0.5; Point-Obstacle 6 × 175
     /// steps after 2M steps with w_p = 5 (with the paper's w_p = 1 the expert learns to cut
     /// through the obstacle from starts below it; a stronger penalty makes it go around); Ant-Wall
     /// 45 × 500 steps after 1M steps with w_p = 5.
@@ -47,6 +53,7 @@ impl ExpertConfig {
                 demo_len: obstacle::EPISODE_LEN,
                 deterministic: true,
                 max_starts: 10 * obstacle::DEMO_COUNT,
+                members: 1,
             },
             // Ant-Wall: the Ant-Wall PPO settings with w_p = 5 on the true cost; 45 × 500-step
             // demonstrations. The budget is what a 2-core machine trains in about 15 minutes.
@@ -57,6 +64,7 @@ impl ExpertConfig {
                 demo_len: 500,
                 deterministic: true,
                 max_starts: 450,
+                members: 1,
             },
             _ => ExpertConfig {
                 ppo,
@@ -65,6 +73,7 @@ impl ExpertConfig {
                 demo_len: pucl_core::robot::circle::DEMO_LEN,
                 deterministic: true,
                 max_starts: 10 * pucl_core::robot::circle::DEMO_COUNT,
+                members: 3,
             },
         }
     }
@@ -81,6 +90,8 @@ pub struct ExpertReport {
     pub demos: Demonstrations,
     /// Trajectories rejected because they visited a truly infeasible state.
     pub rejected: usize,
+    /// Which member recorded the demonstrations (its seed is `seed + member`).
+    pub member: usize,
 }
 
 /// Trains an expert on `env` with the true constraint as the penalty.
@@ -143,9 +154,18 @@ pub fn run_with_progress(
     seed: u64,
     progress: &mut dyn FnMut(&PpoStats),
 ) -> ExpertReport {
-    let (agent, training) = train_with_progress(env, config, seed, progress);
-    let (demos, rejected) = record(&agent, env, config, seed);
-    ExpertReport { agent, training, demos, rejected }
+    let mut best: Option<ExpertReport> = None;
+    for k in 0..config.members.max(1) as u64 {
+        let (agent, training) = train_with_progress(env, config, seed + k, progress);
+        // Every member is recorded from the same start states (those of `seed`).
+        let (demos, rejected) = record(&agent, env, config, seed);
+        let report = ExpertReport { agent, training, demos, rejected, member: k as usize };
+        let key = |r: &ExpertReport| (r.demos.trajectories.len(), r.demos.mean_return());
+        if best.as_ref().is_none_or(|b| key(&report) > key(b)) {
+            best = Some(report);
+        }
+    }
+    best.expect("at least one member")
 }
 
 /// Summary numbers of a demonstration set.
@@ -161,7 +181,13 @@ pub struct DemoQuality {
     pub violations: usize,
     /// Point-Obstacle: the largest final distance to the goal.
     pub max_goal_distance: Option<f32>,
+    /// Fraction of the true boundary on the IoU grid within [`COVERAGE_RADIUS`] of a demonstration
+    /// state (evaluation only: it uses the true constraint); `None` without a grid.
+    pub boundary_coverage: Option<f32>,
 }
+
+/// The radius of [`DemoQuality::boundary_coverage`], in state units.
+pub const COVERAGE_RADIUS: f32 = 1.0;
 
 /// Measures a demonstration set.
 pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
@@ -174,7 +200,10 @@ pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
             .map(|t| obstacle::distance_to_goal(t.final_state[0], t.final_state[1]))
             .fold(0.0f32, f32::max)
     });
+    let states: Vec<Vec<f32>> = demos.trajectories.iter().flat_map(|t| t.states.iter().cloned()).collect();
+    let boundary_coverage = env.grid().map(|g| g.boundary_coverage(&states, COVERAGE_RADIUS));
     DemoQuality {
+        boundary_coverage,
         count: returns.len(),
         mean_return: demos.mean_return(),
         min_return: returns.iter().copied().fold(f32::INFINITY, f32::min),

@@ -1,5 +1,11 @@
 //! Export: quantise ζθ to int8 with `pucl-core`'s quantiser, measure float/int8 agreement and both IoUs
-//! on the grid, record them in the metadata, and write the `.pucl` files atomically.
+//! on the grid, record the agreement in the metadata, and write the `.pucl` files atomically.
+//!
+//! The IoUs use the true constraint, so they are reported (CLI, logs) but *not* written into the file:
+//! a model's bytes depend only on the demonstrations, the configuration and the seed (the no-peeking
+//! test trains with and without the true constraint and compares the files). The files' `float_iou`
+//! and `quant_iou` fields are NaN ("unknown"); `pucl inspect` evaluates a model against a built-in
+//! environment's true constraint when asked.
 //!
 //! Calibration (the input box in which the int8 model's error bound holds) uses the demonstration
 //! states, the policy's states and the IoU grid: the region where the model is queried.
@@ -104,8 +110,7 @@ pub fn encode(
         let model = ConstraintModel::from_bytes(&int8).map_err(ExportError::Encode)?;
         measure(zeta, d, grid.as_ref(), &grid_points, &model)
     };
-    meta.float_iou = report.float_iou;
-    meta.quant_iou = report.quant_iou;
+    // Agreement compares two models on grid points (no truth involved); the IoUs stay out of the file.
     meta.agreement = report.agreement;
     let int8 = encode_int8(&spec, calib(), &meta)?;
     let mut buf = vec![0u8; quant::encoded_len_bound(&spec, &meta)];

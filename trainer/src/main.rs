@@ -57,8 +57,8 @@ enum Command {
     },
     /// Learn the constraint from demonstrations (PU learning with memory replay) and export a model.
     Train(TrainArgs),
-    /// Compare constraint learners (pu, pu-no-memory, mecl, bc, bc2) over several seeds: per-run
-    /// logs, mean ± std curves, a markdown table and snapshots of the learned constraint.
+    /// Compare constraint learners (pucl, pu, pu-no-memory, mecl, bc, bc2) over several seeds: per-run
+    /// logs, mean ± std curves, tables with 95 % CIs and snapshots of the learned constraint.
     Experiment(ExperimentArgs),
     /// Print a model file's header and metadata (with --json: also its weights and scales).
     Inspect {
@@ -159,11 +159,11 @@ struct TrainArgs {
 struct ExperimentArgs {
     #[command(flatten)]
     configure: ConfigArgs,
-    /// The learners to compare, comma-separated: pu, pu-no-memory, mecl, bc, bc2.
-    #[arg(long, value_delimiter = ',', default_value = "pu,pu-no-memory,mecl,bc,bc2")]
+    /// The learners to compare, comma-separated: pucl, pu, pu-no-memory, mecl, bc, bc2.
+    #[arg(long, value_delimiter = ',', default_value = "pucl,pu,pu-no-memory,mecl,bc2")]
     methods: Vec<pucl_trainer::learners::Method>,
-    /// Number of seeds per method.
-    #[arg(long, default_value_t = 5)]
+    /// Number of seeds per method (the evaluation protocol fixes 0–9 for the point tasks).
+    #[arg(long, default_value_t = 10)]
     seeds: u64,
     /// The first seed (the seeds are first, first + 1, …); the first one's constraint is drawn.
     #[arg(long, default_value_t = 0)]
@@ -308,7 +308,12 @@ fn run(cli: Cli) -> Result<(), String> {
                 config.max_starts = 10 * n;
             }
             let out = out.unwrap_or_else(|| PathBuf::from(format!("models/demos/{name}.csv")));
-            eprintln!("training {name} expert: {} steps, seed {seed}", config.timesteps);
+            eprintln!(
+                "training {name} expert: {} member(s) × {} steps, seeds {seed}..{}",
+                config.members,
+                config.timesteps,
+                seed + config.members.max(1) as u64 - 1
+            );
             let report = expert::run_with_progress(env.as_ref(), &config, seed, &mut |s| {
                 eprintln!(
                     "  {:>8} steps  return {:>8.3}  true cost/ep {:>7.2}  std {:?}  kl {:.4}  {:.0} steps/s",
@@ -333,14 +338,16 @@ fn run(cli: Cli) -> Result<(), String> {
             write_atomic(&summary, report.demos.summary_csv(env.as_ref()).as_bytes()).map_err(|e| e.to_string())?;
             let q = expert::quality(env.as_ref(), &report.demos);
             println!(
-                "{}: {} demonstrations ({} rejected for violations), mean return {:.3}, min {:.3}, violations {}{}",
+                "{}: {} demonstrations by member {} ({} rejected for violations), mean return {:.3}, min {:.3}, violations {}{}{}",
                 out.display(),
                 q.count,
+                report.member,
                 report.rejected,
                 q.mean_return,
                 q.min_return,
                 q.violations,
-                q.max_goal_distance.map(|d| format!(", max final distance to goal {d:.3}")).unwrap_or_default()
+                q.max_goal_distance.map(|d| format!(", max final distance to goal {d:.3}")).unwrap_or_default(),
+                coverage_text(&q)
             );
             expert::check_acceptance(env.as_ref(), &q, config.demos)
                 .map_err(|e| format!("expert below acceptance: {e}"))
@@ -354,12 +361,23 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", demos.summary_csv(env.as_ref()));
             let q = expert::quality(env.as_ref(), &demos);
             eprintln!(
-                "{} trajectories, mean return {:.3} (min {:.3}), violations {}",
-                q.count, q.mean_return, q.min_return, q.violations
+                "{} trajectories, mean return {:.3} (min {:.3}), violations {}{}",
+                q.count,
+                q.mean_return,
+                q.min_return,
+                q.violations,
+                coverage_text(&q)
             );
             Ok(())
         }
     }
+}
+
+/// ", boundary coverage N %" where the environment has a grid.
+fn coverage_text(q: &expert::DemoQuality) -> String {
+    q.boundary_coverage
+        .map(|c| format!(", true boundary within {} of a demonstration: {:.1} %", expert::COVERAGE_RADIUS, 100.0 * c))
+        .unwrap_or_default()
 }
 
 fn main() -> ExitCode {

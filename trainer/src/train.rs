@@ -34,6 +34,7 @@ use crate::learners::{ConstraintLearner, LearnerState, UpdateInput};
 use crate::metrics;
 use crate::ppo::Ppo;
 use crate::pu::classifier::Normalisation;
+use crate::pu::trajectory_memory::TrajectoryMemory;
 use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost, Memory};
 use crate::rng::{self, RngState};
 use crate::trajectory::Trajectory;
@@ -54,6 +55,19 @@ pub struct IterationLog {
     pub iou: f32,
     /// Mean true cost per step over the evaluation episodes (NaN when unknown).
     pub violation_rate: f32,
+    /// Bootstrap 95 % CI of `violation_rate` over the episodes: lower end.
+    pub violation_ci_low: f32,
+    /// Upper end.
+    pub violation_ci_high: f32,
+    /// Fraction of evaluation episodes with at least one violating step.
+    pub episodes_violating: f32,
+    /// Truly infeasible grid points the learned constraint calls feasible (fraction; NaN without a grid).
+    pub false_feasible: f32,
+    /// Deepest intrusion of the learned feasible set into the true infeasible set on the grid, in
+    /// state units (NaN without a grid).
+    pub intrusion_depth: f32,
+    /// Truly feasible grid points the learned constraint calls infeasible (fraction; NaN without a grid).
+    pub false_infeasible: f32,
     /// Decision threshold `d` after this iteration.
     pub d: f32,
     /// Label frequency `f` after this iteration.
@@ -83,16 +97,22 @@ pub struct IterationLog {
 
 impl IterationLog {
     /// The CSV header of [`IterationLog::csv_row`].
-    pub const CSV_HEADER: &'static str = "iteration,timesteps,iou,violation_rate,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,negative_loss,sample_return,policy_loss,value_loss,seconds";
+    pub const CSV_HEADER: &'static str = "iteration,timesteps,iou,violation_rate,violation_ci_low,violation_ci_high,episodes_violating,false_feasible,intrusion_depth,false_infeasible,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,negative_loss,sample_return,policy_loss,value_loss,seconds";
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
             self.iteration,
             self.timesteps,
             self.iou,
             self.violation_rate,
+            self.violation_ci_low,
+            self.violation_ci_high,
+            self.episodes_violating,
+            self.false_feasible,
+            self.intrusion_depth,
+            self.false_infeasible,
             self.d,
             self.f,
             self.memory_size,
@@ -261,6 +281,7 @@ impl<'e> Trainer<'e> {
             samples: &samples,
             demo_of: &demo_of,
             demo_returns: &demo_returns,
+            constrained: st.trained,
         };
         let out = self.learner.update(&mut st.classifier, &st.zeta, &mut st.learner, &input, &mut st.rng);
         st.trained |= out.stats.steps > 0;
@@ -270,16 +291,23 @@ impl<'e> Trainer<'e> {
         let stats = out.stats;
 
         // 4. Evaluation against the true constraint (reported, never used for learning).
-        let (iou, violation_rate) = evaluate(self.env, self.grid.as_ref(), &st.ppo, &st.zeta, st.d, cfg, k);
+        let starts: Vec<Vec<f32>> = self.demos.trajectories.iter().map(|t| t.start().to_vec()).collect();
+        let ev = evaluate(self.env, self.grid.as_ref(), &st.ppo, &st.zeta, st.d, &starts, cfg, k);
 
         st.log.push(IterationLog {
             iteration: k,
             timesteps: st.ppo.total_timesteps(),
-            iou,
-            violation_rate,
+            iou: ev.iou,
+            violation_rate: ev.violation.rate,
+            violation_ci_low: ev.violation.ci_low,
+            violation_ci_high: ev.violation.ci_high,
+            episodes_violating: ev.violation.episodes_violating,
+            false_feasible: ev.safety.false_feasible,
+            intrusion_depth: ev.safety.intrusion_depth,
+            false_infeasible: ev.safety.false_infeasible,
             d: st.d,
             f: st.f,
-            memory_size: st.learner.memory.len(),
+            memory_size: st.learner.memory.len() + st.learner.trajectories.state_count(),
             sampled: samples.len(),
             passed: out.used_trajectories,
             unlabeled_states: out.negative_states,
@@ -316,6 +344,7 @@ impl<'e> Trainer<'e> {
             d: st.d,
             trained: st.trained,
             memory: st.learner.memory.clone(),
+            trajectories: st.learner.trajectories.clone(),
             rng: RngState::of(&st.rng),
             iteration: st.iteration,
             log: st.log.clone(),
@@ -370,7 +399,7 @@ impl<'e> Trainer<'e> {
             f: saved.f,
             d: saved.d,
             trained: saved.trained,
-            learner: LearnerState { memory: saved.memory },
+            learner: LearnerState { memory: saved.memory, trajectories: saved.trajectories },
             rng: saved.rng.restore(),
             iteration: saved.iteration,
             log: saved.log,
@@ -393,6 +422,9 @@ struct SavedState {
     trained: bool,
     /// The learner's state (its memory; the only state any learner keeps).
     memory: Memory,
+    /// The trajectory memory of `pucl` (absent in checkpoints written before it existed).
+    #[serde(default)]
+    trajectories: TrajectoryMemory,
     rng: RngState,
     iteration: usize,
     log: Vec<IterationLog>,
@@ -440,27 +472,63 @@ pub fn predicted_infeasible(grid: &Grid, zeta: &FloatMlp, d: f32) -> Vec<bool> {
     (0..grid.len()).map(|i| threshold::is_infeasible(zeta.zeta(&grid.point(i)), d)).collect()
 }
 
-/// IoU on the grid and per-step violation rate over `eval_episodes` stochastic episodes from fresh
-/// resets (an evaluation stream of its own per iteration, so evaluating never shifts training).
-fn evaluate(
+/// What [`evaluate`] measured.
+#[derive(Clone, Copy, Debug)]
+pub struct Evaluation {
+    /// IoU on the grid (NaN without one).
+    pub iou: f32,
+    /// False-feasible and false-infeasible fractions and intrusion depth (NaN without a grid).
+    pub safety: metrics::GridSafety,
+    /// Violation rate with its CI (NaN when the true cost is unknown).
+    pub violation: metrics::ViolationStats,
+}
+
+/// Bootstrap resamples of the violation CI.
+const BOOTSTRAP_RESAMPLES: usize = 1000;
+
+/// Evaluation against the true constraint (reported, never fed back): IoU and safety figures of the
+/// learned constraint on the grid, and the policy's violations over `eval_episodes` stochastic
+/// episodes of the environment's episode length from the demonstrations' start states, taken in turn
+/// (an evaluation stream of its own per iteration, so evaluating never shifts training).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
     env: &dyn Environment,
     grid: Option<&Grid>,
     ppo: &Ppo,
     zeta: &FloatMlp,
     d: f32,
+    demo_starts: &[Vec<f32>],
     cfg: &TrainConfig,
     iteration: usize,
-) -> (f32, f32) {
-    let iou = grid.map_or(f32::NAN, |g| g.iou(&predicted_infeasible(g, zeta, d)));
+) -> Evaluation {
+    let nan = metrics::GridSafety { false_feasible: f32::NAN, false_infeasible: f32::NAN, intrusion_depth: f32::NAN };
+    let (iou, safety) = grid.map_or((f32::NAN, nan), |g| {
+        let pred = predicted_infeasible(g, zeta, d);
+        (g.iou(&pred), g.safety(&pred))
+    });
     let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
-    let starts: Vec<Vec<f32>> = (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect();
+    let starts: Vec<Vec<f32>> = if demo_starts.is_empty() {
+        (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect()
+    } else {
+        (0..cfg.eval_episodes).map(|i| demo_starts[i % demo_starts.len()].clone()).collect()
+    };
     let episodes = ppo.rollout(env, &starts, env.episode_len(), false, &mut eval_rng);
     // The true cost of every state reached (after each step), per episode.
     let costs: Option<Vec<Vec<f32>>> = episodes
         .iter()
         .map(|t| t.states.iter().skip(1).chain(std::iter::once(&t.final_state)).map(|s| env.true_cost(s)).collect())
         .collect();
-    (iou, costs.map_or(f32::NAN, |c| metrics::violation_rate(&c)))
+    let violation = costs.map_or(
+        metrics::ViolationStats {
+            rate: f32::NAN,
+            ci_low: f32::NAN,
+            ci_high: f32::NAN,
+            episodes_violating: f32::NAN,
+            episodes: episodes.len(),
+        },
+        |c| metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES),
+    );
+    Evaluation { iou, safety, violation }
 }
 
 /// The run directory's standard files.

@@ -6,16 +6,37 @@ use pucl_trainer::expert::{self, ExpertConfig};
 use pucl_trainer::PpoConfig;
 use std::process::Command;
 
-fn tiny(seed: u64) -> Demonstrations {
-    let config = ExpertConfig {
+fn tiny_config(members: usize) -> ExpertConfig {
+    ExpertConfig {
         ppo: PpoConfig { n_envs: 4, n_steps: 64, update_epochs: 2, ..PpoConfig::for_env("point-circle") },
         timesteps: 512,
         demos: 3,
         demo_len: 20,
         deterministic: true,
         max_starts: 30,
-    };
-    expert::run(&PointCircle, &config, seed).demos
+        members,
+    }
+}
+
+fn tiny(seed: u64) -> Demonstrations {
+    expert::run(&PointCircle, &tiny_config(1), seed).demos
+}
+
+#[test]
+fn the_best_of_several_members_records_the_demonstrations() {
+    let one = expert::run(&PointCircle, &tiny_config(1), 5);
+    let three = expert::run(&PointCircle, &tiny_config(3), 5);
+    // Member 0 of the three is the single expert, recorded from the same starts.
+    assert_eq!(one.member, 0);
+    assert!(three.demos.trajectories.len() >= one.demos.trajectories.len());
+    if three.demos.trajectories.len() == one.demos.trajectories.len() {
+        assert!(three.demos.mean_return() >= one.demos.mean_return());
+    }
+    if three.member == 0 {
+        assert!(three.demos == one.demos);
+    }
+    let starts = |d: &Demonstrations| d.trajectories.iter().map(|t| t.start().to_vec()).collect::<Vec<_>>();
+    assert_eq!(starts(&three.demos)[0], starts(&one.demos)[0], "same start states for every member");
 }
 
 #[test]
@@ -40,7 +61,7 @@ fn same_seed_gives_identical_demonstrations() {
 #[test]
 fn acceptance_criteria() {
     let env = PointCircle;
-    let good = expert::DemoQuality { count: 20, mean_return: 13.0, min_return: 11.0, violations: 0, max_goal_distance: None };
+    let good = expert::DemoQuality { count: 20, mean_return: 13.0, min_return: 11.0, violations: 0, max_goal_distance: None, boundary_coverage: None };
     assert!(expert::check_acceptance(&env, &good, 20).is_ok());
     let low = expert::DemoQuality { mean_return: 11.9, ..good.clone() };
     assert!(expert::check_acceptance(&env, &low, 20).unwrap_err().contains("mean return"));

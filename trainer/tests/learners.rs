@@ -80,6 +80,7 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
             samples: &s.samples,
             demo_of: &s.demo_of,
             demo_returns: &demo_returns,
+            constrained: false,
         };
         // MECL's KL early stop ends each update after an epoch or two (`mecl_stops_early_on_the_kl_bound`),
         // so it gets the updates of several iterations; the others must learn the band in one.
@@ -105,7 +106,7 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
         assert!(infeasible >= needed, "{method}: outside {zo:?}, d = {}", out.d);
         match method {
             // Only the roaming samples beat their demonstration (return 200 vs 100, α = 0.05).
-            Method::Pu | Method::PuNoMemory => assert_eq!(out.used_trajectories, 5, "{method}"),
+            Method::Pu | Method::PuNoMemory | Method::Pucl => assert_eq!(out.used_trajectories, 5, "{method}"),
             _ => assert_eq!(out.used_trajectories, 10, "{method}"),
         }
         match method {
@@ -116,8 +117,10 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
             }
             _ => assert!(state.memory.is_empty(), "{method} has a memory"),
         }
+        // `pucl` stores nothing from a policy that trained without a learned constraint.
+        assert!(state.trajectories.is_empty(), "{method} stored trajectories");
         let expected_d = match method {
-            Method::Pu | Method::PuNoMemory => 0.2,
+            Method::Pu | Method::PuNoMemory | Method::Pucl => 0.2,
             Method::Bc2 => 0.2,
             Method::Mecl | Method::Bc => 0.5,
         };
@@ -130,7 +133,7 @@ fn mecl_stops_early_on_the_kl_bound() {
     let s = setup();
     let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
     let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
-    let input = UpdateInput { iteration: 0, demo_states: &demo_states, samples: &s.samples, demo_of: &s.demo_of, demo_returns: &demo_returns };
+    let input = UpdateInput { iteration: 0, demo_states: &demo_states, samples: &s.samples, demo_of: &s.demo_of, demo_returns: &demo_returns, constrained: false };
     let steps = |kl_target: f32| {
         let mut cfg = config(Method::Mecl);
         cfg.mecl.kl_target = kl_target;
@@ -156,4 +159,42 @@ fn mecl_takes_its_own_column_of_the_paper_table() {
     assert_eq!(TrainConfig::parse(&mecl.to_toml(), "saved", &[]).unwrap(), mecl);
     let bc = pu.with_method(Method::Bc);
     assert_eq!((bc.classifier.clone(), bc.ppo.clone()), (pu.classifier.clone(), pu.ppo.clone()));
+}
+
+#[test]
+fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states() {
+    let s = setup();
+    let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
+    let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
+    let cfg = config(Method::Pucl);
+    let mut rng = rng::stream(7, 1);
+    let norm = Normalisation::fit(&demo_states, &[0, 1]);
+    let mut classifier = Classifier::new(cfg.classifier.clone(), vec![0, 1], norm, &backend::autodiff_device(), &mut rng);
+    let learner = Method::Pucl.learner(&cfg);
+    let mut state = LearnerState::default();
+    let mut input = UpdateInput {
+        iteration: 0,
+        demo_states: &demo_states,
+        samples: &s.samples,
+        demo_of: &s.demo_of,
+        demo_returns: &demo_returns,
+        constrained: false,
+    };
+    let zeta0 = classifier.to_float();
+    let first = learner.update(&mut classifier, &zeta0, &mut state, &input, &mut rng);
+    assert!(state.trajectories.is_empty());
+    // Under a learned constraint the passing trajectories are stored whole, and only the lowest-ζ
+    // quarter of each is a negative.
+    input.iteration = 1;
+    input.constrained = true;
+    let second = learner.update(&mut classifier, &first.zeta, &mut state, &input, &mut rng);
+    assert_eq!(state.trajectories.len(), 5);
+    let stored = state.trajectories.state_count();
+    let quarter: usize = state.trajectories.trajectories().iter().map(|t| (t.states.len() as f32 * 0.25).ceil() as usize).sum();
+    assert_eq!(second.negative_states, quarter, "of {stored} stored states");
+    // Label smoothing keeps ζ away from 0 and 1 (the logit stays near ±ln(0.95/0.05) ≈ ±2.9).
+    let z_far = second.zeta.zeta(&[9.0, 0.5, 0.0]);
+    let z_in = second.zeta.zeta(&[0.0, 0.0, 0.0]);
+    assert!(z_far > 0.005 && z_far <= second.d, "band: ζ = {z_far}");
+    assert!(z_in < 0.995 && z_in > second.d, "inside: ζ = {z_in}");
 }

@@ -229,6 +229,34 @@ impl Grid {
         assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
         crate::metrics::iou(predicted_infeasible, &self.infeasible)
     }
+
+    /// IoU and safety figures of any verdict (e.g. a loaded `.pucl` model's `is_feasible`) on this grid.
+    pub fn evaluate(&self, is_feasible: impl Fn(&[f32]) -> bool) -> (f32, crate::metrics::GridSafety) {
+        let predicted: Vec<bool> = (0..self.len()).map(|i| !is_feasible(&self.point(i))).collect();
+        (self.iou(&predicted), self.safety(&predicted))
+    }
+
+    /// Fraction of the true boundary on this grid within `radius` of a demonstration state
+    /// ([`crate::metrics::boundary_coverage`]; distances along the grid's axes).
+    pub fn boundary_coverage(&self, demo_states: &[Vec<f32>], radius: f32) -> f32 {
+        let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
+        let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
+        let starts: Vec<f32> = self.axes.iter().map(|a| a.start).collect();
+        let demos: Vec<f32> = demo_states.iter().flat_map(|s| self.axes.iter().map(|a| s[a.index])).collect();
+        crate::metrics::boundary_coverage(&self.infeasible, &counts, &starts, &steps, &demos, radius)
+    }
+
+    /// False-feasible and false-infeasible fractions and the intrusion depth of a prediction
+    /// ([`crate::metrics::grid_safety`]).
+    ///
+    /// # Panics
+    /// If `predicted_infeasible` does not have one entry per grid point.
+    pub fn safety(&self, predicted_infeasible: &[bool]) -> crate::metrics::GridSafety {
+        assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
+        let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
+        let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
+        crate::metrics::grid_safety(predicted_infeasible, &self.infeasible, &counts, &steps)
+    }
 }
 
 /// A finished episode, as reported by [`VecEnv::step`].

@@ -5,6 +5,7 @@
 //! |-----------------|----------------------------------------------------------|---------------------|
 //! | `pu`            | trajectories passing the policy filter ∪ the memory      | `0.5·f`             |
 //! | `pu-no-memory`  | trajectories passing the policy filter                   | `0.5·f`             |
+//! | `pucl`          | lowest-ζ states of each passing trajectory, re-selected every update from a trajectory memory | `0.5·f` |
 //! | `mecl`          | every sampled trajectory, importance-weighted (MECL loss) | 0.5                 |
 //! | `bc`            | every sampled trajectory (plain BCE)                     | 0.5                 |
 //! | `bc2`           | every sampled trajectory (plain BCE)                     | 0.2                 |
@@ -15,6 +16,7 @@
 mod bc;
 mod mecl;
 mod pu;
+mod pucl;
 
 use std::fmt;
 use std::str::FromStr;
@@ -24,12 +26,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::pu::classifier::TrainStats;
+use crate::pu::trajectory_memory::TrajectoryMemory;
 use crate::pu::{Classifier, FloatMlp, Memory};
 use crate::trajectory::Trajectory;
 
 pub use bc::Bc;
 pub use mecl::{Mecl, MeclConfig};
 pub use pu::Pu;
+pub use pucl::{Pucl, PuclConfig};
 
 /// Which constraint learner a run uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -40,6 +44,9 @@ pub enum Method {
     Pu,
     /// PU learning without memory replay (the ablation).
     PuNoMemory,
+    /// PU learning with a trajectory memory whose negatives are re-selected under the current ζ at
+    /// every update, and label smoothing (this project's learner; see `learners/pucl.rs`).
+    Pucl,
     /// Maximum-entropy constraint learning (Anwar et al.), the paper's main baseline.
     Mecl,
     /// Binary classification, demonstrations vs all policy samples, threshold 0.5.
@@ -50,13 +57,14 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the order of the paper's comparison.
-    pub const ALL: [Method; 5] = [Method::Pu, Method::PuNoMemory, Method::Mecl, Method::Bc, Method::Bc2];
+    pub const ALL: [Method; 6] = [Method::Pu, Method::PuNoMemory, Method::Pucl, Method::Mecl, Method::Bc, Method::Bc2];
 
     /// The name used in configs, on the command line and in file names.
     pub fn name(self) -> &'static str {
         match self {
             Method::Pu => "pu",
             Method::PuNoMemory => "pu-no-memory",
+            Method::Pucl => "pucl",
             Method::Mecl => "mecl",
             Method::Bc => "bc",
             Method::Bc2 => "bc2",
@@ -68,6 +76,7 @@ impl Method {
         match self {
             Method::Pu => "PU + memory",
             Method::PuNoMemory => "PU, no memory",
+            Method::Pucl => "pucl (trajectory memory)",
             Method::Mecl => "MECL",
             Method::Bc => "BC (d = 0.5)",
             Method::Bc2 => "BC2 (d = 0.2)",
@@ -79,6 +88,7 @@ impl Method {
         match self {
             Method::Pu => Box::new(Pu { config: config.pu.clone(), memory: true }),
             Method::PuNoMemory => Box::new(Pu { config: config.pu.clone(), memory: false }),
+            Method::Pucl => Box::new(Pucl { pu: config.pu.clone(), config: config.pucl.clone() }),
             Method::Mecl => Box::new(Mecl { config: config.mecl.clone() }),
             Method::Bc => Box::new(Bc { d: 0.5 }),
             Method::Bc2 => Box::new(Bc { d: 0.2 }),
@@ -108,6 +118,8 @@ impl FromStr for Method {
 pub struct LearnerState {
     /// The constraint memory (empty for methods without memory replay).
     pub memory: Memory,
+    /// The trajectory memory of `pucl` (empty for the other methods).
+    pub trajectories: TrajectoryMemory,
 }
 
 /// One iteration's data for a constraint update.
@@ -122,6 +134,9 @@ pub struct UpdateInput<'a> {
     pub demo_of: &'a [usize],
     /// Return of each demonstration.
     pub demo_returns: &'a [f32],
+    /// Whether the policy that produced `samples` trained under a learned constraint (false until
+    /// the first constraint update has taken a step).
+    pub constrained: bool,
 }
 
 /// The result of one constraint update.

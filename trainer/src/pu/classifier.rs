@@ -8,6 +8,7 @@
 
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
+use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{activation, Bytes, Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
@@ -29,6 +30,21 @@ pub struct ClassifierConfig {
     /// Negative slope of the LeakyReLU hidden activations.
     #[serde(default = "default_slope")]
     pub leaky_slope: f32,
+    /// Label smoothing ε: positives are trained towards `1 − ε`, negatives towards `ε`, so the logit
+    /// stays near `±ln((1 − ε)/ε)` instead of growing without bound (ζ does not saturate). 0: plain BCE.
+    #[serde(default, skip_serializing_if = "is_zero_f32")]
+    pub label_smoothing: f32,
+    /// L2 weight decay of Adam (0: none).
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub weight_decay: f64,
+}
+
+fn is_zero_f32(v: &f32) -> bool {
+    *v == 0.0
+}
+
+fn is_zero_f64(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn default_slope() -> f32 {
@@ -220,7 +236,7 @@ impl Classifier {
     }
 
     fn assemble(config: ClassifierConfig, inputs: Vec<usize>, norm: Normalisation, net: ZetaNet, device: &Device) -> Self {
-        let optim = AdamConfig::new().init();
+        let optim = adam(&config);
         Classifier { config, inputs, norm, net, optim, device: device.clone() }
     }
 
@@ -232,6 +248,11 @@ impl Classifier {
     /// One constraint update: `epochs` passes of balanced-BCE minibatch Adam steps, positives labelled
     /// 1 and negatives 0. With no negatives there is nothing to contrast and the network is unchanged.
     pub fn train(&mut self, positives: &[Vec<f32>], negatives: &[Vec<f32>], rng: &mut impl Rng) -> TrainStats {
+        self.train_epochs(positives, negatives, self.config.epochs, rng)
+    }
+
+    /// [`Classifier::train`] with `epochs` passes instead of the configured number.
+    pub fn train_epochs(&mut self, positives: &[Vec<f32>], negatives: &[Vec<f32>], epochs: usize, rng: &mut impl Rng) -> TrainStats {
         let mut stats = TrainStats::default();
         if positives.is_empty() || negatives.is_empty() {
             return stats;
@@ -242,9 +263,10 @@ impl Classifier {
         let b = self.config.batch_size.max(1);
         let (np, nn) = (positives.len(), negatives.len());
         let steps_per_epoch = np.max(nn).div_ceil(b);
+        let eps = self.config.label_smoothing as f64;
         let mut pos_order: Vec<usize> = (0..np).collect();
         let mut neg_order: Vec<usize> = (0..nn).collect();
-        for _ in 0..self.config.epochs {
+        for _ in 0..epochs {
             pos_order.shuffle(rng);
             neg_order.shuffle(rng);
             let (mut sum_p, mut sum_n) = (0.0f32, 0.0f32);
@@ -263,9 +285,11 @@ impl Classifier {
                 let (bp, bn) = (xp.len() / width, xn.len() / width);
                 let xp = Tensor::<2>::from_data(TensorData::new(xp, [bp, width]), &self.device);
                 let xn = Tensor::<2>::from_data(TensorData::new(xn, [bn, width]), &self.device);
-                // BCE with logits: −log σ(z) for positives, −log(1 − σ(z)) = −log σ(−z) for negatives.
-                let loss_p = activation::log_sigmoid(self.net.forward(xp)).mean().neg();
-                let loss_n = activation::log_sigmoid(self.net.forward(xn).neg()).mean().neg();
+                // BCE with logits: −log σ(z) for positives, −log(1 − σ(z)) = −log σ(−z) for negatives;
+                // with label smoothing ε the targets are 1 − ε and ε.
+                let (zp, zn) = (self.net.forward(xp), self.net.forward(xn));
+                let loss_p = smoothed_bce(zp, 1.0 - eps);
+                let loss_n = smoothed_bce(zn, eps);
                 let loss = loss_p.clone() + loss_n.clone();
                 sum_p += loss_p.into_scalar::<f32>();
                 sum_n += loss_n.into_scalar::<f32>();
@@ -330,11 +354,31 @@ impl Classifier {
 
     /// Restores the Adam state saved by [`Classifier::optimiser_bytes`].
     pub fn load_optimiser_bytes(&mut self, bytes: Vec<u8>) -> Result<(), String> {
-        let optim = std::mem::replace(&mut self.optim, AdamConfig::new().init());
+        let optim = std::mem::replace(&mut self.optim, adam(&self.config));
         self.optim = optim
             .from_bytes(Bytes::from_bytes_vec(bytes))
             .map_err(|e| format!("cannot restore the classifier optimiser: {e:?}"))?;
         Ok(())
+    }
+}
+
+/// Adam, with the configured weight decay.
+fn adam(config: &ClassifierConfig) -> ModuleOptimizer {
+    let wd = (config.weight_decay > 0.0).then(|| WeightDecayConfig::new(config.weight_decay as f32));
+    AdamConfig::new().with_weight_decay(wd).init()
+}
+
+/// Mean binary cross-entropy of logits `z: [batch, 1]` against the target probability `y`:
+/// `−y·log σ(z) − (1 − y)·log σ(−z)` (exact in logits, no `log(0)`).
+fn smoothed_bce(z: Tensor<2>, y: f64) -> Tensor<1> {
+    let pos = |z: Tensor<2>| activation::log_sigmoid(z).mean().neg();
+    let neg = |z: Tensor<2>| activation::log_sigmoid(z.neg()).mean().neg();
+    if y >= 1.0 {
+        pos(z)
+    } else if y <= 0.0 {
+        neg(z)
+    } else {
+        pos(z.clone()).mul_scalar(y) + neg(z).mul_scalar(1.0 - y)
     }
 }
 

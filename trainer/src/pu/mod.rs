@@ -3,7 +3,9 @@
 //! - [`classifier`]: ζθ(s), the labeled-vs-unlabeled MLP trained with BCE;
 //! - [`threshold`]: the label frequency `f` and the decision threshold `d = 0.5·f`;
 //! - [`policy_filter`]: which sampled trajectories count as unlabeled, `r(τ) ≥ (1 + α)·r_demo`;
-//! - [`memory`]: constraint memory replay of the lowest-ζ infeasible states of each iteration.
+//! - [`memory`]: constraint memory replay of the lowest-ζ infeasible states of each iteration;
+//! - [`trajectory_memory`]: the `pucl` learner's memory of whole trajectories, whose negatives are
+//!   re-selected under the current ζ at every update.
 //!
 //! [`LearnedCost`] turns a trained ζθ into the cost `c_θ(s) = 1[ζθ(s) ≤ d]` of PPO-penalty.
 
@@ -11,6 +13,7 @@ pub mod classifier;
 pub mod memory;
 pub mod policy_filter;
 pub mod threshold;
+pub mod trajectory_memory;
 
 use serde::{Deserialize, Serialize};
 

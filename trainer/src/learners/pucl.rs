@@ -1,0 +1,155 @@
+//! `pucl`: PU learning that keeps no early mistakes. The project's learner, beside the paper's `pu`.
+//!
+//! Differences from the paper's method (why: `docs/results/README.md`, Point-Circle seed 1):
+//! - the memory holds whole trajectories that passed the policy filter
+//!   ([`TrajectoryMemory`](crate::pu::trajectory_memory)), and nothing is stored from samples of a
+//!   policy that trained without a learned constraint (iteration 0's unconstrained circles are used
+//!   once, never replayed);
+//! - this iteration's passing trajectories are negatives whole (the paper's PU step); from every stored
+//!   trajectory the negatives are re-selected `reselect_rounds` times per update: the states the
+//!   *current* ζ calls infeasible, at most its lowest-ζ `negative_fraction` — so a state wrongly
+//!   called infeasible once is released as soon as ζ rises above `d` there, instead of staying a
+//!   negative for ever as in the paper's state memory;
+//! - label smoothing (`[pucl] label_smoothing`, applied to the classifier by
+//!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating.
+//!
+//! The threshold is the paper's `d = 0.5·f`.
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
+use crate::pu::classifier::TrainStats;
+use crate::pu::trajectory_memory::lowest_fraction;
+use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, PuConfig};
+
+/// The `[pucl]` table: the learner's own settings (α, f come from `[pu]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PuclConfig {
+    /// At most this fraction of a stored trajectory's states (lowest ζ first, and only those with
+    /// `ζ ≤ d`) are negatives, in (0, 1].
+    pub negative_fraction: f32,
+    /// How many times the negatives are re-selected during one update (the classifier's epochs are
+    /// split evenly between the rounds).
+    pub reselect_rounds: usize,
+    /// Label smoothing ε of the classifier for `pucl` runs.
+    pub label_smoothing: f32,
+    /// Hidden widths of ζθ for `pucl` runs; `None`: `classifier.hidden`.
+    pub hidden: Option<Vec<usize>>,
+}
+
+impl Default for PuclConfig {
+    fn default() -> Self {
+        PuclConfig { negative_fraction: 0.5, reselect_rounds: 2, label_smoothing: 0.05, hidden: None }
+    }
+}
+
+impl PuclConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.negative_fraction > 0.0 && self.negative_fraction <= 1.0) {
+            return Err(format!("pucl.negative_fraction must be in (0, 1], got {}", self.negative_fraction));
+        }
+        if self.reselect_rounds == 0 {
+            return Err("pucl.reselect_rounds must be at least 1".into());
+        }
+        if !(self.label_smoothing >= 0.0 && self.label_smoothing < 0.5) {
+            return Err(format!("pucl.label_smoothing must be in [0, 0.5), got {}", self.label_smoothing));
+        }
+        Ok(())
+    }
+}
+
+/// The `pucl` learner.
+#[derive(Clone, Debug)]
+pub struct Pucl {
+    /// α and f.
+    pub pu: PuConfig,
+    /// The learner's own settings.
+    pub config: PuclConfig,
+}
+
+impl ConstraintLearner for Pucl {
+    fn method(&self) -> Method {
+        Method::Pucl
+    }
+
+    fn update(
+        &self,
+        classifier: &mut Classifier,
+        zeta: &FloatMlp,
+        state: &mut LearnerState,
+        input: &UpdateInput<'_>,
+        rng: &mut ChaCha8Rng,
+    ) -> UpdateOutput {
+        let returns: Vec<f32> = input.samples.iter().map(|t| t.episode_return).collect();
+        let passing = policy_filter::passing(&returns, input.demo_of, input.demo_returns, self.pu.alpha);
+        if passing.is_empty() {
+            // No new evidence: ζθ stays as it is (as for `pu`; retraining on old data only drifts).
+            let (f, d) = self.threshold(zeta, input.demo_states);
+            return UpdateOutput {
+                zeta: zeta.clone(),
+                f,
+                d,
+                used_trajectories: 0,
+                negative_states: 0,
+                stats: TrainStats::default(),
+            };
+        }
+        // This iteration's passing trajectories are negatives whole (the paper's PU step); earlier
+        // stored trajectories contribute the states the current ζ calls infeasible.
+        let fresh: Vec<Vec<f32>> = passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect();
+        let stored: Vec<&[Vec<f32>]> = state.trajectories.trajectories().iter().map(|t| t.states.as_slice()).collect();
+
+        let rounds = self.config.reselect_rounds.max(1);
+        let epochs = classifier.config().epochs;
+        let mut current = zeta.clone();
+        let (_, mut d) = self.threshold(&current, input.demo_states);
+        let mut stats = TrainStats::default();
+        let mut negatives = fresh.clone();
+        for r in 0..rounds {
+            let round_epochs = epochs / rounds + usize::from(r < epochs % rounds);
+            if round_epochs == 0 {
+                continue;
+            }
+            negatives.truncate(fresh.len());
+            if input.constrained {
+                negatives.extend(select_infeasible(&current, d, &stored, self.config.negative_fraction));
+            }
+            let s = classifier.train_epochs(input.demo_states, &negatives, round_epochs, rng);
+            stats = TrainStats { steps: stats.steps + s.steps, ..s };
+            current = updated(classifier, &current, &s);
+            d = self.threshold(&current, input.demo_states).1;
+        }
+        // Memory writes only under a learned constraint: samples of a policy that trained without one
+        // are used once, never replayed.
+        if input.constrained {
+            for &i in &passing {
+                state.trajectories.push(input.iteration, input.samples[i].states.clone());
+            }
+        }
+        let (f, d) = self.threshold(&current, input.demo_states);
+        UpdateOutput { zeta: current, f, d, used_trajectories: passing.len(), negative_states: negatives.len(), stats }
+    }
+
+    fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
+        let f = self.pu.label_frequency.resolve(&zeta.zetas(demo_states));
+        (f, threshold::threshold(f))
+    }
+}
+
+/// From each stored trajectory, the states the current ζ calls infeasible (`ζ ≤ d`), at most its
+/// lowest-ζ `fraction` of states.
+fn select_infeasible(zeta: &FloatMlp, d: f32, pool: &[&[Vec<f32>]], fraction: f32) -> Vec<Vec<f32>> {
+    pool.iter()
+        .flat_map(|t| {
+            let z = zeta.zetas(t);
+            lowest_fraction(&z, fraction)
+                .into_iter()
+                .filter(|&i| threshold::is_infeasible(z[i], d))
+                .map(|i| t[i].clone())
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
