@@ -156,6 +156,9 @@ impl TrainConfig {
             if let Some(h) = &c.pucl.hidden {
                 c.classifier.hidden = h.clone();
             }
+            if let Some(lr) = c.pucl.lr {
+                c.classifier.lr = lr;
+            }
             c.classifier.label_smoothing = c.pucl.label_smoothing;
         }
         c

@@ -245,18 +245,22 @@ fn run_one(
     let dir = run_dir(&exp.out, method, seed);
     let config_text = config.to_toml();
     let log_path = dir.join("log.csv");
+    let env = by_name(&config.env, config.variant()?).map_err(|e| e.to_string())?;
+    // A finished run is reused only if it was trained with this configuration and these demonstrations.
+    let demos_id = format!("crc32 {:08x}\n", pucl_core::format::crc32(demos.to_csv(env.as_ref()).as_bytes()));
     if fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(config_text.as_str())
+        && fs::read_to_string(dir.join("demos.id")).ok().as_deref() == Some(demos_id.as_str())
         && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations)
     {
         progress(format!("{method} seed {seed}: reused the finished run in {}", dir.display()));
         return Ok(());
     }
-    let env = by_name(&config.env, config.variant()?).map_err(|e| e.to_string())?;
     let mut trainer = Trainer::new(config.clone(), env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create '{}': {e}", dir.display()))?;
     // The log goes first: a config.toml beside a partial log never looks finished.
     let _ = fs::remove_file(&log_path);
     write_atomic(&dir.join("config.toml"), config_text.as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(&dir.join("demos.id"), demos_id.as_bytes()).map_err(|e| e.to_string())?;
     let started = Instant::now();
     let snapshot_dir = exp.out.join("snapshots");
     while !trainer.finished() {

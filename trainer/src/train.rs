@@ -35,6 +35,7 @@ use crate::metrics;
 use crate::ppo::Ppo;
 use crate::pu::classifier::Normalisation;
 use crate::pu::trajectory_memory::TrajectoryMemory;
+use crate::pu::classifier::sigmoid;
 use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost, Memory};
 use crate::rng::{self, RngState};
 use crate::trajectory::Trajectory;
@@ -68,6 +69,11 @@ pub struct IterationLog {
     pub intrusion_depth: f32,
     /// Truly feasible grid points the learned constraint calls infeasible (fraction; NaN without a grid).
     pub false_infeasible: f32,
+    /// Fraction of grid points with `0.2 < ζ < 0.5` (how far apart the two contours lie: near 0 when
+    /// ζ saturates; uses no truth; NaN without a grid).
+    pub zeta_band: f32,
+    /// Largest `|logit ζθ|` on the grid (grows without bound when ζ saturates; NaN without a grid).
+    pub max_abs_logit: f32,
     /// Decision threshold `d` after this iteration.
     pub d: f32,
     /// Label frequency `f` after this iteration.
@@ -97,12 +103,12 @@ pub struct IterationLog {
 
 impl IterationLog {
     /// The CSV header of [`IterationLog::csv_row`].
-    pub const CSV_HEADER: &'static str = "iteration,timesteps,iou,violation_rate,violation_ci_low,violation_ci_high,episodes_violating,false_feasible,intrusion_depth,false_infeasible,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,negative_loss,sample_return,policy_loss,value_loss,seconds";
+    pub const CSV_HEADER: &'static str = "iteration,timesteps,iou,violation_rate,violation_ci_low,violation_ci_high,episodes_violating,false_feasible,intrusion_depth,false_infeasible,zeta_band,max_abs_logit,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,negative_loss,sample_return,policy_loss,value_loss,seconds";
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
             self.iteration,
             self.timesteps,
             self.iou,
@@ -113,6 +119,8 @@ impl IterationLog {
             self.false_feasible,
             self.intrusion_depth,
             self.false_infeasible,
+            self.zeta_band,
+            self.max_abs_logit,
             self.d,
             self.f,
             self.memory_size,
@@ -305,6 +313,8 @@ impl<'e> Trainer<'e> {
             false_feasible: ev.safety.false_feasible,
             intrusion_depth: ev.safety.intrusion_depth,
             false_infeasible: ev.safety.false_infeasible,
+            zeta_band: ev.zeta_band,
+            max_abs_logit: ev.max_abs_logit,
             d: st.d,
             f: st.f,
             memory_size: st.learner.memory.len() + st.learner.trajectories.state_count(),
@@ -481,6 +491,10 @@ pub struct Evaluation {
     pub safety: metrics::GridSafety,
     /// Violation rate with its CI (NaN when the true cost is unknown).
     pub violation: metrics::ViolationStats,
+    /// Fraction of grid points with `0.2 < ζ < 0.5`.
+    pub zeta_band: f32,
+    /// Largest `|logit|` on the grid.
+    pub max_abs_logit: f32,
 }
 
 /// Bootstrap resamples of the violation CI.
@@ -506,6 +520,13 @@ pub fn evaluate(
         let pred = predicted_infeasible(g, zeta, d);
         (g.iou(&pred), g.safety(&pred))
     });
+    let logits: Vec<f32> = grid.map(|g| (0..g.len()).map(|i| zeta.logit(&g.point(i))).collect()).unwrap_or_default();
+    let (zeta_band, max_abs_logit) = if logits.is_empty() {
+        (f32::NAN, f32::NAN)
+    } else {
+        let band = logits.iter().filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2).count();
+        (band as f32 / logits.len() as f32, logits.iter().fold(0.0f32, |m, l| m.max(l.abs())))
+    };
     let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
     let starts: Vec<Vec<f32>> = if demo_starts.is_empty() {
         (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect()
@@ -528,7 +549,7 @@ pub fn evaluate(
         },
         |c| metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES),
     );
-    Evaluation { iou, safety, violation }
+    Evaluation { iou, safety, violation, zeta_band, max_abs_logit }
 }
 
 /// The run directory's standard files.

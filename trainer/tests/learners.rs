@@ -183,15 +183,25 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     let zeta0 = classifier.to_float();
     let first = learner.update(&mut classifier, &zeta0, &mut state, &input, &mut rng);
     assert!(state.trajectories.is_empty());
-    // Under a learned constraint the passing trajectories are stored whole, and only the lowest-ζ
-    // quarter of each is a negative.
+    // Every sample is a negative (`fresh = "all"`); nothing stored yet.
+    let all_states: usize = s.samples.iter().map(|t| t.len()).sum();
+    assert_eq!(first.negative_states, all_states);
+    // Under a learned constraint the passing trajectories are stored whole (after the update) …
     input.iteration = 1;
     input.constrained = true;
     let second = learner.update(&mut classifier, &first.zeta, &mut state, &input, &mut rng);
+    assert_eq!(second.negative_states, all_states);
     assert_eq!(state.trajectories.len(), 5);
-    let stored = state.trajectories.state_count();
-    let quarter: usize = state.trajectories.trajectories().iter().map(|t| (t.states.len() as f32 * 0.25).ceil() as usize).sum();
-    assert_eq!(second.negative_states, quarter, "of {stored} stored states");
+    // … and from then on each contributes its lowest-ζ tenth under the current ζ.
+    input.iteration = 2;
+    let third = learner.update(&mut classifier, &second.zeta, &mut state, &input, &mut rng);
+    let from_memory = third.negative_states - all_states;
+    // (The 5 trajectories stored at iteration 1; those of iteration 2 are stored after the update.)
+    let tenth: usize =
+        state.trajectories.trajectories()[..5].iter().map(|t| (t.states.len() as f32 * 0.1).ceil() as usize).sum();
+    assert_eq!(from_memory, tenth);
+    assert_eq!(state.trajectories.len(), 10);
+    let second = third;
     // Label smoothing keeps ζ away from 0 and 1 (the logit stays near ±ln(0.95/0.05) ≈ ±2.9).
     let z_far = second.zeta.zeta(&[9.0, 0.5, 0.0]);
     let z_in = second.zeta.zeta(&[0.0, 0.0, 0.0]);

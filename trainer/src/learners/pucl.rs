@@ -5,10 +5,11 @@
 //!   ([`TrajectoryMemory`](crate::pu::trajectory_memory)), and nothing is stored from samples of a
 //!   policy that trained without a learned constraint (iteration 0's unconstrained circles are used
 //!   once, never replayed);
-//! - this iteration's passing trajectories are negatives whole (the paper's PU step); from every stored
-//!   trajectory the negatives are re-selected `reselect_rounds` times per update: the states the
-//!   *current* ζ calls infeasible, at most its lowest-ζ `negative_fraction` — so a state wrongly
-//!   called infeasible once is released as soon as ζ rises above `d` there, instead of staying a
+//! - this iteration's sampled trajectories are negatives whole (`fresh = "all"`, the default, as BC2
+//!   — the strongest learner of the first comparison — or `"passing"`, the paper's PU step); from every stored
+//!   trajectory the negatives are re-selected `reselect_rounds` times per update: its lowest-ζ
+//!   `negative_fraction` under the *current* ζ — so a state wrongly called infeasible once leaves the
+//!   negatives as soon as other states of its trajectory look more infeasible, instead of staying a
 //!   negative for ever as in the paper's state memory;
 //! - label smoothing (`[pucl] label_smoothing`, applied to the classifier by
 //!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating.
@@ -27,8 +28,7 @@ use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, PuConfig};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PuclConfig {
-    /// At most this fraction of a stored trajectory's states (lowest ζ first, and only those with
-    /// `ζ ≤ d`) are negatives, in (0, 1].
+    /// The fraction of each stored trajectory's states (lowest ζ first) that are negatives, in (0, 1].
     pub negative_fraction: f32,
     /// How many times the negatives are re-selected during one update (the classifier's epochs are
     /// split evenly between the rounds).
@@ -37,11 +37,28 @@ pub struct PuclConfig {
     pub label_smoothing: f32,
     /// Hidden widths of ζθ for `pucl` runs; `None`: `classifier.hidden`.
     pub hidden: Option<Vec<usize>>,
+    /// Learning rate of ζθ for `pucl` runs; `None`: `classifier.lr`.
+    pub lr: Option<f64>,
+    /// Which of this iteration's samples are negatives whole: `all` (every sampled trajectory, as
+    /// BC2) or `passing` (those passing the policy filter, as the paper's PU step). The memory always
+    /// takes the passing ones only.
+    pub fresh: Fresh,
+}
+
+/// This iteration's negatives ([`PuclConfig::fresh`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fresh {
+    /// Every sampled trajectory.
+    #[default]
+    All,
+    /// The trajectories that pass the policy filter.
+    Passing,
 }
 
 impl Default for PuclConfig {
     fn default() -> Self {
-        PuclConfig { negative_fraction: 0.5, reselect_rounds: 2, label_smoothing: 0.05, hidden: None }
+        PuclConfig { negative_fraction: 0.1, reselect_rounds: 2, label_smoothing: 0.05, hidden: None, lr: None, fresh: Fresh::All }
     }
 }
 
@@ -85,7 +102,7 @@ impl ConstraintLearner for Pucl {
     ) -> UpdateOutput {
         let returns: Vec<f32> = input.samples.iter().map(|t| t.episode_return).collect();
         let passing = policy_filter::passing(&returns, input.demo_of, input.demo_returns, self.pu.alpha);
-        if passing.is_empty() {
+        if passing.is_empty() && self.config.fresh == Fresh::Passing {
             // No new evidence: ζθ stays as it is (as for `pu`; retraining on old data only drifts).
             let (f, d) = self.threshold(zeta, input.demo_states);
             return UpdateOutput {
@@ -97,15 +114,17 @@ impl ConstraintLearner for Pucl {
                 stats: TrainStats::default(),
             };
         }
-        // This iteration's passing trajectories are negatives whole (the paper's PU step); earlier
-        // stored trajectories contribute the states the current ζ calls infeasible.
-        let fresh: Vec<Vec<f32>> = passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect();
+        // This iteration's samples are negatives whole (all of them, or the passing ones: `fresh`);
+        // earlier stored trajectories contribute the states the current ζ calls infeasible.
+        let fresh: Vec<Vec<f32>> = match self.config.fresh {
+            Fresh::All => input.samples.iter().flat_map(|t| t.states.iter().cloned()).collect(),
+            Fresh::Passing => passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect(),
+        };
         let stored: Vec<&[Vec<f32>]> = state.trajectories.trajectories().iter().map(|t| t.states.as_slice()).collect();
 
         let rounds = self.config.reselect_rounds.max(1);
         let epochs = classifier.config().epochs;
         let mut current = zeta.clone();
-        let (_, mut d) = self.threshold(&current, input.demo_states);
         let mut stats = TrainStats::default();
         let mut negatives = fresh.clone();
         for r in 0..rounds {
@@ -115,12 +134,11 @@ impl ConstraintLearner for Pucl {
             }
             negatives.truncate(fresh.len());
             if input.constrained {
-                negatives.extend(select_infeasible(&current, d, &stored, self.config.negative_fraction));
+                negatives.extend(select_lowest(&current, &stored, self.config.negative_fraction));
             }
             let s = classifier.train_epochs(input.demo_states, &negatives, round_epochs, rng);
             stats = TrainStats { steps: stats.steps + s.steps, ..s };
             current = updated(classifier, &current, &s);
-            d = self.threshold(&current, input.demo_states).1;
         }
         // Memory writes only under a learned constraint: samples of a policy that trained without one
         // are used once, never replayed.
@@ -139,17 +157,14 @@ impl ConstraintLearner for Pucl {
     }
 }
 
-/// From each stored trajectory, the states the current ζ calls infeasible (`ζ ≤ d`), at most its
-/// lowest-ζ `fraction` of states.
-fn select_infeasible(zeta: &FloatMlp, d: f32, pool: &[&[Vec<f32>]], fraction: f32) -> Vec<Vec<f32>> {
+/// From each stored trajectory, its lowest-ζ `fraction` of states under the current ζ (by rank, not
+/// by threshold: a remembered region keeps its negatives while its ζ drifts up, and a state leaves
+/// the negatives as soon as other states of its trajectory look more infeasible).
+fn select_lowest(zeta: &FloatMlp, pool: &[&[Vec<f32>]], fraction: f32) -> Vec<Vec<f32>> {
     pool.iter()
         .flat_map(|t| {
             let z = zeta.zetas(t);
-            lowest_fraction(&z, fraction)
-                .into_iter()
-                .filter(|&i| threshold::is_infeasible(z[i], d))
-                .map(|i| t[i].clone())
-                .collect::<Vec<_>>()
+            lowest_fraction(&z, fraction).into_iter().map(|i| t[i].clone()).collect::<Vec<_>>()
         })
         .collect()
 }
