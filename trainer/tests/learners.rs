@@ -166,7 +166,11 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     let s = setup();
     let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
     let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
-    let cfg = config(Method::Pucl);
+    // With label smoothing (off in the built-in configs) to check what it does to ζ.
+    let mut cfg = config(Method::Pucl);
+    cfg.pucl.label_smoothing = 0.05;
+    let cfg = cfg.with_method(Method::Pucl);
+    assert_eq!(cfg.classifier.label_smoothing, 0.05);
     let mut rng = rng::stream(7, 1);
     let norm = Normalisation::fit(&demo_states, &[0, 1]);
     let mut classifier = Classifier::new(cfg.classifier.clone(), vec![0, 1], norm, &backend::autodiff_device(), &mut rng);
@@ -183,8 +187,8 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     let zeta0 = classifier.to_float();
     let first = learner.update(&mut classifier, &zeta0, &mut state, &input, &mut rng);
     assert!(state.trajectories.is_empty());
-    // Every sample is a negative (`fresh = "all"`); nothing stored yet.
-    let all_states: usize = s.samples.iter().map(|t| t.len()).sum();
+    // The passing trajectories (the five that roam) are negatives whole; nothing stored yet.
+    let all_states: usize = s.samples.iter().filter(|t| t.len() == 200).map(|t| t.len()).sum();
     assert_eq!(first.negative_states, all_states);
     // Under a learned constraint the passing trajectories are stored whole (after the update) …
     input.iteration = 1;

@@ -5,14 +5,14 @@
 //!   ([`TrajectoryMemory`](crate::pu::trajectory_memory)), and nothing is stored from samples of a
 //!   policy that trained without a learned constraint (iteration 0's unconstrained circles are used
 //!   once, never replayed);
-//! - this iteration's sampled trajectories are negatives whole (`fresh = "all"`, the default, as BC2
-//!   — the strongest learner of the first comparison — or `"passing"`, the paper's PU step); from every stored
-//!   trajectory the negatives are re-selected `reselect_rounds` times per update: its lowest-ζ
+//! - this iteration's passing trajectories are negatives whole (`fresh = "passing"`, the default: the
+//!   paper's PU step; `"all"` takes every sample, as BC2); from every stored trajectory the negatives are re-selected `reselect_rounds` times per update: its lowest-ζ
 //!   `negative_fraction` under the *current* ζ — so a state wrongly called infeasible once leaves the
 //!   negatives as soon as other states of its trajectory look more infeasible, instead of staying a
 //!   negative for ever as in the paper's state memory;
-//! - label smoothing (`[pucl] label_smoothing`, applied to the classifier by
-//!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating.
+//! - optional label smoothing (`[pucl] label_smoothing`, applied to the classifier by
+//!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating;
+//!   it is off by default because it cost IoU in the development runs (`docs/results/README.md`).
 //!
 //! The threshold is the paper's `d = 0.5·f`.
 
@@ -50,15 +50,15 @@ pub struct PuclConfig {
 #[serde(rename_all = "kebab-case")]
 pub enum Fresh {
     /// Every sampled trajectory.
-    #[default]
     All,
     /// The trajectories that pass the policy filter.
+    #[default]
     Passing,
 }
 
 impl Default for PuclConfig {
     fn default() -> Self {
-        PuclConfig { negative_fraction: 0.1, reselect_rounds: 2, label_smoothing: 0.05, hidden: None, lr: None, fresh: Fresh::All }
+        PuclConfig { negative_fraction: 0.1, reselect_rounds: 2, label_smoothing: 0.0, hidden: None, lr: None, fresh: Fresh::Passing }
     }
 }
 
