@@ -85,6 +85,13 @@ pub enum ModelError {
     InvalidSpec,
     /// The calibration states handed to the int8 encoder are empty, of the wrong length or not finite.
     InvalidCalibration,
+    /// A signed model was required but the file has no signature trailer.
+    Unsigned,
+    /// The signature trailer is malformed, the public key is invalid, or the Ed25519 signature does not
+    /// verify (the file was altered or signed with another key).
+    BadSignature,
+    /// The signature verifies but the file's rollback counter is below the minimum the caller accepts.
+    RolledBack,
 }
 
 impl fmt::Display for ModelError {
@@ -102,6 +109,11 @@ impl fmt::Display for ModelError {
             ModelError::BufferTooSmall => "output buffer too small for the encoded model",
             ModelError::InvalidSpec => "invalid float model specification",
             ModelError::InvalidCalibration => "invalid or empty calibration states",
+            ModelError::Unsigned => "the model is not signed",
+            ModelError::BadSignature => {
+                "signature check failed (tampered file, wrong key or malformed signature)"
+            }
+            ModelError::RolledBack => "the model's rollback counter is below the accepted minimum",
         })
     }
 }

@@ -8,6 +8,7 @@ pub mod format;
 pub mod model;
 pub mod quant;
 pub mod robot;
+pub mod signed;
 
 pub use filter::{Choice, Clearance, Constraint, Decision, FromFn, SafetyFilter};
 pub use format::{

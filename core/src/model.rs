@@ -64,6 +64,9 @@ pub enum StateError {
         /// Index of the first non-finite entry.
         index: usize,
     },
+    /// f32 models: the network's f32 arithmetic overflowed for this (finite) state, so its logit is
+    /// infinite or NaN. The state is infeasible; no logit or probability is returned.
+    Overflow,
 }
 
 impl fmt::Display for StateError {
@@ -73,6 +76,7 @@ impl fmt::Display for StateError {
                 write!(f, "state has {found} entries, the model expects {expected}")
             }
             StateError::NotFinite { index } => write!(f, "state entry {index} is NaN or infinite"),
+            StateError::Overflow => f.write_str("the model's f32 arithmetic overflowed for this state"),
         }
     }
 }
@@ -93,14 +97,17 @@ struct LayerView<'a> {
     shift: u32,
     /// int8 hidden layers: the LeakyReLU slope in units of `2^-31` (0 = ReLU).
     sigma: i32,
-    /// int8: where the layer's vectors lie in the evaluation scratch (computed at load). Hidden layers:
-    /// the scratch is split at `split`; the outputs are the front part if `out_front`, else the back
-    /// part, and the inputs are `x_len` slots at `x_off` of the other part. The output layer: its inputs
-    /// are the `x_len` slots at `x_off` of the whole scratch.
+    /// int8: where the layer's vectors lie in the evaluation scratch (computed at load). The scratch is
+    /// 16 groups of 4 slots. Hidden layers: the scratch is split after group `split` (`1 ..= 15`); the
+    /// outputs are written from the start of the front part if `out_front`, else of the back part, and
+    /// the inputs are read as pairs from pair `x_off` of the other part (`pairs` pairs are used). The
+    /// output layer reads its inputs from slot `x_off` of the whole scratch.
     split: usize,
     out_front: bool,
     x_off: usize,
-    x_len: usize,
+    pairs: usize,
+    /// int8 output layer: its bias `q_b` (parsed at load).
+    bias: i32,
 }
 
 const EMPTY_LAYER: LayerView<'static> = LayerView {
@@ -114,7 +121,8 @@ const EMPTY_LAYER: LayerView<'static> = LayerView {
     split: 0,
     out_front: false,
     x_off: 0,
-    x_len: 0,
+    pairs: 0,
+    bias: 0,
 };
 
 /// A learned constraint model ζθ, validated and borrowed in place from the bytes of a `.pucl` file.
@@ -161,6 +169,12 @@ fn i32_at(b: &[u8], at: usize) -> i32 {
         Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
         _ => 0,
     }
+}
+
+/// `s[from ..]`, total (empty when `from` is past the end).
+#[inline(always)]
+fn tail<T>(s: &[T], from: usize) -> &[T] {
+    s.split_at(from.min(s.len())).1
 }
 
 /// `n` rounded up to a multiple of [`INT8_GROUP`] (int8 layers write their outputs a group at a time).
@@ -276,15 +290,23 @@ impl<'a> ConstraintModel<'a> {
             ModelKind::Int8 => n_in * 8,
             ModelKind::F32 => 0,
         })?;
-        if input_quant
+        // int8: (a, b) must be exactly what the encoder computes from the normalisation and the
+        // calibrated range (FORMAT.md, "Exact validation"): finite, a ≠ 0, finite step.
+        for ((ab, ms), lh) in input_quant
             .chunks_exact(8)
-            .any(|p| !(f32_at(p, 0).is_finite() && f32_at(p, 4).is_finite()))
+            .zip(normalisation.chunks_exact(8))
+            .zip(input_range.chunks_exact(8))
         {
-            return Err(ModelError::Malformed);
+            let map = quant::input_map(f32_at(ms, 0), f32_at(ms, 4), f32_at(lh, 0), f32_at(lh, 4))
+                .map_err(|_| ModelError::Malformed)?;
+            let same = |x: f32, y: f32| x.to_bits() == y.to_bits();
+            if !(same(map.a, f32_at(ab, 0)) && same(map.b, f32_at(ab, 4))) {
+                return Err(ModelError::Malformed);
+            }
         }
         let logit_scale: f32 = r.take()?;
         match kind {
-            ModelKind::Int8 if !(logit_scale.is_finite() && logit_scale > 0.0) => {
+            ModelKind::Int8 if !quant::logit_scale_ok(logit_scale) => {
                 return Err(ModelError::Malformed)
             }
             ModelKind::F32 if logit_scale != 0.0 => return Err(ModelError::Malformed),
@@ -336,29 +358,23 @@ impl<'a> ConstraintModel<'a> {
                     }
                 }
             }
+            // Scratch layout, in groups of 4 slots: a layer whose inputs are at the front writes its
+            // outputs to the last ⌈out⌉₄ slots; one whose inputs are at the back (at `back`) writes
+            // them to the front. `⌈in⌉₄ + ⌈out⌉₄ ≤ 64` (checked above) keeps the two apart.
             let m4 = round4(out_dim);
-            let (split, out_front, x_off, x_len) = if last {
-                (0, false, back, in_dim)
+            let (split, out_front, x_off) = if last {
+                (0, false, back)
             } else if back == 0 {
-                (
-                    MAX_SCRATCH.saturating_sub(m4),
-                    false,
-                    0,
-                    in_dim.next_multiple_of(2),
-                )
+                (MAX_SCRATCH.saturating_sub(m4) / INT8_GROUP, false, 0)
             } else {
-                (
-                    m4,
-                    true,
-                    back.saturating_sub(m4),
-                    in_dim.next_multiple_of(2),
-                )
+                (m4 / INT8_GROUP, true, back.saturating_sub(m4) / 2)
             };
             back = if back == 0 {
                 MAX_SCRATCH.saturating_sub(m4)
             } else {
                 0
             };
+            let bias = if last { i32_at(channels, 0) } else { 0 };
             *slot = LayerView {
                 in_dim,
                 out_dim,
@@ -370,7 +386,8 @@ impl<'a> ConstraintModel<'a> {
                 split,
                 out_front,
                 x_off,
-                x_len,
+                pairs: in_dim.div_ceil(2),
+                bias,
             };
             in_dim = out_dim;
         }
@@ -382,21 +399,29 @@ impl<'a> ConstraintModel<'a> {
         if !(threshold > 0.0 && threshold < 1.0) {
             return Err(ModelError::Malformed);
         }
-        let logit_threshold = libm::logf(threshold / (1.0 - threshold));
         let threshold_int: i32 = r.take()?;
         let logit_error_bound: f32 = r.take()?;
-        match kind {
+        let logit_threshold = match kind {
             ModelKind::Int8 => {
-                let expected = libm::floorf(logit_threshold / logit_scale) + 1.0;
-                let t = threshold_int as f32;
-                let diff = libm::fabsf(t - expected);
-                if diff.is_nan() || diff > 1.0 + 1e-5 * libm::fabsf(expected) {
+                // Exact: T is recomputed as the encoder computed it, in f64, and must be equal.
+                if quant::threshold_int_of(threshold, logit_scale) != Some(threshold_int) {
                     return Err(ModelError::Malformed);
                 }
-                if !(logit_error_bound.is_finite() && logit_error_bound >= 0.0) {
+                let lambda = quant::logit_f64(threshold);
+                // B is a claim of the encoder about the float model, which the file does not hold;
+                // what can be checked is that it is finite and at least the term the encoder always
+                // adds (10⁻⁶·(1 + |λ|)).
+                if !(logit_error_bound.is_finite()
+                    && logit_error_bound as f64 >= 1e-6 * (1.0 + libm::fabs(lambda)))
+                {
                     return Err(ModelError::Malformed);
                 }
+                lambda as f32
             }
+            ModelKind::F32 => libm::logf(threshold / (1.0 - threshold)),
+        };
+        match kind {
+            ModelKind::Int8 => {}
             ModelKind::F32 => {
                 if threshold_int != 0 || logit_error_bound != 0.0 {
                     return Err(ModelError::Malformed);
@@ -472,11 +497,28 @@ impl<'a> ConstraintModel<'a> {
         self.validate_state(state)?;
         Ok(match self.kind {
             ModelKind::Int8 => self.int8_feasible(state),
-            ModelKind::F32 => self.f32_logit(state) > self.logit_threshold,
+            ModelKind::F32 => self.finite_f32_logit(state)? > self.logit_threshold,
         })
     }
 
-    /// The feasibility probability `ζθ(state) = sigmoid(logit)`.
+    /// The f32 logit, or [`StateError::Overflow`] when it is not finite. An overflow anywhere in the
+    /// network makes the logit non-finite: every output of a layer is a dot product over all of its
+    /// inputs, and an infinite input gives an infinite or NaN term (`∞·0` is NaN), so one finiteness
+    /// test of the result covers every intermediate value.
+    fn finite_f32_logit(&self, state: &[f32]) -> Result<f32, StateError> {
+        let l = self.f32_logit(state);
+        if l.is_finite() {
+            Ok(l)
+        } else {
+            Err(StateError::Overflow)
+        }
+    }
+
+    /// The feasibility probability `ζθ(state) = sigmoid(logit)`, in `[0, 1]` (never NaN).
+    ///
+    /// Informative only: it is computed in f32, so for states within rounding distance of the threshold
+    /// it may compare with `d` differently from the verdict; decide with [`is_feasible`](Self::is_feasible)
+    /// or [`check`](Self::check). f32 models whose arithmetic overflows return [`StateError::Overflow`].
     pub fn feasibility(&self, state: &[f32]) -> Result<f32, StateError> {
         let l = self.logit(state)?;
         Ok(1.0 / (1.0 + libm::expf(-l)))
@@ -487,8 +529,9 @@ impl<'a> ConstraintModel<'a> {
     pub fn logit(&self, state: &[f32]) -> Result<f32, StateError> {
         self.validate_state(state)?;
         Ok(match self.kind {
+            // Finite: |A| < 2^23 and ℓ·2^23 is finite (checked at load).
             ModelKind::Int8 => self.int8_accumulator(state) as f32 * self.logit_scale,
-            ModelKind::F32 => self.f32_logit(state),
+            ModelKind::F32 => self.finite_f32_logit(state)?,
         })
     }
 
@@ -529,40 +572,38 @@ impl<'a> ConstraintModel<'a> {
 
     #[inline(always)]
     fn int8_kernel(&self, state: &[f32]) -> i32 {
-        // One scratch of i16 activations: a layer reads its inputs at one end and writes its outputs,
-        // four at a time, at the other (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked at load).
-        // Every slot read is written first (inputs, then each layer's outputs), except an odd layer
-        // input's padding slot, whose weights are zero: any value will do. `black_box` keeps LLVM from
-        // turning this fill into a call of `memclr` (174 bytes of flash on Cortex-M4).
+        // One scratch of i16 activations, 16 groups of 4: a layer reads its inputs at one end and writes
+        // its outputs, four at a time, at the other (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked at
+        // load). Every slot read is written first (inputs, then each layer's outputs), except an odd
+        // layer input's padding slot, whose weights are zero: any value will do. `black_box` keeps LLVM
+        // from turning this fill into a call of `memclr` (174 bytes of flash on Cortex-M4).
+        //
+        // Every step below is total: lengths come from the slices (`zip`), the split index is masked
+        // into range and sub-slices are taken with clamped indices, so the kernel has no failure to
+        // report (the loader makes the layout the intended one).
         let fill = core::hint::black_box([0i16; INT8_GROUP]);
         let mut scratch = [fill; MAX_SCRATCH / INT8_GROUP];
-        let scratch = scratch.as_flattened_mut();
         let (coeffs, _) = self.input_quant.as_chunks::<8>();
-        for (q, (&idx, ab)) in scratch.iter_mut().zip(self.inputs.iter().zip(coeffs)) {
+        for (q, (&idx, ab)) in scratch
+            .as_flattened_mut()
+            .iter_mut()
+            .zip(self.inputs.iter().zip(coeffs))
+        {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);
             let (a, b) = (f32_at(ab, 0), f32_at(ab, 4));
             *q = quant::quantise_input(s, a, b);
         }
         let hidden = self.layer_count.saturating_sub(1);
         for l in self.layers.iter().take(hidden) {
-            // Input and output slots are disjoint (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked
-            // at load); odd input counts read one more (padding) slot, whose weights are zero.
-            let Some((lo, hi)) = scratch.split_at_mut_checked(l.split) else {
-                return i32::MIN;
-            };
+            // `split & 15 < 16`: never out of range (the loader stores 1 ..= 15).
+            let (lo, hi) = scratch.split_at_mut(l.split & (MAX_SCRATCH / INT8_GROUP - 1));
             let (x, y) = if l.out_front { (&*hi, lo) } else { (&*lo, hi) };
-            let Some(x) = x.get(l.x_off..l.x_off + l.x_len) else {
-                return i32::MIN;
-            };
-            quant::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
+            let (pairs, _) = x.as_flattened().as_chunks::<2>();
+            let x = tail(pairs, l.x_off);
+            quant::hidden_layer_i8(l.weights, l.channels, l.pairs, l.sigma, x, y);
         }
-        match self.layers.get(hidden) {
-            Some(last) => match scratch.get(last.x_off..last.x_off + last.x_len) {
-                Some(x) => quant::output_i8(last.weights, last.channels, x),
-                None => i32::MIN,
-            },
-            None => i32::MIN,
-        }
+        let last = &self.layers[hidden.min(MAX_LAYERS - 1)];
+        quant::output_i8(last.weights, last.bias, tail(scratch.as_flattened(), last.x_off))
     }
 
     fn f32_logit(&self, state: &[f32]) -> f32 {

@@ -171,19 +171,26 @@ fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 ///
 /// `weights` holds, per group of four channels and per pair of inputs `(i, i+1)`, the four little-endian
 /// words `W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)` with `W_cd(i) = w[c,i] + w[d,i]·2^24` (an odd `in_dim` is
-/// padded with a zero weight); `groups` one 32-byte record per group (two initial pair accumulators,
-/// four multipliers); `x` the inputs, of even length (`in_dim` rounded up; the padding input's weights are
-/// zero). `y` receives the outputs, four per group: its length is `out_dim` rounded up to a multiple of 4
-/// (the padding channels are empty).
+/// padded with a zero weight), `pairs = ⌈in_dim/2⌉` pairs per group; `groups` one 32-byte record per
+/// group (two initial pair accumulators, four multipliers); `x` the inputs in pairs (at least `pairs`
+/// of them; further pairs are not read, the padding input's weights are zero). `y` receives the
+/// outputs, four per group (the padding channels are empty).
+///
+/// Total: every length is taken from the slices themselves (`zip`), so there is no failure to signal.
 #[inline(always)]
-pub(crate) fn hidden_layer_i8(weights: &[u8], groups: &[u8], sigma: i32, x: &[i16], y: &mut [i16]) {
-    let (x, _) = x.as_chunks::<2>();
+pub(crate) fn hidden_layer_i8(
+    weights: &[u8],
+    groups: &[u8],
+    pairs: usize,
+    sigma: i32,
+    x: &[[i16; 2]],
+    y: &mut [[i16; 4]],
+) {
     let (words, _) = weights.as_chunks::<16>();
     let (records, _) = groups.as_chunks::<32>();
-    let (outs, _) = y.as_chunks_mut::<4>();
-    // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
-    let per_group = words.chunks_exact(x.len().max(1));
-    for ((out, r), w) in outs.iter_mut().zip(records).zip(per_group) {
+    // `pairs ≥ 1` (in_dim ≥ 1, checked at load); `max(1)` only spares `chunks_exact` its panic.
+    let per_group = words.chunks_exact(pairs.max(1));
+    for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
         let [a0, a1, b0, b1] = dot_group(w, r, x);
         out[0] = requantise(a0, i32_le(r, 16), sigma);
         out[1] = requantise(a1, i32_le(r, 20), sigma);
@@ -193,13 +200,11 @@ pub(crate) fn hidden_layer_i8(weights: &[u8], groups: &[u8], sigma: i32, x: &[i1
 }
 
 /// The int8 output layer (one channel): its accumulator `b + Σ_i w[i]·x[i]` (i8 weights, i32 bias),
-/// compared with the integer threshold by the caller.
+/// compared with the integer threshold by the caller. `x` has at least `weights.len()` entries
+/// (further entries are not read). Total: no failure value exists.
 #[inline(always)]
-pub(crate) fn output_i8(weights: &[u8], bias: &[u8], x: &[i16]) -> i32 {
-    let Some(&b) = bias.first_chunk::<4>() else {
-        return i32::MIN;
-    };
-    let mut a = i32::from_le_bytes(b);
+pub(crate) fn output_i8(weights: &[u8], bias: i32, x: &[i16]) -> i32 {
+    let mut a = bias;
     for (&x, &w) in x.iter().zip(weights) {
         a = a.wrapping_add(i32::from(w as i8) * i32::from(x));
     }
@@ -593,6 +598,97 @@ const NO_INPUTS: Inputs = Inputs {
     e_f32: [0.0; MAX_WIDTH],
 };
 
+// ------------------------------------------------------------------------------------------------
+// Derived quantities the loader recomputes (shared by the encoder and the loader, so that both compute
+// the same bits in the same precision; see FORMAT.md "Exact validation")
+// ------------------------------------------------------------------------------------------------
+
+/// `λ = ln(d / (1 − d))` in f64: `d` widened to f64, one f64 division, the `libm` crate's `log`
+/// (a pure-software port of musl's; the same bits on every target). The int8 threshold is defined with it.
+pub fn logit_f64(d: f32) -> f64 {
+    let d = d as f64;
+    libm::log(d / (1.0 - d))
+}
+
+/// An int8 model's logit scale `ℓ` is admissible: finite, `> 0`, and `ℓ · 2^23` finite in f32 (so that
+/// [`logit`](crate::ConstraintModel::logit) `= A·ℓ` is finite for every accumulator `|A| < 2^23`).
+pub fn logit_scale_ok(ls: f32) -> bool {
+    ls.is_finite() && ls > 0.0 && (ls * LANE_LIMIT as f32).is_finite()
+}
+
+/// The integer threshold `T` of an int8 model with threshold `d ∈ (0, 1)` and logit scale `ℓ`: the
+/// smallest integer `t` with `t·ℓ > λ` (`λ` = [`logit_f64`]`(d)`, products exact in f64), clamped to
+/// `[−2^23, 2^23]`. Since every accumulator satisfies `|A| < 2^23`, `A ≥ T ⇔ A·ℓ > λ` exactly (the
+/// clamp changes no verdict). `None` when `d` or `ℓ` is not admissible.
+pub fn threshold_int_of(d: f32, ls: f32) -> Option<i32> {
+    if !(d > 0.0 && d < 1.0 && logit_scale_ok(ls)) {
+        return None;
+    }
+    let (l, s) = (logit_f64(d), ls as f64);
+    if !l.is_finite() {
+        return None;
+    }
+    let lim = LANE_LIMIT as f64;
+    // `l / s` is finite (|l| < 20, s ≥ 2^-149) and within 1 of the exact quotient where it matters;
+    // the steps below make `t` exact. For |t| ≤ 2^23 + 8, `t·s` (24-bit × 24-bit) is exact in f64.
+    let mut t = (libm::floor(l / s) + 1.0).clamp(-lim - 2.0, lim + 2.0);
+    for _ in 0..4 {
+        if (t - 1.0) * s > l {
+            t -= 1.0;
+        } else if t * s <= l {
+            t += 1.0;
+        }
+    }
+    Some(t.clamp(-lim, lim) as i32)
+}
+
+/// The quantisation map of one network input, derived from its normalisation and calibrated range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct InputMap {
+    /// The calibrated interval in normalised units, `lo ≤ hi`.
+    pub lo: f64,
+    pub hi: f64,
+    /// Its centre and the quantisation step `Δ = half-width / 1022` (`1/1022` for an empty interval).
+    pub centre: f64,
+    pub step: f64,
+    /// The runtime's affine map `t = s·a + b`.
+    pub a: f32,
+    pub b: f32,
+}
+
+/// Computes an input's quantisation map from `mean`, `scale` and its calibrated range `[r_lo, r_hi]`
+/// (state units) exactly as FORMAT.md specifies; the loader recomputes it and requires equality with
+/// the stored `(a, b)`. Errors: `InvalidCalibration` (the normalised range is not finite),
+/// `LimitsExceeded` (`a` or `b` not finite, `a = 0`, or the step `scale / a` not finite in f32).
+pub(crate) fn input_map(mean: f32, scale: f32, r_lo: f32, r_hi: f32) -> Result<InputMap, ModelError> {
+    let u0 = ((r_lo - mean) * scale) as f64;
+    let u1 = ((r_hi - mean) * scale) as f64;
+    if !u0.is_finite() || !u1.is_finite() {
+        return Err(ModelError::InvalidCalibration);
+    }
+    let (lo, hi) = (u0.min(u1), u0.max(u1));
+    let centre = 0.5 * (lo + hi);
+    let half = 0.5 * (hi - lo);
+    let step = if half > 0.0 {
+        half / Q_TARGET
+    } else {
+        1.0 / Q_TARGET
+    };
+    let a = (scale as f64 / step) as f32;
+    let b = ((-(mean as f64) * scale as f64 - centre) / step + 1024.5) as f32;
+    if !(a.is_finite() && b.is_finite() && a != 0.0 && (scale / a).is_finite()) {
+        return Err(ModelError::LimitsExceeded);
+    }
+    Ok(InputMap {
+        lo,
+        hi,
+        centre,
+        step,
+        a,
+        b,
+    })
+}
+
 /// `slope · 2^31`, rounded, at most `2^31 − 1` (what the loader computes from the stored f32 slope).
 pub(crate) fn sigma_of(slope: f32) -> i32 {
     // slope is an f32 in [0, 1]; `as` saturates slope = 1 to 2^31 − 1 (and maps NaN to 0).
@@ -648,24 +744,14 @@ pub fn encode_int8<S: AsRef<[f32]>>(
     let mut quant_ab = [(0f32, 0f32); MAX_INPUTS];
     for (j, r) in range.iter().enumerate().take(n_in) {
         let (mean, scale) = (spec.mean[j], spec.scale[j]);
-        let u0 = ((r.0 - mean) * scale) as f64;
-        let u1 = ((r.1 - mean) * scale) as f64;
-        if !u0.is_finite() || !u1.is_finite() {
-            return Err(ModelError::InvalidCalibration);
-        }
-        let (lo, hi) = (u0.min(u1), u0.max(u1));
-        let centre = 0.5 * (lo + hi);
-        let half = 0.5 * (hi - lo);
-        let step = if half > 0.0 {
-            half / Q_TARGET
-        } else {
-            1.0 / Q_TARGET
-        };
-        let a = (scale as f64 / step) as f32;
-        let b = ((-(mean as f64) * scale as f64 - centre) / step + 1024.5) as f32;
-        if !(a.is_finite() && b.is_finite() && a != 0.0) {
-            return Err(ModelError::LimitsExceeded);
-        }
+        let InputMap {
+            lo,
+            hi,
+            centre,
+            step,
+            a,
+            b,
+        } = input_map(mean, scale, r.0, r.1)?;
         quant_ab[j] = (a, b);
         // Rounding of a, b to f32 and of the two f32 operations, in steps (|t| ≤ 2048 in the box).
         let s_abs = (r.0.abs().max(r.1.abs())) as f64;
@@ -835,17 +921,14 @@ pub fn encode_int8<S: AsRef<[f32]>>(
             w.put(&0u8)?;
             let ls = u[0];
             logit_scale = ls as f32;
-            if !(logit_scale.is_finite() && logit_scale > 0.0) {
+            if !logit_scale_ok(logit_scale) {
                 return Err(ModelError::LimitsExceeded);
             }
             let ls = logit_scale as f64;
-            let d = spec.threshold as f64;
-            let ld = libm::log(d / (1.0 - d));
-            let t = libm::floor(ld / ls) + 1.0; // acc ≥ t  ⇔  acc · ls > logit(d)
-            if t.is_nan() || t.abs() >= 2147483647.0 {
-                return Err(ModelError::LimitsExceeded);
-            }
-            threshold_int = t as i32;
+            let ld = logit_f64(spec.threshold);
+            // acc ≥ T  ⇔  acc · ls > logit(d), exactly (see `threshold_int_of`); the loader recomputes it.
+            threshold_int =
+                threshold_int_of(spec.threshold, logit_scale).ok_or(ModelError::LimitsExceeded)?;
             // The accumulator times the f32 logit scale is the int8 logit; its unit differs from u[0]
             // by the f32 rounding, which scales the whole logit (relative 2^-24).
             let max_logit = z_lo[0].abs().max(z_hi[0].abs()) + dz[0];

@@ -8,7 +8,7 @@ use proptest::prelude::*;
 use pucl_core::format::{crc32, FORMAT_VERSION, HEADER_LEN, MAGIC};
 use pucl_core::{
     encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
-    FloatModelSpec, Metadata, ModelError, ModelKind, WeightLayout,
+    FloatModelSpec, Metadata, ModelError, ModelKind, StateError, WeightLayout,
 };
 
 fn frame(body: &[u8]) -> Vec<u8> {
@@ -30,9 +30,19 @@ fn exercise(m: &ConstraintModel<'_>) {
     for v in [-1e30f32, -3.0, 0.0, 0.5, 7.0, 1e30] {
         let s = vec![v; n];
         let verdict = m.is_feasible(&s);
-        assert_eq!(Ok(verdict), m.check(&s));
-        let z = m.feasibility(&s).unwrap();
-        assert!(z.is_nan() || (0.0..=1.0).contains(&z));
+        match m.check(&s) {
+            Ok(v) => {
+                assert_eq!(v, verdict);
+                let z = m.feasibility(&s).unwrap();
+                assert!((0.0..=1.0).contains(&z), "{z}");
+            }
+            // Only f32 models can overflow; the state is then infeasible and has no probability.
+            Err(e) => {
+                assert_eq!((e, m.kind()), (StateError::Overflow, ModelKind::F32));
+                assert!(!verdict);
+                assert_eq!(m.feasibility(&s), Err(StateError::Overflow));
+            }
+        }
     }
     assert!(!m.is_feasible(&vec![0.0; n + 1]));
 }

@@ -3,3 +3,5 @@
 
 pub mod circle;
 pub mod random_mlp;
+pub mod reference;
+pub mod signed;
