@@ -3,12 +3,16 @@
 # constraint-model inference, and ends by printing one line per core:
 #   m4: instructions_per_call=N inference_flash_bytes=N model_bytes=N stack_bytes=N violations=N
 #   m0: instructions_per_call=N inference_flash_bytes=N model_bytes=N stack_bytes=N violations=N
+# preceded by one line per core with the boot-time signature verification's cost:
+#   m4: verify_instructions=N verify_code_bytes=N verify_stack_bytes=N corrupted_signature=refused
 # Exits non-zero on any failure (missing tool, build, model load, a true-constraint violation, a
 # measurement that cannot be made).
 #
-# Per core it runs QEMU twice on the same ELF:
-#   1. the full run: boot check of both models, the measured calls, both closed loops;
-#   2. the measurement run (semihosting argument `measure`: boot check and measured calls only) with
+# Per core it runs QEMU three times on the same ELF:
+#   1. the full run: boot check (signature, then every field) of both models, the measured calls, both
+#      closed loops;
+#   2. a boot with one bit of the obstacle model's signature flipped, which must be refused;
+#   3. the measurement run (semihosting argument `measure`: boot check and measured calls only) with
 #      `-singlestep -d exec,nochain`, whose trace gives the exact instruction count of every call of the
 #      marked function `pucl_bench_is_feasible` (one `is_feasible` call on the Point-Obstacle model).
 #
@@ -23,6 +27,7 @@ OUT="$TARGET_DIR/run"
 TIMEOUT="${PUCL_RUN_TIMEOUT:-600}"
 MEASURED_FN="pucl_bench_is_feasible"
 LOADER_FN="pucl_bench_from_bytes"
+VERIFY_FN="pucl_bench_verify"
 
 fail() {
     echo "run.sh: FAIL: $*" >&2
@@ -67,7 +72,7 @@ run_qemu() {
     return "$status"
 }
 
-declare -A SUMMARY
+declare -A SUMMARY VERIFY
 for core in m4 m0; do
     case "$core" in
         m4) target=thumbv7em-none-eabihf cpu=cortex-m4 machine=mps2-an386 ;;
@@ -86,17 +91,44 @@ for core in m4 m0; do
     [ "$status" -eq 0 ] || fail "$core: firmware run exited with status $status (log: $log)"
     grep -q '^RESULT ok' "$log" || fail "$core: firmware did not report 'RESULT ok' (log: $log)"
 
-    trace="$OUT/$core-trace.log"
+    # Boot with one bit of the obstacle model's signature flipped: the firmware must refuse the model
+    # (a signature error, exit status 1) and run nothing.
+    clog="$OUT/$core-corrupt.log"
+    status=0
+    run_qemu "$cpu" "$machine" "$elf" "$clog" corrupt-signature || status=$?
+    sed "s/^/  $core | corrupt-signature | /" "$clog"
+    [ "$status" -ne 0 ] || fail "$core: the firmware booted with a corrupted signature (exit status 0; log: $clog)"
+    grep -q '^FAIL: model obstacle .* does not verify: signature check failed' "$clog" ||
+        fail "$core: no signature refusal in the corrupt-signature boot (log: $clog)"
+    ! grep -qE '^(BENCH|LOOP|MODEL obstacle) ' "$clog" || fail "$core: the corrupt-signature boot used the model (log: $clog)"
+    echo "  $core | corrupted signature: refused, exit status $status"
+
+    # The trace goes through a FIFO into the counter (no trace file: the signature verifications make
+    # it tens of millions of lines on the M0). PUCL_KEEP_TRACE=1 writes it to a file instead.
     mlog="$OUT/$core-measure.log"
+    calls="$OUT/$core-calls.txt"
+    loader="$OUT/$core-loader.txt"
+    verifier="$OUT/$core-verify.txt"
+    trace="$OUT/$core-trace.fifo"
+    rm -f "$trace"
+    if [ "${PUCL_KEEP_TRACE:-0}" = 1 ]; then trace="$OUT/$core-trace.log"; else mkfifo "$trace"; fi
+    counter_status=0
+    if [ "${PUCL_KEEP_TRACE:-0}" != 1 ]; then
+        "$MEASURE" calls "$elf" "$trace" "$MEASURED_FN=$calls" "$LOADER_FN=$loader" "$VERIFY_FN=$verifier" &
+        counter=$!
+    fi
     status=0
     run_qemu "$cpu" "$machine" "$elf" "$mlog" measure -singlestep -d exec,nochain -D "$trace" || status=$?
+    if [ "${PUCL_KEEP_TRACE:-0}" != 1 ]; then
+        wait "$counter" || counter_status=$?
+        rm -f "$trace"
+    else
+        "$MEASURE" calls "$elf" "$trace" "$MEASURED_FN=$calls" "$LOADER_FN=$loader" "$VERIFY_FN=$verifier" ||
+            counter_status=$?
+    fi
     [ "$status" -eq 0 ] || fail "$core: measurement run exited with status $status (log: $mlog)"
     grep -q '^RESULT ok' "$mlog" || fail "$core: measurement run did not report 'RESULT ok' (log: $mlog)"
-    calls="$OUT/$core-calls.txt"
-    "$MEASURE" calls "$elf" "$trace" "$MEASURED_FN" >"$calls" || fail "$core: instruction count failed"
-    loader="$OUT/$core-loader.txt"
-    "$MEASURE" calls "$elf" "$trace" "$LOADER_FN" >"$loader" || fail "$core: loader instruction count failed"
-    [ "${PUCL_KEEP_TRACE:-0}" = 1 ] || rm -f "$trace"
+    [ "$counter_status" -eq 0 ] || fail "$core: instruction count failed"
     sizes="$OUT/$core-sizes.txt"
     "$MEASURE" sizes "$elf" >"$sizes" || fail "$core: ELF size measurement failed"
 
@@ -123,9 +155,17 @@ for core in m4 m0; do
     loader_each="$(value instructions_each "$loader")"
     loader_bytes="$(value inference_flash_bytes "$loader")"
     echo "  $core | from_bytes (circle, obstacle model): $loader_each instructions; code executed by it: $loader_bytes B"
+    verify_each="$(value instructions_each "$verifier")"
+    verify_instr="$(value instructions_max "$verifier")"
+    verify_bytes="$(value inference_flash_bytes "$verifier")"
+    verify_calls="$(value calls "$verifier")"
+    [ "$verify_calls" = 2 ] || fail "$core: the trace has $verify_calls signature verifications, the firmware made 2"
+    verify_stack="$(value obstacle_verify_stack_bytes "$log")"
+    echo "  $core | signature verification (circle 262 B, obstacle signed file): $verify_each instructions; code executed by it: $verify_bytes B; stack $verify_stack B"
     echo "  $core | ELF: flash $flash B, static RAM $ram B, no heap; peak stack of the whole firmware $peak_stack B"
     echo "  $core | sections: $(grep '^section_' "$sizes" | tr '\n' ' ')"
     SUMMARY[$core]="$core: instructions_per_call=$instr inference_flash_bytes=$code_bytes model_bytes=$model_bytes stack_bytes=$stack_bytes violations=$violations"
+    VERIFY[$core]="$core: verify_instructions=$verify_instr verify_code_bytes=$verify_bytes verify_stack_bytes=$verify_stack corrupted_signature=refused"
     [ "$core" != m4 ] || { m4_instr=$instr; m4_flash=$code_bytes; m4_model=$model_bytes; m4_stack=$stack_bytes; }
 done
 
@@ -139,5 +179,8 @@ if [ -n "$misses" ]; then
 else
     echo "M4 targets met (<= 1000 instructions/call, inference code + model <= 2048 B flash, <= 256 B stack, no heap)"
 fi
+echo "signature verification at boot (pucl_core::signed::verify, Ed25519; reported apart from inference):"
+echo "${VERIFY[m4]}"
+echo "${VERIFY[m0]}"
 echo "${SUMMARY[m4]}"
 echo "${SUMMARY[m0]}"

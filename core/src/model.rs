@@ -177,6 +177,12 @@ fn tail<T>(s: &[T], from: usize) -> &[T] {
     s.split_at(from.min(s.len())).1
 }
 
+/// `s[.. n]`, total (all of `s` when it is shorter).
+#[inline(always)]
+fn head<T>(s: &[T], n: usize) -> &[T] {
+    s.split_at(n.min(s.len())).0
+}
+
 /// `n` rounded up to a multiple of [`INT8_GROUP`] (int8 layers write their outputs a group at a time).
 const fn round4(n: usize) -> usize {
     n.next_multiple_of(INT8_GROUP)
@@ -495,10 +501,16 @@ impl<'a> ConstraintModel<'a> {
     #[inline]
     pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
         self.validate_state(state)?;
-        Ok(match self.kind {
-            ModelKind::Int8 => self.int8_feasible(state),
-            ModelKind::F32 => self.finite_f32_logit(state)? > self.logit_threshold,
-        })
+        match self.kind {
+            ModelKind::Int8 => Ok(self.int8_feasible(state)),
+            ModelKind::F32 => self.f32_check(state),
+        }
+    }
+
+    /// The f32 verdict, out of line so that the int8 path of [`check`](Self::check) stays a tail call.
+    #[inline(never)]
+    fn f32_check(&self, state: &[f32]) -> Result<bool, StateError> {
+        Ok(self.finite_f32_logit(state)? > self.logit_threshold)
     }
 
     /// The f32 logit, or [`StateError::Overflow`] when it is not finite. An overflow anywhere in the
@@ -599,11 +611,12 @@ impl<'a> ConstraintModel<'a> {
             let (lo, hi) = scratch.split_at_mut(l.split & (MAX_SCRATCH / INT8_GROUP - 1));
             let (x, y) = if l.out_front { (&*hi, lo) } else { (&*lo, hi) };
             let (pairs, _) = x.as_flattened().as_chunks::<2>();
-            let x = tail(pairs, l.x_off);
-            quant::hidden_layer_i8(l.weights, l.channels, l.pairs, l.sigma, x, y);
+            let x = head(tail(pairs, l.x_off), l.pairs);
+            quant::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
         }
         let last = &self.layers[hidden.min(MAX_LAYERS - 1)];
-        quant::output_i8(last.weights, last.bias, tail(scratch.as_flattened(), last.x_off))
+        let x = head(tail(scratch.as_flattened(), last.x_off), last.in_dim);
+        quant::output_i8(last.weights, last.bias, x)
     }
 
     fn f32_logit(&self, state: &[f32]) -> f32 {

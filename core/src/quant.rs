@@ -171,25 +171,23 @@ fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 ///
 /// `weights` holds, per group of four channels and per pair of inputs `(i, i+1)`, the four little-endian
 /// words `W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)` with `W_cd(i) = w[c,i] + w[d,i]·2^24` (an odd `in_dim` is
-/// padded with a zero weight), `pairs = ⌈in_dim/2⌉` pairs per group; `groups` one 32-byte record per
-/// group (two initial pair accumulators, four multipliers); `x` the inputs in pairs (at least `pairs`
-/// of them; further pairs are not read, the padding input's weights are zero). `y` receives the
-/// outputs, four per group (the padding channels are empty).
+/// padded with a zero weight); `groups` one 32-byte record per group (two initial pair accumulators,
+/// four multipliers); `x` the inputs in pairs, `⌈in_dim/2⌉` of them (the padding input's weights are
+/// zero). `y` receives the outputs, four per group (the padding channels are empty).
 ///
 /// Total: every length is taken from the slices themselves (`zip`), so there is no failure to signal.
 #[inline(always)]
 pub(crate) fn hidden_layer_i8(
     weights: &[u8],
     groups: &[u8],
-    pairs: usize,
     sigma: i32,
     x: &[[i16; 2]],
     y: &mut [[i16; 4]],
 ) {
     let (words, _) = weights.as_chunks::<16>();
     let (records, _) = groups.as_chunks::<32>();
-    // `pairs ≥ 1` (in_dim ≥ 1, checked at load); `max(1)` only spares `chunks_exact` its panic.
-    let per_group = words.chunks_exact(pairs.max(1));
+    // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
+    let per_group = words.chunks_exact(x.len().max(1));
     for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
         let [a0, a1, b0, b1] = dot_group(w, r, x);
         out[0] = requantise(a0, i32_le(r, 16), sigma);

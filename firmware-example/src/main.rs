@@ -1,12 +1,16 @@
 //! pucl firmware example: the constraint models in flash, checked every control cycle.
 //!
-//! At boot the firmware verifies both embedded `.pucl` models with `ConstraintModel::from_bytes` and prints
+//! At boot the firmware verifies both embedded, signed `.pucl` models — the Ed25519 signature against the
+//! embedded public key (`pucl_core::signed::verify`), then every field (`ConstraintModel::from_bytes`),
+//! i.e. `ConstraintModel::from_signed_bytes` in two measured steps — refuses to run if either fails, prints
 //! their metadata, makes the measured `is_feasible` calls on the Point-Obstacle model (the larger one,
 //! 2→16→16→1), then runs the two closed loops of [`loops`] and exits through semihosting: status 0 when
 //! everything loaded and no loop violated the true constraint, 1 otherwise.
 //!
 //! With the semihosting argument `measure` it stops after the measured calls (`run.sh` traces that run
-//! instruction by instruction). The same source builds for the Cortex-M4F (`thumbv7em-none-eabihf`,
+//! instruction by instruction). With `corrupt-signature` it boots with one bit of the Point-Obstacle
+//! model's signature flipped (in a RAM copy of the embedded file) and must refuse it: `run.sh` checks that
+//! this boot fails with a signature error and runs nothing. The same source builds for the Cortex-M4F (`thumbv7em-none-eabihf`,
 //! QEMU `mps2-an386`) and the Cortex-M0 (`thumbv6m-none-eabi`, QEMU `lm3s6965evb -cpu cortex-m0`).
 //! Which model files are embedded is chosen in `build.rs`.
 #![no_std]
@@ -35,8 +39,23 @@ const TARGET: &str = env!("PUCL_TARGET");
 
 /// Stack bytes painted below the caller for each measured call.
 const CALL_PAINT_BYTES: usize = 4096;
+/// Stack bytes painted below the caller for the measured signature verification.
+const VERIFY_PAINT_BYTES: usize = 16 * 1024;
 /// Stack bytes painted at boot for the whole-firmware high-water mark.
-const PEAK_PAINT_BYTES: usize = 16 * 1024;
+const PEAK_PAINT_BYTES: usize = 32 * 1024;
+/// Largest signed model the `corrupt-signature` mode copies into RAM.
+const CORRUPT_BUF: usize = 4096;
+
+/// What this boot does (the semihosting command line).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Boot checks, measured calls, closed loops.
+    Run,
+    /// Boot checks and measured calls only (traced by `run.sh`).
+    Measure,
+    /// Boot with a corrupted signature on the obstacle model: must refuse it.
+    CorruptSignature,
+}
 
 /// One `is_feasible` call, kept out of line so that `run.sh` can count the instructions executed between
 /// its entry and the return to its caller (the symbol name is fixed for that).
@@ -52,6 +71,17 @@ pub fn pucl_bench_is_feasible(model: &ConstraintModel<'_>, state: &[f32]) -> boo
 #[no_mangle]
 pub fn pucl_bench_from_bytes(bytes: &[u8]) -> Result<ConstraintModel<'_>, pucl_core::ModelError> {
     ConstraintModel::from_bytes(bytes)
+}
+
+/// Signature verification of a signed model (`pucl_core::signed::verify`: CRC of the model part, trailer,
+/// Ed25519 over the whole file), kept out of line so that `run.sh` can measure it like the others.
+#[inline(never)]
+#[no_mangle]
+pub fn pucl_bench_verify<'a>(
+    bytes: &'a [u8],
+    key: &[u8; 32],
+) -> Result<pucl_core::signed::Verified<'a>, pucl_core::ModelError> {
+    pucl_core::signed::verify(bytes, key)
 }
 
 /// Results of the measured calls.
@@ -79,14 +109,36 @@ fn bench(model: &ConstraintModel<'_>) -> Bench {
     result
 }
 
-/// Loads and describes one embedded model; `None` (after printing why) when it does not load or does not
-/// fit the point robot.
-fn load<'a>(name: &str, path: &str, bytes: &'a [u8]) -> Option<ConstraintModel<'a>> {
+/// Verifies, loads and describes one embedded signed model; `None` (after printing why) when its
+/// signature does not verify, it does not load, or it does not fit the point robot. Also returns the
+/// stack bytes the verification used.
+fn load<'a>(name: &str, path: &str, signed: &'a [u8]) -> (Option<ConstraintModel<'a>>, usize) {
+    let sp = stack::sp();
+    let lo = sp - VERIFY_PAINT_BYTES;
+    stack::paint(lo, sp);
+    let verified = pucl_bench_verify(black_box(signed), black_box(&models::PUBLIC_KEY));
+    let verify_stack = sp - stack::lowest_touched(lo, sp);
+    let v = match verified {
+        Ok(v) => v,
+        Err(e) => {
+            outln!("FAIL: model {} ({}, {} bytes signed) does not verify: {}; refusing to run it", name, path, signed.len(), e);
+            return (None, verify_stack);
+        }
+    };
+    outln!(
+        "SIGNATURE {} ok key={} counter={} signed_bytes={} verify_stack_bytes={}",
+        name,
+        models::KEY_PATH,
+        v.counter,
+        signed.len(),
+        verify_stack
+    );
+    let bytes = v.model;
     let model = match pucl_bench_from_bytes(black_box(bytes)) {
         Ok(m) => m,
         Err(e) => {
             outln!("FAIL: model {} ({}, {} bytes) does not load: {}", name, path, bytes.len(), e);
-            return None;
+            return (None, verify_stack);
         }
     };
     outln!(
@@ -122,9 +174,9 @@ fn load<'a>(name: &str, path: &str, bytes: &'a [u8]) -> Option<ConstraintModel<'
             model.state_dim(),
             pucl_core::robot::STATE_DIM
         );
-        return None;
+        return (None, verify_stack);
     }
-    Some(model)
+    (Some(model), verify_stack)
 }
 
 /// Runs one closed loop, filtered and unfiltered, and prints both. Returns whether the filtered loop kept
@@ -151,17 +203,39 @@ fn closed_loop(name: &str, scenario: Scenario, model: &ConstraintModel<'_>) -> (
 }
 
 /// Everything after boot; `true` when all went well.
-fn run(measure_only: bool) -> bool {
-    let circle = load("circle", models::CIRCLE_PATH, models::CIRCLE_BYTES);
-    let obstacle = load("obstacle", models::OBSTACLE_PATH, models::OBSTACLE_BYTES);
+fn run(mode: Mode) -> bool {
+    let mut copy = [0u8; CORRUPT_BUF];
+    let obstacle_signed = match mode {
+        Mode::CorruptSignature => {
+            // One bit of the signature's S half flipped: a canonical-looking S, so the whole verification
+            // runs and fails at the final comparison.
+            let n = models::OBSTACLE_SIGNED.len();
+            let Some(buf) = copy.get_mut(..n) else {
+                outln!("FAIL: the signed obstacle model ({} bytes) does not fit the RAM copy", n);
+                return false;
+            };
+            buf.copy_from_slice(models::OBSTACLE_SIGNED);
+            buf[n - 20] ^= 0x10;
+            outln!("CORRUPT obstacle signature byte {} flipped (bit 4)", n - 20);
+            &buf[..]
+        }
+        _ => models::OBSTACLE_SIGNED,
+    };
+    let (circle, _) = load("circle", models::CIRCLE_PATH, models::CIRCLE_SIGNED);
+    let (obstacle, verify_stack) = load("obstacle", models::OBSTACLE_PATH, obstacle_signed);
     let (Some(circle), Some(obstacle)) = (circle, obstacle) else {
         return false;
     };
+    outln!("VERIFY verify_calls=2 obstacle_verify_stack_bytes={}", verify_stack);
+    if verify_stack >= VERIFY_PAINT_BYTES {
+        outln!("FAIL: the signature verification used the whole painted stack window ({} bytes)", VERIFY_PAINT_BYTES);
+        return false;
+    }
 
     let b = bench(&obstacle);
     outln!(
         "BENCH obstacle_model_bytes={} bench_calls={} bench_verdicts={:#06x} bench_stack_bytes={}",
-        models::OBSTACLE_BYTES.len(),
+        models::OBSTACLE_SIGNED.len() - pucl_core::signed::SIGNED_TRAILER_LEN,
         loops::BENCH_STATES.len(),
         b.verdicts,
         b.stack_bytes
@@ -170,7 +244,7 @@ fn run(measure_only: bool) -> bool {
         outln!("FAIL: one is_feasible call used the whole painted stack window ({} bytes)", CALL_PAINT_BYTES);
         return false;
     }
-    if measure_only {
+    if mode == Mode::Measure {
         return true;
     }
 
@@ -189,15 +263,26 @@ fn main() -> ! {
     stack::paint(paint_lo, paint_hi);
 
     let mut buf = [0u8; 128];
-    let measure_only = host::command_line(&mut buf).split_ascii_whitespace().any(|a| a == "measure");
+    let args = host::command_line(&mut buf);
+    let mode = if args.split_ascii_whitespace().any(|a| a == "measure") {
+        Mode::Measure
+    } else if args.split_ascii_whitespace().any(|a| a == "corrupt-signature") {
+        Mode::CorruptSignature
+    } else {
+        Mode::Run
+    };
     outln!(
         "pucl firmware-example: target={} board={} mode={}",
         TARGET,
         BOARD,
-        if measure_only { "measure" } else { "run" }
+        match mode {
+            Mode::Run => "run",
+            Mode::Measure => "measure",
+            Mode::CorruptSignature => "corrupt-signature",
+        }
     );
 
-    let ok = run(measure_only);
+    let ok = run(mode);
 
     let low = stack::lowest_touched(paint_lo, paint_hi);
     outln!("STACK peak_stack_bytes={} (whole firmware, window {} bytes)", top - low, top - paint_lo);

@@ -5,8 +5,8 @@
 //! measure sizes ELF
 //!     Section sizes of a Cortex-M ELF: flash (everything loaded into flash: vector table, code, read-only
 //!     data, the load image of .data) and static RAM (.data + .bss + .uninit).
-//! measure calls ELF TRACE SYMBOL
-//!     Exact instruction counts of every call of function SYMBOL in a QEMU `-singlestep -d exec,nochain`
+//! measure calls ELF TRACE SYMBOL[=OUTFILE]...
+//!     Exact instruction counts of every call of each function SYMBOL (one pass; TRACE may be a FIFO) in a QEMU `-singlestep -d exec,nochain`
 //!     trace (one line per executed instruction, with its PC): a call runs from the first instruction at
 //!     SYMBOL's address to the first instruction executed back in the calling function, callees included.
 //!     Also lists every function executed during the calls and the sum of their sizes (the flash bytes of
@@ -205,70 +205,110 @@ fn sizes(elf: &Elf) {
     println!("static_ram_bytes={ram}");
 }
 
-fn calls(elf: &Elf, trace_path: &str, symbol: &str) -> Result<(), String> {
-    let sym = elf.symbol(symbol).ok_or_else(|| format!("symbol {symbol} not found in the ELF"))?;
-    let entry = sym.addr;
-    let map = FunctionMap::new(elf);
-    let file = std::fs::File::open(trace_path).map_err(|e| format!("{trace_path}: {e}"))?;
-    let mut counts: Vec<u64> = Vec::new();
-    let mut executed: BTreeMap<usize, u64> = BTreeMap::new();
-    let mut previous: Option<u32> = None;
-    // Some((caller function index, instructions so far)) while inside a call.
-    let mut inside: Option<(usize, u64)> = None;
-    for line in BufReader::new(file).lines() {
-        let line = line.map_err(|e| format!("{trace_path}: {e}"))?;
-        let Some(pc) = trace_pc(&line) else { continue };
-        match inside.as_mut() {
+/// Per-symbol state of [`calls`] while it reads the trace.
+struct Counter {
+    symbol: String,
+    entry: u32,
+    counts: Vec<u64>,
+    executed: BTreeMap<usize, u64>,
+    /// Some((caller function index, instructions so far)) while inside a call.
+    inside: Option<(usize, u64)>,
+}
+
+impl Counter {
+    fn step(&mut self, map: &FunctionMap, pc: u32, previous: Option<u32>) -> Result<(), String> {
+        match self.inside.as_mut() {
             Some((caller, n)) => {
                 let here = map.find(pc);
                 if here == Some(*caller) {
-                    counts.push(*n);
-                    inside = None;
+                    self.counts.push(*n);
+                    self.inside = None;
                 } else {
                     *n += 1;
                     if let Some(f) = here {
-                        *executed.entry(f).or_default() += 1;
+                        *self.executed.entry(f).or_default() += 1;
                     }
                 }
             }
-            None if pc == entry => {
+            None if pc == self.entry => {
                 let prev = previous.ok_or("trace starts inside the measured function")?;
                 let caller = map.find(prev).ok_or_else(|| format!("no function contains the call site {prev:#x}"))?;
                 if let Some(f) = map.find(pc) {
-                    *executed.entry(f).or_default() += 1;
+                    *self.executed.entry(f).or_default() += 1;
                 }
-                inside = Some((caller, 1));
+                self.inside = Some((caller, 1));
             }
             None => {}
         }
+        Ok(())
+    }
+
+    fn report(&self, map: &FunctionMap) -> Result<String, String> {
+        if self.inside.is_some() {
+            return Err(format!("trace ends inside a measured call of {}", self.symbol));
+        }
+        if self.counts.is_empty() {
+            return Err(format!("no call of {} in the trace", self.symbol));
+        }
+        let counts = &self.counts;
+        let min = *counts.iter().min().unwrap_or(&0);
+        let max = *counts.iter().max().unwrap_or(&0);
+        let mean = counts.iter().sum::<u64>() as f64 / counts.len() as f64;
+        let mut out = String::new();
+        out += &format!("calls={}\n", counts.len());
+        out += &format!("instructions_min={min}\n");
+        out += &format!("instructions_max={max}\n");
+        out += &format!("instructions_mean={mean:.1}\n");
+        out += &format!("instructions_each={}\n", counts.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","));
+        let mut code = 0u64;
+        for (&f, &n) in &self.executed {
+            let (start, _, name, size) = &map.ranges[f];
+            out += &format!("function addr={start:#010x} size={size} executed={n} name={name}\n");
+            code += *size as u64;
+        }
+        out += &format!("inference_flash_bytes={code}\n");
+        Ok(out)
+    }
+}
+
+/// Counts the calls of every `SYMBOL` (or `SYMBOL=OUTFILE`) in one pass over the trace, which may be a
+/// FIFO (run.sh pipes QEMU's trace through one instead of writing it to disk). A bare `SYMBOL` reports
+/// to stdout, `SYMBOL=OUTFILE` to that file.
+fn calls(elf: &Elf, trace_path: &str, targets: &[String]) -> Result<(), String> {
+    let map = FunctionMap::new(elf);
+    let mut counters = Vec::new();
+    let mut outputs = Vec::new();
+    for t in targets {
+        let (symbol, out) = match t.split_once('=') {
+            Some((s, o)) => (s, Some(o.to_string())),
+            None => (t.as_str(), None),
+        };
+        let sym = elf.symbol(symbol).ok_or_else(|| format!("symbol {symbol} not found in the ELF"))?;
+        counters.push(Counter { symbol: symbol.into(), entry: sym.addr, counts: Vec::new(), executed: BTreeMap::new(), inside: None });
+        outputs.push(out);
+    }
+    let file = std::fs::File::open(trace_path).map_err(|e| format!("{trace_path}: {e}"))?;
+    let mut previous: Option<u32> = None;
+    for line in BufReader::with_capacity(1 << 20, file).lines() {
+        let line = line.map_err(|e| format!("{trace_path}: {e}"))?;
+        let Some(pc) = trace_pc(&line) else { continue };
+        for c in counters.iter_mut() {
+            c.step(&map, pc, previous)?;
+        }
         previous = Some(pc);
     }
-    if inside.is_some() {
-        return Err("trace ends inside a measured call".into());
+    for (c, out) in counters.iter().zip(&outputs) {
+        let text = c.report(&map)?;
+        match out {
+            Some(path) => std::fs::write(path, text).map_err(|e| format!("{path}: {e}"))?,
+            None => print!("{text}"),
+        }
     }
-    if counts.is_empty() {
-        return Err(format!("no call of {symbol} in the trace"));
-    }
-    let min = *counts.iter().min().unwrap_or(&0);
-    let max = *counts.iter().max().unwrap_or(&0);
-    let mean = counts.iter().sum::<u64>() as f64 / counts.len() as f64;
-    println!("calls={}", counts.len());
-    println!("instructions_min={min}");
-    println!("instructions_max={max}");
-    println!("instructions_mean={mean:.1}");
-    println!("instructions_each={}", counts.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","));
-    let mut code = 0u64;
-    for (&f, &n) in &executed {
-        let (start, _, name, size) = &map.ranges[f];
-        println!("function addr={start:#010x} size={size} executed={n} name={name}");
-        code += *size as u64;
-    }
-    println!("inference_flash_bytes={code}");
     Ok(())
 }
 
 fn run(args: &[String]) -> Result<(), String> {
-    let usage = "usage: measure sizes ELF | measure calls ELF TRACE SYMBOL | measure symbol ELF SYMBOL";
+    let usage = "usage: measure sizes ELF | measure calls ELF TRACE SYMBOL[=OUT]... | measure symbol ELF SYMBOL";
     let cmd = args.get(1).ok_or(usage)?;
     let elf_path = args.get(2).ok_or(usage)?;
     let bytes = std::fs::read(elf_path).map_err(|e| format!("{elf_path}: {e}"))?;
@@ -278,7 +318,10 @@ fn run(args: &[String]) -> Result<(), String> {
             sizes(&elf);
             Ok(())
         }
-        "calls" => calls(&elf, args.get(3).ok_or(usage)?, args.get(4).ok_or(usage)?),
+        "calls" => {
+            let targets = args.get(4..).filter(|t| !t.is_empty()).ok_or(usage)?;
+            calls(&elf, args.get(3).ok_or(usage)?, targets)
+        }
         "symbol" => {
             let name = args.get(3).ok_or(usage)?;
             let s = elf.symbol(name).ok_or_else(|| format!("symbol {name} not found"))?;

@@ -30,8 +30,11 @@ fn exercise(bytes: &[u8], seed: &[u8]) {
         }
         let verdict = model.is_feasible(&state);
         assert_eq!(verdict, model.check(&state).unwrap_or(false));
-        let z = model.feasibility(&state).expect("finite state of the right length");
-        assert!(z.is_nan() || (0.0..=1.0).contains(&z));
+        // Never NaN: a probability in [0, 1], or (f32 models) an overflow, which is infeasible.
+        match model.feasibility(&state) {
+            Ok(z) => assert!((0.0..=1.0).contains(&z), "{z}"),
+            Err(e) => assert!(e == pucl_core::StateError::Overflow && !verdict, "{e:?}"),
+        }
         let _ = model.logit(&state);
         let _ = model.accumulator(&state);
         let _ = model.in_calibrated_range(&state);
