@@ -1,18 +1,100 @@
 //! `pucl inspect`: a model file's header and metadata as text, or everything (weights and scales
-//! included) as JSON.
+//! included) as JSON; with `--key`, the file's Ed25519 signature is verified first.
+//!
+//! Names read from the file (environment, state names) are printed escaped ([`escape`]): a file cannot
+//! send terminal escape sequences or bidirectional-text overrides to the terminal. Files larger than
+//! [`MAX_INSPECT_BYTES`] are refused without being read.
 
+use std::io::Read;
+use std::path::Path;
+
+use pucl_core::signed::{self, PUBLIC_KEY_LEN, SIGNATURE_MAGIC, SIGNED_TRAILER_LEN};
 use pucl_core::{Activation, Channel, ConstraintModel, ModelError, ModelKind};
 use serde_json::{json, Value};
 
+/// The largest file `pucl inspect` (and `pucl sign`) reads: 1 MiB. The largest model the format allows
+/// (8 f32 layers of 64 × 64, 255 state names of 64 bytes) is about 150 KiB.
+pub const MAX_INSPECT_BYTES: u64 = 1 << 20;
+
+/// Reads `path` if it is at most [`MAX_INSPECT_BYTES`] long; otherwise a one-line error.
+pub fn read_limited(path: &Path) -> Result<Vec<u8>, String> {
+    let cannot = |e: std::io::Error| format!("cannot read '{}': {e}", path.display());
+    let f = std::fs::File::open(path).map_err(cannot)?;
+    let too_big = |n: u64| {
+        format!("'{}' is {n} bytes, over the {MAX_INSPECT_BYTES}-byte limit for a .pucl file: not read", path.display())
+    };
+    let len = f.metadata().map_err(cannot)?.len();
+    if len > MAX_INSPECT_BYTES {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::new();
+    f.take(MAX_INSPECT_BYTES + 1).read_to_end(&mut bytes).map_err(cannot)?;
+    if bytes.len() as u64 > MAX_INSPECT_BYTES {
+        return Err(too_big(bytes.len() as u64)); // grew while being read
+    }
+    Ok(bytes)
+}
+
+/// `s` with every character that could act on a terminal escaped as `\u{…}`: control characters (C0,
+/// DEL, C1), bidirectional and zero-width formatting characters, and the backslash itself (`\\`), so
+/// that the escaped text is unambiguous.
+pub fn escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        let formatting = matches!(c, '\u{200B}'..='\u{200F}' | '\u{202A}'..='\u{202E}' | '\u{2060}'..='\u{2069}' | '\u{FEFF}');
+        if c == '\\' {
+            out.push_str("\\\\");
+        } else if c.is_control() || formatting {
+            out.push_str(&format!("\\u{{{:x}}}", c as u32));
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// What `describe` found out about a file's signature.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SignatureStatus {
+    /// No signature trailer.
+    Unsigned,
+    /// A signature trailer with this rollback counter, not checked (no key given).
+    NotVerified(u32),
+    /// The signature verified against the given key; its rollback counter.
+    Verified(u32),
+}
+
 /// Describes a `.pucl` file: a human-readable summary, or with `json` a JSON document holding the
-/// header, the metadata and every layer's stored weights and channel parameters.
-pub fn describe(bytes: &[u8], as_json: bool) -> Result<String, ModelError> {
-    let m = ConstraintModel::from_bytes(bytes)?;
-    let v = to_json(&m, bytes.len(), as_json);
+/// header, the metadata and every layer's stored weights and channel parameters. With `key`, the file
+/// must carry a valid signature by that key (`ModelError::Unsigned` / `BadSignature` otherwise); without
+/// it, a signed file is described and its signature reported as not verified.
+pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>) -> Result<String, ModelError> {
+    let (model_bytes, status) = match key {
+        Some(k) => {
+            let v = signed::verify(bytes, k)?;
+            (v.model, SignatureStatus::Verified(v.counter))
+        }
+        None => {
+            let n = signed::model_len(bytes)?;
+            match bytes.get(n..) {
+                Some(t) if t.len() == SIGNED_TRAILER_LEN && t[..4] == SIGNATURE_MAGIC => {
+                    (&bytes[..n], SignatureStatus::NotVerified(u32::from_le_bytes([t[4], t[5], t[6], t[7]])))
+                }
+                _ => (bytes, SignatureStatus::Unsigned),
+            }
+        }
+    };
+    let m = ConstraintModel::from_bytes(model_bytes)?;
+    let mut v = to_json(&m, bytes.len(), as_json);
+    v["signature"] = match status {
+        SignatureStatus::Unsigned => json!("none"),
+        SignatureStatus::NotVerified(c) => json!({"status": "not verified (no --key)", "counter": c}),
+        SignatureStatus::Verified(c) => json!({"status": "verified", "counter": c}),
+    };
     if as_json {
         return Ok(serde_json::to_string_pretty(&v).expect("JSON values serialise"));
     }
-    let names: Vec<&str> = m.state_names().collect();
+    let names: Vec<String> = m.state_names().map(escape).collect();
     let inputs: Vec<String> = m
         .inputs()
         .iter()
@@ -27,7 +109,12 @@ pub fn describe(bytes: &[u8], as_json: bool) -> Result<String, ModelError> {
         .collect();
     let mut s = String::new();
     s += &format!("format      .pucl v{} ({}), {} bytes\n", pucl_core::FORMAT_VERSION, kind(m.kind()), bytes.len());
-    s += &format!("environment {} (seed {})\n", m.env(), m.seed());
+    s += &match status {
+        SignatureStatus::Unsigned => "signature   none\n".to_string(),
+        SignatureStatus::NotVerified(c) => format!("signature   Ed25519, rollback counter {c}, NOT verified (give --key KEY.pub)\n"),
+        SignatureStatus::Verified(c) => format!("signature   Ed25519, rollback counter {c}, verified\n"),
+    };
+    s += &format!("environment {} (seed {})\n", escape(m.env()), m.seed());
     s += &format!("state       [{}] (dimension {})\n", names.join(", "), m.state_dim());
     s += &format!("inputs      [{}]\n", inputs.join(", "));
     s += &format!("layers      {}\n", shape.join(", "));
@@ -105,10 +192,10 @@ fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
         "format_version": pucl_core::FORMAT_VERSION,
         "kind": kind(m.kind()),
         "bytes": size,
-        "env": m.env(),
+        "env": escape(m.env()),
         "seed": m.seed(),
         "state_dim": m.state_dim(),
-        "state_names": m.state_names().collect::<Vec<_>>(),
+        "state_names": m.state_names().map(escape).collect::<Vec<_>>(),
         "inputs": inputs,
         "input_scale": m.input_scale().map(num),
         "threshold": num(m.threshold()),
@@ -127,12 +214,14 @@ fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
 mod tests {
     use super::*;
 
+    const CIRCLE: &[u8] = include_bytes!("../../core/tests/data/circle-handmade.pucl");
+
     #[test]
     fn describes_the_handmade_model() {
-        let bytes = include_bytes!("../../core/tests/data/circle-handmade.pucl");
-        let text = describe(bytes, false).unwrap();
-        assert!(text.contains("point-circle") && text.contains("int8"), "{text}");
-        let v: Value = serde_json::from_str(&describe(bytes, true).unwrap()).unwrap();
+        let bytes = CIRCLE;
+        let text = describe(bytes, false, None).unwrap();
+        assert!(text.contains("point-circle") && text.contains("int8") && text.contains("signature   none"), "{text}");
+        let v: Value = serde_json::from_str(&describe(bytes, true, None).unwrap()).unwrap();
         assert_eq!(v["kind"], "int8");
         let layers = v["layers"].as_array().unwrap();
         assert_eq!(layers.last().unwrap()["out"], 1);
@@ -142,6 +231,56 @@ mod tests {
             .iter()
             .flat_map(|row| row.as_array().unwrap().iter())
             .all(|w| w.as_f64().unwrap().abs() <= 127.0));
-        assert!(describe(&bytes[..bytes.len() - 1], false).is_err());
+        assert!(describe(&bytes[..bytes.len() - 1], false, None).is_err());
+    }
+
+    #[test]
+    fn names_are_escaped() {
+        assert_eq!(escape("x\u{1b}[2J\u{7}y"), "x\\u{1b}[2J\\u{7}y");
+        assert_eq!(escape("a\u{9b}b\u{202e}c\\d"), "a\\u{9b}b\\u{202e}c\\\\d");
+        assert_eq!(escape("ψ θ, x_dot"), "ψ θ, x_dot");
+        // A model whose environment and state names hold escape sequences.
+        let names = ["x\u{1b}]0;owned\u{7}", "y", "\u{202e}psi"];
+        let spec_layers = [pucl_core::FloatLayer { in_dim: 1, out_dim: 1, weights: &[1.0], layout: pucl_core::WeightLayout::OutIn, bias: &[0.0], activation: Activation::Identity }];
+        let spec = pucl_core::FloatModelSpec { state_dim: 3, inputs: &[0], mean: &[0.0], scale: &[1.0], layers: &spec_layers, threshold: 0.5 };
+        let meta = pucl_core::Metadata::new("env\u{1b}[31m", &names, 1);
+        let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
+        let n = pucl_core::encode_f32(&spec, &meta, &mut buf).unwrap();
+        for json in [false, true] {
+            let text = describe(&buf[..n], json, None).unwrap();
+            assert!(!text.chars().any(|c| c == '\u{1b}' || c == '\u{7}' || c == '\u{202e}'), "{text}");
+        }
+        let text = describe(&buf[..n], false, None).unwrap();
+        assert!(text.contains("env\\u{1b}[31m") && text.contains("\\u{202e}psi"), "{text}");
+    }
+
+    #[test]
+    fn large_files_are_refused_unread() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("big.pucl");
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_len(MAX_INSPECT_BYTES + 1).unwrap();
+        let e = read_limited(&p).unwrap_err();
+        assert!(e.contains("over the 1048576-byte limit") && !e.contains('\n'), "{e}");
+        std::fs::write(&p, CIRCLE).unwrap();
+        assert_eq!(read_limited(&p).unwrap(), CIRCLE);
+    }
+
+    #[test]
+    fn signatures_are_reported_and_verified() {
+        use ed25519_dalek::SigningKey;
+        let key = SigningKey::from_bytes(&[9u8; 32]);
+        let pk = key.verifying_key().to_bytes();
+        let signed = crate::sign::sign_bytes(CIRCLE, 3, &key).unwrap();
+        let text = describe(&signed, false, None).unwrap();
+        assert!(text.contains("rollback counter 3, NOT verified"), "{text}");
+        let text = describe(&signed, false, Some(&pk)).unwrap();
+        assert!(text.contains("rollback counter 3, verified"), "{text}");
+        let other = SigningKey::from_bytes(&[8u8; 32]).verifying_key().to_bytes();
+        assert_eq!(describe(&signed, false, Some(&other)).err(), Some(ModelError::BadSignature));
+        assert_eq!(describe(CIRCLE, false, Some(&pk)).err(), Some(ModelError::Unsigned));
+        let mut bad = signed.clone();
+        bad[20] ^= 1;
+        assert!(describe(&bad, false, Some(&pk)).is_err());
     }
 }

@@ -27,6 +27,7 @@ pub mod plot;
 pub mod ppo;
 pub mod pu;
 pub mod rng;
+pub mod sign;
 pub mod train;
 pub mod trajectory;
 

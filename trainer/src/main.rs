@@ -62,11 +62,36 @@ enum Command {
     Experiment(ExperimentArgs),
     /// Print a model file's header and metadata (with --json: also its weights and scales).
     Inspect {
-        /// The .pucl file.
+        /// The .pucl file (signed or not).
         model: PathBuf,
         /// Print everything as JSON.
         #[arg(long)]
         json: bool,
+        /// Verify the file's Ed25519 signature with this public key file (KEY.pub from `pucl keygen`);
+        /// an unsigned or wrongly signed file is then an error.
+        #[arg(long, value_name = "PUB")]
+        key: Option<PathBuf>,
+    },
+    /// Generate an Ed25519 key pair for signing models (randomness from the operating system, never a
+    /// seed): the secret key to KEY (mode 0600), the public key to KEY.pub.
+    Keygen {
+        /// The secret key file to create (it must not exist).
+        #[arg(long, value_name = "KEY")]
+        out: PathBuf,
+    },
+    /// Sign a .pucl model with a secret key from `pucl keygen`; writes <stem>.signed.pucl beside it.
+    Sign {
+        /// The .pucl file (unsigned).
+        model: PathBuf,
+        /// The secret key file.
+        #[arg(long, value_name = "KEY")]
+        key: PathBuf,
+        /// Rollback counter stored in the signed trailer (raise it with every release of a model).
+        #[arg(long, default_value_t = 0)]
+        counter: u32,
+        /// Output file (default: <stem>.signed.pucl beside the model).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Load a demonstration CSV and print each trajectory's start state and return.
     Demos {
@@ -275,9 +300,10 @@ fn train(args: TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn inspect(model: &std::path::Path, json: bool) -> Result<(), String> {
-    let bytes = std::fs::read(model).map_err(|e| format!("cannot read '{}': {e}", model.display()))?;
-    let text = pucl_trainer::inspect::describe(&bytes, json).map_err(|e| format!("'{}': {e}", model.display()))?;
+fn inspect(model: &std::path::Path, json: bool, key: Option<&std::path::Path>) -> Result<(), String> {
+    let bytes = pucl_trainer::inspect::read_limited(model)?;
+    let key = key.map(pucl_trainer::sign::read_public).transpose()?;
+    let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref()).map_err(|e| format!("'{}': {e}", model.display()))?;
     println!("{text}");
     Ok(())
 }
@@ -347,7 +373,17 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Train(args) => train(args),
         Command::Experiment(args) => experiment(args),
-        Command::Inspect { model, json } => inspect(&model, json),
+        Command::Inspect { model, json, key } => inspect(&model, json, key.as_deref()),
+        Command::Keygen { out } => {
+            let public = pucl_trainer::sign::keygen(&out)?;
+            println!("secret key {} (mode 0600, keep it off the robot), public key {}", out.display(), public.display());
+            Ok(())
+        }
+        Command::Sign { model, key, counter, out } => {
+            let written = pucl_trainer::sign::sign_file(&model, &key, counter, out.as_deref())?;
+            println!("signed {} (rollback counter {counter}) -> {}", model.display(), written.display());
+            Ok(())
+        }
         Command::Demos { env: name, variant: v, file } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
             let demos = Demonstrations::read(&file, env.as_ref()).map_err(|e| e.to_string())?;
