@@ -202,25 +202,27 @@ fn closed_loop(name: &str, scenario: Scenario, model: &ConstraintModel<'_>) -> (
     (r.violations == 0, r.violations)
 }
 
-/// Everything after boot; `true` when all went well.
-fn run(mode: Mode) -> bool {
+/// Boots with one bit of the obstacle model's signature flipped, in a RAM copy (flash is read-only), and
+/// then exactly as [`run`] does; `true` only if everything went well (it must not).
+#[inline(never)]
+fn run_corrupted() -> bool {
     let mut copy = [0u8; CORRUPT_BUF];
-    let obstacle_signed = match mode {
-        Mode::CorruptSignature => {
-            // One bit of the signature's S half flipped: a canonical-looking S, so the whole verification
-            // runs and fails at the final comparison.
-            let n = models::OBSTACLE_SIGNED.len();
-            let Some(buf) = copy.get_mut(..n) else {
-                outln!("FAIL: the signed obstacle model ({} bytes) does not fit the RAM copy", n);
-                return false;
-            };
-            buf.copy_from_slice(models::OBSTACLE_SIGNED);
-            buf[n - 20] ^= 0x10;
-            outln!("CORRUPT obstacle signature byte {} flipped (bit 4)", n - 20);
-            &buf[..]
-        }
-        _ => models::OBSTACLE_SIGNED,
+    // One bit of the signature's S half flipped: a canonical-looking S, so the whole verification
+    // runs and fails at the final comparison.
+    let n = models::OBSTACLE_SIGNED.len();
+    let Some(buf) = copy.get_mut(..n) else {
+        outln!("FAIL: the signed obstacle model ({} bytes) does not fit the RAM copy", n);
+        return false;
     };
+    buf.copy_from_slice(models::OBSTACLE_SIGNED);
+    buf[n - 20] ^= 0x10;
+    outln!("CORRUPT obstacle signature byte {} flipped (bit 4)", n - 20);
+    run(Mode::CorruptSignature, buf)
+}
+
+/// Everything after boot, with `obstacle_signed` as the Point-Obstacle model; `true` when all went well.
+#[inline(never)]
+fn run(mode: Mode, obstacle_signed: &[u8]) -> bool {
     let (circle, _) = load("circle", models::CIRCLE_PATH, models::CIRCLE_SIGNED);
     let (obstacle, verify_stack) = load("obstacle", models::OBSTACLE_PATH, obstacle_signed);
     let (Some(circle), Some(obstacle)) = (circle, obstacle) else {
@@ -282,7 +284,10 @@ fn main() -> ! {
         }
     );
 
-    let ok = run(mode);
+    let ok = match mode {
+        Mode::CorruptSignature => run_corrupted(),
+        _ => run(mode, models::OBSTACLE_SIGNED),
+    };
 
     let low = stack::lowest_touched(paint_lo, paint_hi);
     outln!("STACK peak_stack_bytes={} (whole firmware, window {} bytes)", top - low, top - paint_lo);

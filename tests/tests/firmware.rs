@@ -1,5 +1,7 @@
-//! The firmware example (issue 5): its test model, its closed loops on the host, and the firmware itself
-//! built for the Cortex-M4F and the Cortex-M0 and run under QEMU by `firmware-example/run.sh`.
+//! The firmware example (issues 5 and 13): its test model, its closed loops on the host, and the firmware
+//! itself built for the Cortex-M4F and the Cortex-M0 and run under QEMU by `firmware-example/run.sh`,
+//! including the boot-time signature verification and a boot with a corrupted signature that must be
+//! refused.
 //!
 //! The firmware test needs `qemu-system-arm` and the rustup targets `thumbv7em-none-eabihf` and
 //! `thumbv6m-none-eabi` (`.ci/firmware-deps.sh` installs them). Without them it FAILS; set
@@ -245,6 +247,32 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
         assert!(instr > 100, "an is_feasible call on a 2→16→16→1 net takes more than 100 instructions: {line}");
         let stack: u64 = field(line, "stack_bytes").parse().unwrap();
         assert!(stack > 0 && stack < 1024, "{line}");
+    }
+
+    // Boot-time signature verification: both models verified on both cores, its cost reported per core,
+    // and a boot with a corrupted signature refused (run.sh fails otherwise; checked here too).
+    for core in ["m4", "m0"] {
+        let tag = format!("{core}: verify_instructions=");
+        let line = lines.iter().find(|l| l.starts_with(&tag)).unwrap_or_else(|| panic!("no {tag:?} line"));
+        let keys: Vec<&str> = line.split_whitespace().skip(1).map(|t| t.split('=').next().unwrap()).collect();
+        assert_eq!(keys, ["verify_instructions", "verify_code_bytes", "verify_stack_bytes", "corrupted_signature"], "{line}");
+        let instr: u64 = field(line, "verify_instructions").parse().unwrap();
+        assert!(instr > 100_000, "an Ed25519 verification takes more than 100,000 instructions: {line}");
+        for k in ["verify_code_bytes", "verify_stack_bytes"] {
+            assert!(field(line, k).parse::<u64>().unwrap() > 0, "{line}");
+        }
+        assert_eq!(field(line, "corrupted_signature"), "refused", "{line}");
+        let prefix = format!("  {core} | ");
+        for name in ["circle", "obstacle"] {
+            let sig = format!("SIGNATURE {name} ok ");
+            assert!(lines.iter().filter_map(|l| l.strip_prefix(&prefix)).any(|l| l.starts_with(&sig)), "{core}: no {sig:?}");
+        }
+        let refused = format!("  {core} | corrupt-signature | FAIL: model obstacle ");
+        assert!(lines.iter().any(|l| l.starts_with(&refused) && l.contains("signature check failed")), "{core}: no refusal");
+        assert!(
+            !lines.iter().any(|l| l.starts_with(&format!("  {core} | corrupt-signature | LOOP "))),
+            "{core}: the corrupt-signature boot ran a loop"
+        );
     }
 
     // The device ran the same loops as the host, with the same verdicts, bit for bit.
