@@ -13,7 +13,7 @@ use pucl_core::{
     FloatModelSpec, Metadata, ModelError, ModelKind, StateError, WeightLayout,
 };
 
-const FILES: usize = 26_000;
+const FILES: usize = 28_000;
 const STATES_PER_FILE: usize = 16;
 
 /// ≥ 20,000 random valid files: every one loads, the kernel's accumulator equals the reference's, its
