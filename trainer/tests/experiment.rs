@@ -62,13 +62,14 @@ fn tiny_experiment_writes_consistent_outputs() {
             assert_eq!(row["timesteps"], last["timesteps"]);
             finals.push(last["iou"].parse::<f64>().unwrap());
         }
-        // The table's final-IoU cell is the mean ± std of the two logs' last IoUs.
+        // The table's final-IoU cell is the mean ± the 95 % CI half-width of the two logs' last IoUs:
+        // t₀.₉₇₅(1) = 12.706 times the sample std |a − b|/√2, over √2.
         let mean = (finals[0] + finals[1]) / 2.0;
-        let std = (finals[0] - finals[1]).abs() / 2.0;
+        let half = 12.706 * (finals[0] - finals[1]).abs() / 2.0;
         let label = if method == "pu" { "| PU + memory |" } else { "| MECL |" };
         let line = table.lines().find(|l| l.starts_with(label)).expect("table row");
         let cell = line.split('|').nth(2).unwrap().trim();
-        assert_eq!(cell, format!("{mean:.3} ± {std:.3}"), "{line}");
+        assert_eq!(cell, format!("{mean:.3} ± {half:.3}"), "{line}");
     }
 
     // The same experiment one run at a time gives the same logs (the timing column aside).
