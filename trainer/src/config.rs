@@ -259,7 +259,8 @@ mod tests {
 
     #[test]
     fn configs_saved_before_the_learners_still_load() {
-        let text = builtin_text("point-circle").unwrap().replace("method = \"pu\"\n", "");
+        let text: String =
+            builtin_text("point-circle").unwrap().lines().filter(|l| !l.starts_with("method =")).map(|l| format!("{l}\n")).collect();
         let old = text.replace("[pu]\n", "[pu]\nmemory = false\n");
         assert_eq!(TrainConfig::parse(&old, "old", &[]).unwrap().method, Method::PuNoMemory);
         let old = text.replace("[pu]\n", "[pu]\nmemory = true\n");

@@ -299,7 +299,7 @@ mod tests {
         assert!((v.episodes_violating - 2.0 / 3.0).abs() < 1e-6);
         assert!(v.ci_low <= v.rate && v.rate <= v.ci_high && v.ci_low >= 0.0 && v.ci_high <= 1.0);
         assert_eq!(violation_stats(&eps, 500), v, "reproducible");
-        let none = violation_stats(&[vec![0.0; 3]; 5], 100);
+        let none = violation_stats(&vec![vec![0.0; 3]; 5], 100);
         assert_eq!((none.rate, none.ci_low, none.ci_high, none.episodes_violating), (0.0, 0.0, 0.0, 0.0));
     }
 
