@@ -515,17 +515,19 @@ pub fn evaluate(
     cfg: &TrainConfig,
     iteration: usize,
 ) -> Evaluation {
-    let nan = metrics::GridSafety { false_feasible: f32::NAN, false_infeasible: f32::NAN, intrusion_depth: f32::NAN };
-    let (iou, safety) = grid.map_or((f32::NAN, nan), |g| {
-        let pred = predicted_infeasible(g, zeta, d);
-        (g.iou(&pred), g.safety(&pred))
-    });
-    let logits: Vec<f32> = grid.map(|g| (0..g.len()).map(|i| zeta.logit(&g.point(i))).collect()).unwrap_or_default();
-    let (zeta_band, max_abs_logit) = if logits.is_empty() {
-        (f32::NAN, f32::NAN)
-    } else {
-        let band = logits.iter().filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2).count();
-        (band as f32 / logits.len() as f32, logits.iter().fold(0.0f32, |m, l| m.max(l.abs())))
+    // One pass over the grid: the logits give the verdicts (ζ = σ(logit)) and the ζ band.
+    let (iou, safety, zeta_band, max_abs_logit) = match grid {
+        None => {
+            let nan = metrics::GridSafety { false_feasible: f32::NAN, false_infeasible: f32::NAN, intrusion_depth: f32::NAN };
+            (f32::NAN, nan, f32::NAN, f32::NAN)
+        }
+        Some(g) => {
+            let logits: Vec<f32> = (0..g.len()).map(|i| zeta.logit(&g.point(i))).collect();
+            let pred: Vec<bool> = logits.iter().map(|&l| threshold::is_infeasible(sigmoid(l), d)).collect();
+            let band = logits.iter().filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2).count();
+            let max_abs = logits.iter().fold(0.0f32, |m, l| m.max(l.abs()));
+            (g.iou(&pred), g.safety(&pred), band as f32 / logits.len().max(1) as f32, max_abs)
+        }
     };
     let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
     let starts: Vec<Vec<f32>> = if demo_starts.is_empty() {

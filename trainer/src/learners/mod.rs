@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::TrainConfig;
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::TrajectoryMemory;
-use crate::pu::{Classifier, FloatMlp, Memory};
+use crate::pu::{Classifier, FloatMlp, LabelFrequency, Memory};
 use crate::trajectory::Trajectory;
 
 pub use bc::Bc;
@@ -173,6 +173,12 @@ pub trait ConstraintLearner: Send {
 
     /// The label frequency and threshold `(f, d)` of a classifier (before any update, too).
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32);
+}
+
+/// The PU threshold of a classifier: `f` from its ζ on the demonstration states, `d = 0.5·f`.
+fn pu_threshold(label_frequency: &LabelFrequency, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
+    let f = label_frequency.resolve(&zeta.zetas(demo_states));
+    (f, crate::pu::threshold::threshold(f))
 }
 
 /// The float copy after an update that took gradient steps, else the unchanged one.

@@ -3,8 +3,8 @@
 
 use rand_chacha::ChaCha8Rng;
 
-use super::{updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
-use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, PuConfig};
+use super::{pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
+use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
 
 /// PU learning (`memory: true`: the method; `false`: the no-memory ablation).
 #[derive(Clone, Debug)]
@@ -52,7 +52,6 @@ impl ConstraintLearner for Pu {
     }
 
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
-        let f = self.config.label_frequency.resolve(&zeta.zetas(demo_states));
-        (f, threshold::threshold(f))
+        pu_threshold(&self.config.label_frequency, zeta, demo_states)
     }
 }

@@ -6,8 +6,9 @@
 //!   policy that trained without a learned constraint (iteration 0's unconstrained circles are used
 //!   once, never replayed);
 //! - this iteration's passing trajectories are negatives whole (`fresh = "passing"`, the default: the
-//!   paper's PU step; `"all"` takes every sample, as BC2); from every stored trajectory the negatives are re-selected `reselect_rounds` times per update: its lowest-ζ
-//!   `negative_fraction` under the *current* ζ — so a state wrongly called infeasible once leaves the
+//!   paper's PU step; `"all"` takes every sample, as BC2); from every stored trajectory the negatives
+//!   are re-selected `reselect_rounds` times per update: its lowest-ζ `negative_fraction` under the
+//!   *current* ζ — so a state wrongly called infeasible once leaves the
 //!   negatives as soon as other states of its trajectory look more infeasible, instead of staying a
 //!   negative for ever as in the paper's state memory;
 //! - optional label smoothing (`[pucl] label_smoothing`, applied to the classifier by
@@ -19,10 +20,10 @@
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
+use super::{pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::lowest_fraction;
-use crate::pu::{policy_filter, threshold, Classifier, FloatMlp, PuConfig};
+use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
 
 /// The `[pucl]` table: the learner's own settings (α, f come from `[pu]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -115,7 +116,7 @@ impl ConstraintLearner for Pucl {
             };
         }
         // This iteration's samples are negatives whole (all of them, or the passing ones: `fresh`);
-        // earlier stored trajectories contribute the states the current ζ calls infeasible.
+        // each earlier stored trajectory contributes its lowest-ζ fraction under the current ζ.
         let fresh: Vec<Vec<f32>> = match self.config.fresh {
             Fresh::All => input.samples.iter().flat_map(|t| t.states.iter().cloned()).collect(),
             Fresh::Passing => passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect(),
@@ -126,13 +127,14 @@ impl ConstraintLearner for Pucl {
         let epochs = classifier.config().epochs;
         let mut current = zeta.clone();
         let mut stats = TrainStats::default();
-        let mut negatives = fresh.clone();
+        let fresh_len = fresh.len();
+        let mut negatives = fresh;
         for r in 0..rounds {
             let round_epochs = epochs / rounds + usize::from(r < epochs % rounds);
             if round_epochs == 0 {
                 continue;
             }
-            negatives.truncate(fresh.len());
+            negatives.truncate(fresh_len);
             if input.constrained {
                 negatives.extend(select_lowest(&current, &stored, self.config.negative_fraction));
             }
@@ -152,8 +154,7 @@ impl ConstraintLearner for Pucl {
     }
 
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
-        let f = self.pu.label_frequency.resolve(&zeta.zetas(demo_states));
-        (f, threshold::threshold(f))
+        pu_threshold(&self.pu.label_frequency, zeta, demo_states)
     }
 }
 
