@@ -6,7 +6,11 @@ fn main() {
     #[cfg(feature = "mujoco")]
     {
         println!("cargo:rerun-if-changed=csrc/pucl_mujoco.c");
-        cc::Build::new().file("csrc/pucl_mujoco.c").std("c11").warnings(true).compile("pucl_mujoco");
+        cc::Build::new()
+            .file("csrc/pucl_mujoco.c")
+            .std("c11")
+            .warnings(true)
+            .compile("pucl_mujoco");
         // Debian's libmujoco-dev puts libmujoco.so on the default search path.
         if let Ok(dir) = std::env::var("MUJOCO_LIB_DIR") {
             println!("cargo:rustc-link-search=native={dir}");

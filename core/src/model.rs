@@ -76,7 +76,9 @@ impl fmt::Display for StateError {
                 write!(f, "state has {found} entries, the model expects {expected}")
             }
             StateError::NotFinite { index } => write!(f, "state entry {index} is NaN or infinite"),
-            StateError::Overflow => f.write_str("the model's f32 arithmetic overflowed for this state"),
+            StateError::Overflow => {
+                f.write_str("the model's f32 arithmetic overflowed for this state")
+            }
         }
     }
 }

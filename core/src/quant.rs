@@ -658,7 +658,12 @@ pub(crate) struct InputMap {
 /// (state units) exactly as FORMAT.md specifies; the loader recomputes it and requires equality with
 /// the stored `(a, b)`. Errors: `InvalidCalibration` (the normalised range is not finite),
 /// `LimitsExceeded` (`a` or `b` not finite, `a = 0`, or the step `scale / a` not finite in f32).
-pub(crate) fn input_map(mean: f32, scale: f32, r_lo: f32, r_hi: f32) -> Result<InputMap, ModelError> {
+pub(crate) fn input_map(
+    mean: f32,
+    scale: f32,
+    r_lo: f32,
+    r_hi: f32,
+) -> Result<InputMap, ModelError> {
     let u0 = ((r_lo - mean) * scale) as f64;
     let u1 = ((r_hi - mean) * scale) as f64;
     if !u0.is_finite() || !u1.is_finite() {

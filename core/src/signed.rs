@@ -73,7 +73,10 @@ pub fn signing_message(model: &[u8], counter: u32, out: &mut [u8]) -> Result<usi
 /// when the file ends where the `.pucl` file ends; [`ModelError::BadSignature`] when the trailer is
 /// not exactly [`SIGNED_TRAILER_LEN`] bytes opening with [`SIGNATURE_MAGIC`], the key is not a valid
 /// Ed25519 public key, or the signature does not verify.
-pub fn verify<'a>(bytes: &'a [u8], public_key: &[u8; PUBLIC_KEY_LEN]) -> Result<Verified<'a>, ModelError> {
+pub fn verify<'a>(
+    bytes: &'a [u8],
+    public_key: &[u8; PUBLIC_KEY_LEN],
+) -> Result<Verified<'a>, ModelError> {
     let len = model_len(bytes)?;
     let (model, trailer) = match bytes.split_at_checked(len) {
         Some(parts) => parts,
@@ -97,9 +100,7 @@ pub fn verify<'a>(bytes: &'a [u8], public_key: &[u8; PUBLIC_KEY_LEN]) -> Result<
         return Err(ModelError::BadSignature);
     }
     let key = VerifyingKey::from_bytes(public_key).map_err(|_| ModelError::BadSignature)?;
-    let signed = bytes
-        .get(..len + 8)
-        .ok_or(ModelError::BadSignature)?;
+    let signed = bytes.get(..len + 8).ok_or(ModelError::BadSignature)?;
     key.verify_strict(signed, &Signature::from_bytes(sig))
         .map_err(|_| ModelError::BadSignature)?;
     Ok(Verified {

@@ -4,9 +4,9 @@
 
 mod common;
 
+use common::circle;
 use common::random_mlp::{RandomMlp, Rng};
 use common::reference::{self, random_model, random_state, Model};
-use common::circle;
 use pucl_core::format::{crc32, HEADER_LEN};
 use pucl_core::{
     encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
@@ -22,7 +22,8 @@ const STATES_PER_FILE: usize = 16;
 #[test]
 fn differential_kernel_vs_reference_over_random_valid_files() {
     let mut g = Rng(0x13_13_13);
-    let (mut states, mut feasible, mut contradictions, mut clamped) = (0usize, 0usize, 0usize, 0usize);
+    let (mut states, mut feasible, mut contradictions, mut clamped) =
+        (0usize, 0usize, 0usize, 0usize);
     for f in 0..FILES {
         let m = random_model(&mut g);
         let file = m.file();
@@ -33,7 +34,10 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
         assert_eq!(model.kind(), ModelKind::Int8);
         assert_eq!(model.threshold_int(), Some(m.threshold_int));
         let step = model.input_scale().unwrap();
-        assert!(step.is_finite() && step > 0.0, "file {f}: input_scale {step}");
+        assert!(
+            step.is_finite() && step > 0.0,
+            "file {f}: input_scale {step}"
+        );
         if m.threshold_int.unsigned_abs() == 1 << 23 {
             clamped += 1;
         }
@@ -41,7 +45,11 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
             let s = random_state(&mut g, &m);
             let want = m.feasible(&s);
             let acc = model.accumulator(&s).unwrap().unwrap();
-            assert_eq!(acc as i64, m.accumulator(&s), "file {f} state {s:?}: accumulator");
+            assert_eq!(
+                acc as i64,
+                m.accumulator(&s),
+                "file {f} state {s:?}: accumulator"
+            );
             let got = model.is_feasible(&s);
             contradictions += usize::from(got != want);
             assert_eq!(model.check(&s), Ok(got));
@@ -53,8 +61,14 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
             feasible += usize::from(want);
         }
         // Exactness: the neighbours of T are other models, and not this file's.
-        for t in [m.threshold_int.wrapping_sub(1), m.threshold_int.wrapping_add(1)] {
-            let bad = Model { threshold_int: t, ..m.clone() };
+        for t in [
+            m.threshold_int.wrapping_sub(1),
+            m.threshold_int.wrapping_add(1),
+        ] {
+            let bad = Model {
+                threshold_int: t,
+                ..m.clone()
+            };
             assert_eq!(
                 ConstraintModel::from_bytes(&bad.file()).err(),
                 Some(ModelError::Malformed),
@@ -80,7 +94,13 @@ fn one_layer(logit_scale: f32, d: f32, t: i32, bias: i32, w: i32) -> Model {
         range: vec![(lo, hi)],
         quant: vec![reference::input_map(mean, scale, lo, hi).unwrap()],
         logit_scale,
-        layers: vec![reference::Layer { out_dim: 1, slope: None, w: vec![vec![w]], bias: vec![bias], mult: vec![] }],
+        layers: vec![reference::Layer {
+            out_dim: 1,
+            slope: None,
+            w: vec![vec![w]],
+            bias: vec![bias],
+            mult: vec![],
+        }],
         threshold: d,
         threshold_int: t,
         bound: 0.5,
@@ -94,9 +114,18 @@ fn one_layer(logit_scale: f32, d: f32, t: i32, bias: i32, w: i32) -> Model {
 /// (`T = i32::MIN`, then `is_feasible([12, 0, 0])` although `ζ = 0.5 < d`).
 #[test]
 fn reproducer_1_tiny_logit_scale_no_longer_bypasses_the_threshold() {
-    for (ls, d) in [(1e-39f32, 0.6f32), (1e-37, 1e-30), (1e-37, 0.9), (1e-45, 0.7)] {
+    for (ls, d) in [
+        (1e-39f32, 0.6f32),
+        (1e-37, 1e-30),
+        (1e-37, 0.9),
+        (1e-45, 0.7),
+    ] {
         let bad = one_layer(ls, d, i32::MIN, 0, 127);
-        assert_eq!(ConstraintModel::from_bytes(&bad.file()).err(), Some(ModelError::Malformed), "{ls} {d}");
+        assert_eq!(
+            ConstraintModel::from_bytes(&bad.file()).err(),
+            Some(ModelError::Malformed),
+            "{ls} {d}"
+        );
         // The exact T is clamped to ±2^23 (every accumulator is inside): it loads and agrees.
         let t = reference::threshold_int(d, ls);
         assert_eq!(t.unsigned_abs(), 1 << 23);
@@ -121,7 +150,11 @@ fn reproducer_2_threshold_check_is_exact() {
     assert!(t > 4_000_000 && t < 6_000_000, "{t}");
     for off in -50i32..=50 {
         let m = one_layer(1e-7, d, t + off, 0, 1);
-        assert_eq!(ConstraintModel::from_bytes(&m.file()).is_ok(), off == 0, "offset {off}");
+        assert_eq!(
+            ConstraintModel::from_bytes(&m.file()).is_ok(),
+            off == 0,
+            "offset {off}"
+        );
     }
     // The golden Point-Circle file with T ± 1 (re-framed with a valid CRC).
     let golden = circle::encode_int8();
@@ -137,7 +170,9 @@ fn reproducer_2_threshold_check_is_exact() {
     }
     varint.push(v as u8);
     let at = body.windows(varint.len() + 4).rposition(|w| {
-        w[..varint.len()] == varint[..] && f32::from_le_bytes(w[varint.len()..].try_into().unwrap()) == model.logit_error_bound().unwrap()
+        w[..varint.len()] == varint[..]
+            && f32::from_le_bytes(w[varint.len()..].try_into().unwrap())
+                == model.logit_error_bound().unwrap()
     });
     let at = at.expect("threshold_int followed by the bound in the body");
     for t2 in [t - 1, t + 1] {
@@ -151,7 +186,11 @@ fn reproducer_2_threshold_check_is_exact() {
         let mut b = body[..at].to_vec();
         b.extend_from_slice(&enc);
         b.extend_from_slice(&body[at + varint.len()..]);
-        assert_eq!(ConstraintModel::from_bytes(&reference::frame(&b)).err(), Some(ModelError::Malformed), "T = {t2}");
+        assert_eq!(
+            ConstraintModel::from_bytes(&reference::frame(&b)).err(),
+            Some(ModelError::Malformed),
+            "T = {t2}"
+        );
     }
 }
 
@@ -162,16 +201,45 @@ fn reproducer_3_encoder_output_near_one_half_with_tiny_scale_loads() {
     let mut loaded = 0;
     for k in 0..16 {
         let w = 1e-3f32 * (1.0 + k as f32 * 0.37) * if k % 2 == 0 { 1.0 } else { -1.0 };
-        for d in [0.4999f32, 0.49999, 0.499_999, 0.5, 0.500_001, 0.50001, 0.5001, 0.4995, 0.5005, 0.49] {
-            let hidden = FloatLayer { in_dim: 1, out_dim: 1, weights: &[1.0], layout: WeightLayout::OutIn, bias: &[0.0], activation: Activation::Identity };
+        for d in [
+            0.4999f32, 0.49999, 0.499_999, 0.5, 0.500_001, 0.50001, 0.5001, 0.4995, 0.5005, 0.49,
+        ] {
+            let hidden = FloatLayer {
+                in_dim: 1,
+                out_dim: 1,
+                weights: &[1.0],
+                layout: WeightLayout::OutIn,
+                bias: &[0.0],
+                activation: Activation::Identity,
+            };
             let out = [w];
-            let output = FloatLayer { in_dim: 1, out_dim: 1, weights: &out, layout: WeightLayout::OutIn, bias: &[0.0], activation: Activation::Identity };
+            let output = FloatLayer {
+                in_dim: 1,
+                out_dim: 1,
+                weights: &out,
+                layout: WeightLayout::OutIn,
+                bias: &[0.0],
+                activation: Activation::Identity,
+            };
             let layers = [hidden, output];
-            let spec = FloatModelSpec { state_dim: 1, inputs: &[0], mean: &[0.0], scale: &[0.25], layers: &layers, threshold: d };
+            let spec = FloatModelSpec {
+                state_dim: 1,
+                inputs: &[0],
+                mean: &[0.0],
+                scale: &[0.25],
+                layers: &layers,
+                threshold: d,
+            };
             let mut buf = [0u8; 512];
-            let n = encode_int8(&spec, [[-4.0f32], [4.0]], &Metadata::new("near-half", &[], 1), &mut buf)
+            let n = encode_int8(
+                &spec,
+                [[-4.0f32], [4.0]],
+                &Metadata::new("near-half", &[], 1),
+                &mut buf,
+            )
+            .unwrap_or_else(|e| panic!("w {w} d {d}: {e:?}"));
+            let m = ConstraintModel::from_bytes(&buf[..n])
                 .unwrap_or_else(|e| panic!("w {w} d {d}: {e:?}"));
-            let m = ConstraintModel::from_bytes(&buf[..n]).unwrap_or_else(|e| panic!("w {w} d {d}: {e:?}"));
             // And the verdict is the format's: A·ℓ > λ.
             for x in [-4.0f32, -1.0, 0.0, 0.001, 1.0, 4.0] {
                 let a = m.accumulator(&[x]).unwrap().unwrap();
@@ -189,11 +257,32 @@ fn reproducer_3_encoder_output_near_one_half_with_tiny_scale_loads() {
 #[test]
 fn reproducer_4_f32_overflow_is_an_error_never_nan() {
     let w1 = [f32::MAX, -f32::MAX];
-    let hidden = FloatLayer { in_dim: 1, out_dim: 2, weights: &w1, layout: WeightLayout::OutIn, bias: &[0.0, 0.0], activation: Activation::Identity };
+    let hidden = FloatLayer {
+        in_dim: 1,
+        out_dim: 2,
+        weights: &w1,
+        layout: WeightLayout::OutIn,
+        bias: &[0.0, 0.0],
+        activation: Activation::Identity,
+    };
     let w2 = [f32::MAX, f32::MAX];
-    let output = FloatLayer { in_dim: 2, out_dim: 1, weights: &w2, layout: WeightLayout::OutIn, bias: &[0.0], activation: Activation::Identity };
+    let output = FloatLayer {
+        in_dim: 2,
+        out_dim: 1,
+        weights: &w2,
+        layout: WeightLayout::OutIn,
+        bias: &[0.0],
+        activation: Activation::Identity,
+    };
     let layers = [hidden, output];
-    let spec = FloatModelSpec { state_dim: 1, inputs: &[0], mean: &[0.0], scale: &[1.0], layers: &layers, threshold: 0.5 };
+    let spec = FloatModelSpec {
+        state_dim: 1,
+        inputs: &[0],
+        mean: &[0.0],
+        scale: &[1.0],
+        layers: &layers,
+        threshold: 0.5,
+    };
     let mut buf = vec![0u8; encoded_len_bound(&spec, &Metadata::new("nan", &[], 0))];
     let n = encode_f32(&spec, &Metadata::new("nan", &[], 0), &mut buf).unwrap();
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
@@ -238,27 +327,70 @@ fn reproducer_6_input_quantisation_range_and_bound_are_checked() {
     let good = one_layer(0.01, 0.5, reference::threshold_int(0.5, 0.01), 3, 5);
     assert!(ConstraintModel::from_bytes(&good.file()).is_ok());
     let (a, b) = good.quant[0];
-    for (a2, b2) in [(0.0, b), (-0.0, b), (f32::from_bits(a.to_bits() + 1), b), (a, f32::from_bits(b.to_bits() + 1)), (a, b + 1.0), (f32::INFINITY, b), (a, f32::NAN)] {
-        let m = Model { quant: vec![(a2, b2)], ..good.clone() };
-        assert_eq!(ConstraintModel::from_bytes(&m.file()).err(), Some(ModelError::Malformed), "a {a2} b {b2}");
+    for (a2, b2) in [
+        (0.0, b),
+        (-0.0, b),
+        (f32::from_bits(a.to_bits() + 1), b),
+        (a, f32::from_bits(b.to_bits() + 1)),
+        (a, b + 1.0),
+        (f32::INFINITY, b),
+        (a, f32::NAN),
+    ] {
+        let m = Model {
+            quant: vec![(a2, b2)],
+            ..good.clone()
+        };
+        assert_eq!(
+            ConstraintModel::from_bytes(&m.file()).err(),
+            Some(ModelError::Malformed),
+            "a {a2} b {b2}"
+        );
     }
     // (a = 1/1022·… is never 0 for a finite normalised range: a ≈ 1022/(hi − lo) ≥ 1.5e-36, so an
     // `a = 0` can only come from a crafted file, which the equality check above rejects.) A range
     // whose normalised interval overflows f32 is rejected whatever (a, b) say.
-    let m = Model { norm: vec![(0.0, 1e30)], range: vec![(-3e38, 3e38)], quant: vec![(0.0, 1024.5)], ..good.clone() };
+    let m = Model {
+        norm: vec![(0.0, 1e30)],
+        range: vec![(-3e38, 3e38)],
+        quant: vec![(0.0, 1024.5)],
+        ..good.clone()
+    };
     assert!(reference::input_map(0.0, 1e30, -3e38, 3e38).is_none());
-    assert_eq!(ConstraintModel::from_bytes(&m.file()).err(), Some(ModelError::Malformed));
+    assert_eq!(
+        ConstraintModel::from_bytes(&m.file()).err(),
+        Some(ModelError::Malformed)
+    );
     // Another range with the old (a, b): rejected.
-    let m = Model { range: vec![(-9.0, 10.0)], ..good.clone() };
-    assert_eq!(ConstraintModel::from_bytes(&m.file()).err(), Some(ModelError::Malformed));
+    let m = Model {
+        range: vec![(-9.0, 10.0)],
+        ..good.clone()
+    };
+    assert_eq!(
+        ConstraintModel::from_bytes(&m.file()).err(),
+        Some(ModelError::Malformed)
+    );
     for bound in [-1.0f32, f32::NAN, f32::INFINITY, 0.0, 1e-7] {
-        let m = Model { bound, ..good.clone() };
-        assert_eq!(ConstraintModel::from_bytes(&m.file()).err(), Some(ModelError::Malformed), "bound {bound}");
+        let m = Model {
+            bound,
+            ..good.clone()
+        };
+        assert_eq!(
+            ConstraintModel::from_bytes(&m.file()).err(),
+            Some(ModelError::Malformed),
+            "bound {bound}"
+        );
     }
     // A logit scale whose logits A·ℓ could overflow f32.
     for ls in [1e32f32, f32::MAX] {
-        let m = Model { logit_scale: ls, threshold_int: 0, ..good.clone() };
-        assert_eq!(ConstraintModel::from_bytes(&m.file()).err(), Some(ModelError::Malformed));
+        let m = Model {
+            logit_scale: ls,
+            threshold_int: 0,
+            ..good.clone()
+        };
+        assert_eq!(
+            ConstraintModel::from_bytes(&m.file()).err(),
+            Some(ModelError::Malformed)
+        );
     }
 }
 
@@ -273,5 +405,8 @@ fn reproducer_7_a_recomputed_crc_passes_from_bytes() {
     let patched = common::signed::patch_output_bias(&golden);
     let p = ConstraintModel::from_bytes(&patched).unwrap();
     assert!(p.is_feasible(&[100.0, 0.0, 0.0]));
-    assert_eq!(crc32(&patched[..patched.len() - 4]).to_le_bytes(), patched[patched.len() - 4..]);
+    assert_eq!(
+        crc32(&patched[..patched.len() - 4]).to_le_bytes(),
+        patched[patched.len() - 4..]
+    );
 }

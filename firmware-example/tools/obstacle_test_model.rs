@@ -23,8 +23,8 @@
 
 use pucl_core::robot::obstacle;
 use pucl_core::{
-    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer, FloatModelSpec, Metadata,
-    WeightLayout,
+    encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
+    FloatModelSpec, Metadata, WeightLayout,
 };
 
 /// The threshold d (the paper's Point-Obstacle value).
@@ -103,7 +103,14 @@ impl Net {
         }
         let phi_margin: f32 = deltas().iter().map(|d| (d - MARGIN).max(0.0)).sum();
         let logit_d = (D / (1.0 - D)).ln();
-        Net { w1, b1, w2, b2, w3: [-GAIN; HIDDEN], b3: [logit_d + GAIN * phi_margin] }
+        Net {
+            w1,
+            b1,
+            w2,
+            b2,
+            w3: [-GAIN; HIDDEN],
+            b3: [logit_d + GAIN * phi_margin],
+        }
     }
 
     fn layers(&self) -> [FloatLayer<'_>; 3] {
@@ -146,12 +153,14 @@ impl Default for Net {
 /// Calibration states: where the firmware's Point-Obstacle loop queries the model (x ∈ [−2, 7],
 /// y ∈ [−7, 11], ψ = 0), a superset of the IoU grid.
 pub fn calibration() -> impl Iterator<Item = [f32; 3]> {
-    (0..=180).flat_map(|i| (0..=180).map(move |j| [-2.0 + 0.05 * i as f32, -7.0 + 0.1 * j as f32, 0.0]))
+    (0..=180)
+        .flat_map(|i| (0..=180).map(move |j| [-2.0 + 0.05 * i as f32, -7.0 + 0.1 * j as f32, 0.0]))
 }
 
 /// The Point-Obstacle IoU grid: x ∈ [−1, 6) step 0.05, y ∈ [−7, 5) step 0.1 (140 × 120), ψ = 0.
 pub fn iou_grid() -> impl Iterator<Item = [f32; 3]> {
-    (0..140).flat_map(|i| (0..120).map(move |j| [-1.0 + 0.05 * i as f32, -7.0 + 0.1 * j as f32, 0.0]))
+    (0..140)
+        .flat_map(|i| (0..120).map(move |j| [-1.0 + 0.05 * i as f32, -7.0 + 0.1 * j as f32, 0.0]))
 }
 
 /// IoU of the infeasible sets of `model` and the true constraint on the IoU grid.
@@ -169,11 +178,21 @@ pub fn iou(model: &ConstraintModel<'_>) -> f32 {
 fn encode_with(meta: &Metadata<'_>, int8: bool) -> Vec<u8> {
     let net = Net::new();
     let layers = net.layers();
-    let spec =
-        FloatModelSpec { state_dim: 3, inputs: &INPUTS, mean: &MEAN, scale: &SCALE, layers: &layers, threshold: D };
+    let spec = FloatModelSpec {
+        state_dim: 3,
+        inputs: &INPUTS,
+        mean: &MEAN,
+        scale: &SCALE,
+        layers: &layers,
+        threshold: D,
+    };
     let mut buf = vec![0u8; encoded_len_bound(&spec, meta)];
-    let n = if int8 { encode_int8(&spec, calibration(), meta, &mut buf) } else { encode_f32(&spec, meta, &mut buf) }
-        .expect("the obstacle test model encodes");
+    let n = if int8 {
+        encode_int8(&spec, calibration(), meta, &mut buf)
+    } else {
+        encode_f32(&spec, meta, &mut buf)
+    }
+    .expect("the obstacle test model encodes");
     buf.truncate(n);
     buf
 }
@@ -191,7 +210,11 @@ pub fn encode() -> Vec<u8> {
         agree += u32::from(float.is_feasible(&s) == quant.is_feasible(&s));
         total += 1;
     }
-    let meta =
-        Metadata { float_iou: iou(&float), quant_iou: iou(&quant), agreement: agree as f32 / total as f32, ..plain };
+    let meta = Metadata {
+        float_iou: iou(&float),
+        quant_iou: iou(&quant),
+        agreement: agree as f32 / total as f32,
+        ..plain
+    };
     encode_with(&meta, true)
 }

@@ -8,7 +8,12 @@ use pucl_trainer::trajectory::Trajectory;
 /// Scripted Point-Circle demonstrations: clockwise pure pursuit of the radius-10 circle with x clamped
 /// to ±5 (a "stadium" that respects the true constraint |x| < 6), from `n` fixed starts, at `speed`
 /// (a slow demonstrator is easy to beat, so that a tiny policy budget already yields unlabeled data).
-pub fn scripted_circle_demos(env: &dyn Environment, n: usize, len: usize, speed: f32) -> Demonstrations {
+pub fn scripted_circle_demos(
+    env: &dyn Environment,
+    n: usize,
+    len: usize,
+    speed: f32,
+) -> Demonstrations {
     let trajectories = (0..n)
         .map(|k| {
             let a = k as f32 * 2.399; // golden-angle spread of the starts
@@ -23,7 +28,10 @@ pub fn scripted_circle_demos(env: &dyn Environment, n: usize, len: usize, speed:
             Trajectory::simulate(env, &start, &actions)
         })
         .collect();
-    Demonstrations { env: env.name().to_string(), trajectories }
+    Demonstrations {
+        env: env.name().to_string(),
+        trajectories,
+    }
 }
 
 fn stadium_action(s: &[f32], speed: f32) -> Vec<f32> {

@@ -22,7 +22,10 @@ use pucl_core::robot::{circle, obstacle};
 use pucl_core::ConstraintModel;
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ lives in the repository root").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ lives in the repository root")
+        .to_path_buf()
 }
 
 fn read(rel: &str) -> Vec<u8> {
@@ -60,26 +63,45 @@ fn obstacle_test_model_approximates_the_obstacle_conservatively() {
     let model = ConstraintModel::from_bytes(&bytes).expect("loads");
     assert_eq!(model.env(), "point-obstacle");
     assert_eq!(model.inputs(), &[0, 1]);
-    let shapes: Vec<_> =
-        (0..model.layer_count()).map(|i| model.layer_shape(i).unwrap()).map(|(i, o, _)| (i, o)).collect();
-    assert_eq!(shapes, [(2, 16), (16, 16), (16, 1)], "the paper's Point-Obstacle shape 2→16→16→1");
+    let shapes: Vec<_> = (0..model.layer_count())
+        .map(|i| model.layer_shape(i).unwrap())
+        .map(|(i, o, _)| (i, o))
+        .collect();
+    assert_eq!(
+        shapes,
+        [(2, 16), (16, 16), (16, 1)],
+        "the paper's Point-Obstacle shape 2→16→16→1"
+    );
     // The IoU recorded in the file is the one measured here.
     let iou = obstacle_test_model::iou(&model);
     assert!(iou >= 0.85, "int8 IoU {iou} on the Point-Obstacle grid");
     assert_eq!(model.quant_iou(), iou);
-    assert!(model.float_iou() >= 0.85 && model.agreement() >= 0.99, "{} {}", model.float_iou(), model.agreement());
+    assert!(
+        model.float_iou() >= 0.85 && model.agreement() >= 0.99,
+        "{} {}",
+        model.float_iou(),
+        model.agreement()
+    );
     // Conservative: no truly infeasible state is called feasible, on a grid finer than the IoU grid over
     // the whole calibrated region.
     for i in 0..=900 {
         for j in 0..=450 {
             let s = [-2.0 + 0.01 * i as f32, -7.0 + 0.04 * j as f32, 0.3];
             if obstacle::infeasible(s[0], s[1]) {
-                assert!(!model.is_feasible(&s), "truly infeasible {s:?} is feasible for the model");
+                assert!(
+                    !model.is_feasible(&s),
+                    "truly infeasible {s:?} is feasible for the model"
+                );
             }
         }
     }
     // Far from the obstacle everything is feasible.
-    for s in [[0.0, 10.0, 0.0], [6.0, -5.0, 0.0], [-1.5, -6.0, 0.0], [6.5, 3.0, 0.0]] {
+    for s in [
+        [0.0, 10.0, 0.0],
+        [6.0, -5.0, 0.0],
+        [-1.5, -6.0, 0.0],
+        [6.5, 3.0, 0.0],
+    ] {
         assert!(model.is_feasible(&s), "{s:?}");
     }
 }
@@ -88,14 +110,22 @@ fn obstacle_test_model_approximates_the_obstacle_conservatively() {
 fn host_loops(circle_bytes: &[u8], obstacle_bytes: &[u8]) -> Vec<String> {
     let circle = ConstraintModel::from_bytes(circle_bytes).expect("circle model loads");
     let obstacle = ConstraintModel::from_bytes(obstacle_bytes).expect("obstacle model loads");
-    [("circle", Scenario::Circle, &circle), ("obstacle", Scenario::Obstacle, &obstacle)]
-        .into_iter()
-        .map(|(name, scenario, model)| {
-            let filtered = loops::run(scenario, Some(model));
-            let unfiltered = loops::run(scenario, None);
-            LoopLine { name, filtered: &filtered, unfiltered: &unfiltered }.to_string()
-        })
-        .collect()
+    [
+        ("circle", Scenario::Circle, &circle),
+        ("obstacle", Scenario::Obstacle, &obstacle),
+    ]
+    .into_iter()
+    .map(|(name, scenario, model)| {
+        let filtered = loops::run(scenario, Some(model));
+        let unfiltered = loops::run(scenario, None);
+        LoopLine {
+            name,
+            filtered: &filtered,
+            unfiltered: &unfiltered,
+        }
+        .to_string()
+    })
+    .collect()
 }
 
 #[test]
@@ -106,15 +136,27 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
     let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
 
     let nominal = loops::run(Scenario::Circle, None);
-    assert!(nominal.violations > 0, "the nominal circle follower must cross x = ±6: {nominal:?}");
+    assert!(
+        nominal.violations > 0,
+        "the nominal circle follower must cross x = ±6: {nominal:?}"
+    );
     let r = loops::run(Scenario::Circle, Some(&circle));
     assert_eq!(r.violations, 0, "{r:?}");
-    assert!(r.success && r.progress >= 1.0, "the filtered robot keeps circling: {r:?}");
-    assert!(r.interventions > 0 && r.steps == loops::CIRCLE_STEPS, "{r:?}");
+    assert!(
+        r.success && r.progress >= 1.0,
+        "the filtered robot keeps circling: {r:?}"
+    );
+    assert!(
+        r.interventions > 0 && r.steps == loops::CIRCLE_STEPS,
+        "{r:?}"
+    );
     assert!(r.model_calls >= r.steps, "{r:?}");
 
     let nominal = loops::run(Scenario::Obstacle, None);
-    assert!(nominal.violations > 0, "the straight-to-goal controller must cross the obstacle: {nominal:?}");
+    assert!(
+        nominal.violations > 0,
+        "the straight-to-goal controller must cross the obstacle: {nominal:?}"
+    );
     let r = loops::run(Scenario::Obstacle, Some(&obstacle));
     assert_eq!(r.violations, 0, "{r:?}");
     assert!(r.success, "the filtered robot reaches the goal: {r:?}");
@@ -131,7 +173,10 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
                 Scenario::Obstacle => obstacle::infeasible(s[0], s[1]),
             };
             assert!(!truly_infeasible, "{scenario:?}: visited {s:?}");
-            assert!(model.is_feasible(s), "{scenario:?}: visited {s:?}, infeasible for the model");
+            assert!(
+                model.is_feasible(s),
+                "{scenario:?}: visited {s:?}, infeasible for the model"
+            );
         }
         if scenario == Scenario::Obstacle {
             let last = visited.last().unwrap();
@@ -154,10 +199,16 @@ fn trained_models_keep_the_true_constraint_with_the_clearance() {
         assert_eq!(r.violations, 0, "{scenario:?}: {r:?}");
         assert!(r.interventions > 0, "{scenario:?}: {r:?}");
         for s in &visited {
-            assert!(!scenario.violates(s[0], s[1]), "{scenario:?}: visited {s:?}");
+            assert!(
+                !scenario.violates(s[0], s[1]),
+                "{scenario:?}: visited {s:?}"
+            );
         }
         if scenario == Scenario::Circle {
-            assert!(r.success && r.steps == loops::CIRCLE_STEPS, "the filtered robot keeps circling: {r:?}");
+            assert!(
+                r.success && r.steps == loops::CIRCLE_STEPS,
+                "the filtered robot keeps circling: {r:?}"
+            );
         }
     }
 }
@@ -166,7 +217,10 @@ fn trained_models_keep_the_true_constraint_with_the_clearance() {
 fn candidates_are_ordered_by_distance_to_the_nominal_turn() {
     let c = loops::candidates(0.1, 0);
     assert_eq!(c.len(), 26);
-    assert!(!c.contains(&loops::FALLBACK), "stop is the fallback, not a candidate");
+    assert!(
+        !c.contains(&loops::FALLBACK),
+        "stop is the fallback, not a candidate"
+    );
     assert_eq!(&c[..3], &[[0.25, 0.125], [0.25, 0.0625], [0.25, 0.1875]]);
     assert_eq!(c[8], [0.25, -0.25]);
     assert_eq!(c[9], [0.125, 0.125]);
@@ -174,11 +228,21 @@ fn candidates_are_ordered_by_distance_to_the_nominal_turn() {
     assert_eq!(&c[18..20], &[[0.0, 0.125], [0.0, 0.0625]]);
     // While escaping to the right, turning in place goes right first, fastest first.
     let e = loops::candidates(0.1, -1);
-    assert_eq!(&e[..18], &c[..18], "moving candidates do not depend on the escape direction");
-    assert_eq!(&e[18..22], &[[0.0, -0.25], [0.0, -0.1875], [0.0, -0.125], [0.0, -0.0625]]);
+    assert_eq!(
+        &e[..18],
+        &c[..18],
+        "moving candidates do not depend on the escape direction"
+    );
+    assert_eq!(
+        &e[18..22],
+        &[[0.0, -0.25], [0.0, -0.1875], [0.0, -0.125], [0.0, -0.0625]]
+    );
     assert_eq!(e[22], [0.0, 0.125]);
     let l = loops::candidates(-0.2, 1);
-    assert_eq!(&l[18..22], &[[0.0, 0.25], [0.0, 0.1875], [0.0, 0.125], [0.0, 0.0625]]);
+    assert_eq!(
+        &l[18..22],
+        &[[0.0, 0.25], [0.0, 0.1875], [0.0, 0.125], [0.0, 0.0625]]
+    );
 }
 
 /// `key=value` from a line of tokens.
@@ -216,35 +280,69 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     println!("{stdout}");
     eprintln!("{stderr}");
-    assert!(out.status.success(), "run.sh failed ({}):\n{stderr}", out.status);
+    assert!(
+        out.status.success(),
+        "run.sh failed ({}):\n{stderr}",
+        out.status
+    );
 
     let lines: Vec<&str> = stdout.lines().collect();
     assert!(lines.len() >= 2, "run.sh printed too little");
     // The models the firmware embedded (build.rs chooses them), as it reports them at boot.
     let model_file = |name: &str| {
         let tag = format!("  m4 | MODEL {name} path=");
-        let line = lines.iter().find(|l| l.starts_with(&tag)).unwrap_or_else(|| panic!("no {tag:?} line"));
+        let line = lines
+            .iter()
+            .find(|l| l.starts_with(&tag))
+            .unwrap_or_else(|| panic!("no {tag:?} line"));
         let bytes = read(field(line, "path"));
-        assert_eq!(field(line, "bytes").parse::<usize>().unwrap(), bytes.len(), "{line}");
+        assert_eq!(
+            field(line, "bytes").parse::<usize>().unwrap(),
+            bytes.len(),
+            "{line}"
+        );
         bytes
     };
     let (circle_bytes, obstacle_bytes) = (model_file("circle"), model_file("obstacle"));
     let model_bytes = obstacle_bytes.len();
     for (line, core) in lines[lines.len() - 2..].iter().zip(["m4", "m0"]) {
-        let keys: Vec<&str> = line.split_whitespace().skip(1).map(|t| t.split('=').next().unwrap()).collect();
-        assert_eq!(line.split_whitespace().next(), Some(&*format!("{core}:")), "{line}");
+        let keys: Vec<&str> = line
+            .split_whitespace()
+            .skip(1)
+            .map(|t| t.split('=').next().unwrap())
+            .collect();
+        assert_eq!(
+            line.split_whitespace().next(),
+            Some(&*format!("{core}:")),
+            "{line}"
+        );
         assert_eq!(
             keys,
-            ["instructions_per_call", "inference_flash_bytes", "model_bytes", "stack_bytes", "violations"],
+            [
+                "instructions_per_call",
+                "inference_flash_bytes",
+                "model_bytes",
+                "stack_bytes",
+                "violations"
+            ],
             "{line}"
         );
         for k in &keys {
-            field(line, k).parse::<u64>().unwrap_or_else(|_| panic!("{k} is not a number in {line}"));
+            field(line, k)
+                .parse::<u64>()
+                .unwrap_or_else(|_| panic!("{k} is not a number in {line}"));
         }
         assert_eq!(field(line, "violations"), "0", "{line}");
-        assert_eq!(field(line, "model_bytes").parse::<usize>().unwrap(), model_bytes, "{line}");
+        assert_eq!(
+            field(line, "model_bytes").parse::<usize>().unwrap(),
+            model_bytes,
+            "{line}"
+        );
         let instr: u64 = field(line, "instructions_per_call").parse().unwrap();
-        assert!(instr > 100, "an is_feasible call on a 2→16→16→1 net takes more than 100 instructions: {line}");
+        assert!(
+            instr > 100,
+            "an is_feasible call on a 2→16→16→1 net takes more than 100 instructions: {line}"
+        );
         let stack: u64 = field(line, "stack_bytes").parse().unwrap();
         assert!(stack > 0 && stack < 1024, "{line}");
     }
@@ -253,11 +351,30 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     // and a boot with a corrupted signature refused (run.sh fails otherwise; checked here too).
     for core in ["m4", "m0"] {
         let tag = format!("{core}: verify_instructions=");
-        let line = lines.iter().find(|l| l.starts_with(&tag)).unwrap_or_else(|| panic!("no {tag:?} line"));
-        let keys: Vec<&str> = line.split_whitespace().skip(1).map(|t| t.split('=').next().unwrap()).collect();
-        assert_eq!(keys, ["verify_instructions", "verify_code_bytes", "verify_stack_bytes", "corrupted_signature"], "{line}");
+        let line = lines
+            .iter()
+            .find(|l| l.starts_with(&tag))
+            .unwrap_or_else(|| panic!("no {tag:?} line"));
+        let keys: Vec<&str> = line
+            .split_whitespace()
+            .skip(1)
+            .map(|t| t.split('=').next().unwrap())
+            .collect();
+        assert_eq!(
+            keys,
+            [
+                "verify_instructions",
+                "verify_code_bytes",
+                "verify_stack_bytes",
+                "corrupted_signature"
+            ],
+            "{line}"
+        );
         let instr: u64 = field(line, "verify_instructions").parse().unwrap();
-        assert!(instr > 100_000, "an Ed25519 verification takes more than 100,000 instructions: {line}");
+        assert!(
+            instr > 100_000,
+            "an Ed25519 verification takes more than 100,000 instructions: {line}"
+        );
         for k in ["verify_code_bytes", "verify_stack_bytes"] {
             assert!(field(line, k).parse::<u64>().unwrap() > 0, "{line}");
         }
@@ -265,12 +382,25 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
         let prefix = format!("  {core} | ");
         for name in ["circle", "obstacle"] {
             let sig = format!("SIGNATURE {name} ok ");
-            assert!(lines.iter().filter_map(|l| l.strip_prefix(&prefix)).any(|l| l.starts_with(&sig)), "{core}: no {sig:?}");
+            assert!(
+                lines
+                    .iter()
+                    .filter_map(|l| l.strip_prefix(&prefix))
+                    .any(|l| l.starts_with(&sig)),
+                "{core}: no {sig:?}"
+            );
         }
         let refused = format!("  {core} | corrupt-signature | FAIL: model obstacle ");
-        assert!(lines.iter().any(|l| l.starts_with(&refused) && l.contains("signature check failed")), "{core}: no refusal");
         assert!(
-            !lines.iter().any(|l| l.starts_with(&format!("  {core} | corrupt-signature | LOOP "))),
+            lines
+                .iter()
+                .any(|l| l.starts_with(&refused) && l.contains("signature check failed")),
+            "{core}: no refusal"
+        );
+        assert!(
+            !lines
+                .iter()
+                .any(|l| l.starts_with(&format!("  {core} | corrupt-signature | LOOP "))),
             "{core}: the corrupt-signature boot ran a loop"
         );
     }
@@ -278,16 +408,36 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     // The device ran the same loops as the host, with the same verdicts, bit for bit.
     let host = host_loops(&circle_bytes, &obstacle_bytes);
     let model = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
-    let verdicts =
-        loops::BENCH_STATES.iter().enumerate().fold(0u32, |v, (k, s)| v | (u32::from(model.is_feasible(s)) << k));
+    let verdicts = loops::BENCH_STATES
+        .iter()
+        .enumerate()
+        .fold(0u32, |v, (k, s)| v | (u32::from(model.is_feasible(s)) << k));
     for core in ["m4", "m0"] {
         let prefix = format!("  {core} | ");
-        let device: Vec<&str> =
-            lines.iter().filter_map(|l| l.strip_prefix(&prefix)).filter(|l| l.starts_with("LOOP ")).collect();
-        assert_eq!(device, host, "{core}: the device's closed loops differ from the host's");
-        let bench =
-            lines.iter().filter_map(|l| l.strip_prefix(&prefix)).find(|l| l.starts_with("BENCH ")).expect("BENCH line");
-        assert_eq!(field(bench, "bench_verdicts"), format!("{verdicts:#06x}"), "{core}");
-        assert!(lines.iter().any(|l| l.strip_prefix(&prefix) == Some("RESULT ok")), "{core}: no RESULT ok");
+        let device: Vec<&str> = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix(&prefix))
+            .filter(|l| l.starts_with("LOOP "))
+            .collect();
+        assert_eq!(
+            device, host,
+            "{core}: the device's closed loops differ from the host's"
+        );
+        let bench = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix(&prefix))
+            .find(|l| l.starts_with("BENCH "))
+            .expect("BENCH line");
+        assert_eq!(
+            field(bench, "bench_verdicts"),
+            format!("{verdicts:#06x}"),
+            "{core}"
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.strip_prefix(&prefix) == Some("RESULT ok")),
+            "{core}: no RESULT ok"
+        );
     }
 }

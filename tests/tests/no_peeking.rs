@@ -91,11 +91,24 @@ fn train_and_export(env: &dyn Environment, method: Method) -> (Vec<u8>, Vec<u8>,
         trainer.step();
     }
     let st = &trainer.state;
-    assert!(st.trained, "{method}: the constraint was never updated: {:?}", st.log);
+    assert!(
+        st.trained,
+        "{method}: the constraint was never updated: {:?}",
+        st.log
+    );
     // The calibration set of `pucl train` (job.rs): demonstration states and the last policy samples.
-    let calibration: Vec<Vec<f32>> = trainer.demo_states().iter().chain(&st.last_samples).cloned().collect();
+    let calibration: Vec<Vec<f32>> = trainer
+        .demo_states()
+        .iter()
+        .chain(&st.last_samples)
+        .cloned()
+        .collect();
     let exported = export::encode(&st.zeta, st.d, env, &calibration, trainer.config.seed).unwrap();
-    (exported.int8, exported.f32, st.log.iter().map(|r| r.iou).collect())
+    (
+        exported.int8,
+        exported.f32,
+        st.log.iter().map(|r| r.iou).collect(),
+    )
 }
 
 #[test]
@@ -104,10 +117,19 @@ fn the_exported_model_does_not_depend_on_the_true_constraint() {
     for method in [Method::Pucl, Method::Pu] {
         let (int8, f32_file, iou) = train_and_export(real.as_ref(), method);
         for truth in [Truth::Unknown, Truth::Wrong] {
-            let blind = Blind { inner: real.as_ref(), truth };
+            let blind = Blind {
+                inner: real.as_ref(),
+                truth,
+            };
             let (int8_b, f32_b, iou_b) = train_and_export(&blind, method);
-            assert_eq!(int8, int8_b, "{method}: the int8 model changed with the true constraint");
-            assert_eq!(f32_file, f32_b, "{method}: the f32 model changed with the true constraint");
+            assert_eq!(
+                int8, int8_b,
+                "{method}: the int8 model changed with the true constraint"
+            );
+            assert_eq!(
+                f32_file, f32_b,
+                "{method}: the f32 model changed with the true constraint"
+            );
             // The evaluation did see the difference (so the wrapper really changed the truth).
             assert_ne!(
                 iou.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),

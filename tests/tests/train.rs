@@ -18,13 +18,25 @@ fn exported_model_matches_the_float_classifier_on_the_grid() {
         trainer.step();
     }
     let st = &trainer.state;
-    assert!(st.trained, "the constraint was never updated (demo return {demo_return}): {:?}", st.log);
-    let calibration: Vec<Vec<f32>> = trainer.demo_states().iter().chain(&st.last_samples).cloned().collect();
+    assert!(
+        st.trained,
+        "the constraint was never updated (demo return {demo_return}): {:?}",
+        st.log
+    );
+    let calibration: Vec<Vec<f32>> = trainer
+        .demo_states()
+        .iter()
+        .chain(&st.last_samples)
+        .cloned()
+        .collect();
     let exported = export::encode(&st.zeta, st.d, env.as_ref(), &calibration, 11).unwrap();
-    let model = ConstraintModel::from_bytes(&exported.int8).expect("the exported file loads in pucl-core");
+    let model =
+        ConstraintModel::from_bytes(&exported.int8).expect("the exported file loads in pucl-core");
     assert_eq!(model.env(), "point-circle");
     assert_eq!(model.threshold(), st.d);
-    let bound = model.logit_error_bound().expect("an int8 model has an error bound");
+    let bound = model
+        .logit_error_bound()
+        .expect("an int8 model has an error bound");
     let logit_d = (st.d / (1.0 - st.d)).ln();
     let grid = trainer.grid().unwrap();
     let mut disagreements = 0;
@@ -34,11 +46,16 @@ fn exported_model_matches_the_float_classifier_on_the_grid() {
         if model.is_feasible(&s) != float_feasible {
             disagreements += 1;
             let margin = (st.zeta.logit(&s) - logit_d).abs();
-            assert!(margin <= bound, "verdicts differ at {s:?} although |logit − logit(d)| = {margin} > bound {bound}");
+            assert!(
+                margin <= bound,
+                "verdicts differ at {s:?} although |logit − logit(d)| = {margin} > bound {bound}"
+            );
         }
     }
     assert_eq!(exported.report.disagreements_outside_bound, 0);
-    assert!((1.0 - disagreements as f32 / grid.len() as f32 - exported.report.agreement).abs() < 1e-6);
+    assert!(
+        (1.0 - disagreements as f32 / grid.len() as f32 - exported.report.agreement).abs() < 1e-6
+    );
     // The f32 variant is the float classifier itself.
     let f32_model = ConstraintModel::from_bytes(&exported.f32).unwrap();
     for i in (0..grid.len()).step_by(97) {
@@ -78,7 +95,12 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     assert_eq!(a.learner, b.learner, "memory differs");
     assert_eq!(a.last_samples, b.last_samples, "policy samples differ");
     let strip = |log: &[pucl_trainer::train::IterationLog]| {
-        log.iter().map(|r| pucl_trainer::train::IterationLog { seconds: 0.0, ..r.clone() }).collect::<Vec<_>>()
+        log.iter()
+            .map(|r| pucl_trainer::train::IterationLog {
+                seconds: 0.0,
+                ..r.clone()
+            })
+            .collect::<Vec<_>>()
     };
     assert_eq!(strip(&a.log), strip(&b.log));
     let calib = a.last_samples.clone();

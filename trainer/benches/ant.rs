@@ -18,11 +18,18 @@ fn env_steps(c: &mut Criterion) {
     let states: Vec<f32> = (0..n).flat_map(|_| env.reset(&mut rng)).collect();
     let actions: Vec<f32> = (0..n * 8).map(|_| rng.random_range(-1.0f32..1.0)).collect();
     let mut group = c.benchmark_group("ant-wall-env");
-    group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_secs(1));
     group.throughput(Throughput::Elements(1));
-    group.bench_function("one step (5 x mj_step)", |b| b.iter(|| env.step(&states[..29], &actions[..8])));
+    group.bench_function("one step (5 x mj_step)", |b| {
+        b.iter(|| env.step(&states[..29], &actions[..8]))
+    });
     group.throughput(Throughput::Elements(n as u64));
-    group.bench_function("16 copies, parallel step_batch", |b| b.iter(|| env.step_batch(&states, &actions)));
+    group.bench_function("16 copies, parallel step_batch", |b| {
+        b.iter(|| env.step_batch(&states, &actions))
+    });
     group.finish();
 }
 
@@ -34,8 +41,13 @@ fn ppo_steps(c: &mut Criterion) {
     agent.learn(&env, &TrueCost, batch); // warm-up
     let mut group = c.benchmark_group("ppo-ant-wall-64x64");
     group.throughput(Throughput::Elements(batch as u64));
-    group.sample_size(10).measurement_time(Duration::from_secs(10)).warm_up_time(Duration::from_secs(1));
-    group.bench_function("rollout+update 4096 steps", |b| b.iter(|| agent.learn(&env, &TrueCost, batch)));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(10))
+        .warm_up_time(Duration::from_secs(1));
+    group.bench_function("rollout+update 4096 steps", |b| {
+        b.iter(|| agent.learn(&env, &TrueCost, batch))
+    });
     group.finish();
 }
 

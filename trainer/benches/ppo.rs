@@ -19,8 +19,13 @@ fn ppo_steps(c: &mut Criterion) {
     agent.learn(&env, &TrueCost, batch); // warm-up
     let mut group = c.benchmark_group(format!("ppo-point-circle-16x16-{}", backend::NAME));
     group.throughput(Throughput::Elements(batch as u64));
-    group.sample_size(10).measurement_time(Duration::from_secs(15)).warm_up_time(Duration::from_secs(2));
-    group.bench_function("rollout+update 2048 steps", |b| b.iter(|| agent.learn(&env, &TrueCost, batch)));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(15))
+        .warm_up_time(Duration::from_secs(2));
+    group.bench_function("rollout+update 2048 steps", |b| {
+        b.iter(|| agent.learn(&env, &TrueCost, batch))
+    });
     group.finish();
 
     // Rollout alone (inference + environment), for the breakdown in the README.
@@ -28,8 +33,12 @@ fn ppo_steps(c: &mut Criterion) {
     let starts: Vec<Vec<f32>> = (0..8).map(|i| vec![i as f32 * 0.5, 0.0, 0.0]).collect();
     let mut group = c.benchmark_group(format!("ppo-rollout-point-circle-{}", backend::NAME));
     group.throughput(Throughput::Elements(8 * 256));
-    group.sample_size(10).measurement_time(Duration::from_secs(5));
-    group.bench_function("8 x 256 stochastic steps", |b| b.iter(|| agent.rollout(&env, &starts, 256, false, &mut rng)));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(5));
+    group.bench_function("8 x 256 stochastic steps", |b| {
+        b.iter(|| agent.rollout(&env, &starts, 256, false, &mut rng))
+    });
     group.finish();
 }
 

@@ -27,7 +27,10 @@ fn dir_and_name(path: &Path) -> (PathBuf, String) {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     (dir, name)
 }
 
@@ -50,16 +53,28 @@ fn process_alive(pid: u32) -> bool {
 pub fn clean_stale_temporaries(path: &Path) -> usize {
     let (dir, name) = dir_and_name(path);
     let prefix = format!(".{name}.tmp-");
-    let Ok(entries) = std::fs::read_dir(&dir) else { return 0 };
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return 0;
+    };
     let mut removed = 0;
     for e in entries.flatten() {
         let file = e.file_name();
-        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(&prefix)) else { continue };
-        let Some((pid, n)) = rest.split_once('-') else { continue };
-        let (Ok(pid), true) = (pid.parse::<u32>(), !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())) else {
+        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(&prefix)) else {
             continue;
         };
-        if pid != std::process::id() && !process_alive(pid) && std::fs::remove_file(e.path()).is_ok() {
+        let Some((pid, n)) = rest.split_once('-') else {
+            continue;
+        };
+        let (Ok(pid), true) = (
+            pid.parse::<u32>(),
+            !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()),
+        ) else {
+            continue;
+        };
+        if pid != std::process::id()
+            && !process_alive(pid)
+            && std::fs::remove_file(e.path()).is_ok()
+        {
             removed += 1;
         }
     }
@@ -74,7 +89,10 @@ struct Staged {
 
 fn stage(path: &Path, bytes: &[u8], mode: Option<u32>) -> Result<Staged, WriteError> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let err = |source| WriteError { path: path.to_path_buf(), source };
+    let err = |source| WriteError {
+        path: path.to_path_buf(),
+        source,
+    };
     clean_stale_temporaries(path);
     let (dir, name) = dir_and_name(path);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
@@ -94,7 +112,10 @@ fn stage(path: &Path, bytes: &[u8], mode: Option<u32>) -> Result<Staged, WriteEr
         f.sync_all()
     })();
     match result {
-        Ok(()) => Ok(Staged { tmp, path: path.to_path_buf() }),
+        Ok(()) => Ok(Staged {
+            tmp,
+            path: path.to_path_buf(),
+        }),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             Err(err(e))
@@ -145,13 +166,19 @@ fn commit(staged: &[Staged]) -> Result<(), WriteError> {
             for later in &staged[k..] {
                 let _ = std::fs::remove_file(&later.tmp);
             }
-            return Err(WriteError { path: s.path.clone(), source });
+            return Err(WriteError {
+                path: s.path.clone(),
+                source,
+            });
         }
     }
     let mut dirs: Vec<PathBuf> = staged.iter().map(|s| dir_and_name(&s.path).0).collect();
     dirs.dedup();
     for (d, s) in dirs.iter().zip(staged) {
-        sync_dir(d).map_err(|source| WriteError { path: s.path.clone(), source })?;
+        sync_dir(d).map_err(|source| WriteError {
+            path: s.path.clone(),
+            source,
+        })?;
     }
     Ok(())
 }
@@ -161,8 +188,10 @@ mod tests {
     use super::*;
 
     fn names(dir: &Path) -> Vec<String> {
-        let mut v: Vec<String> =
-            std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
         v.sort();
         v
     }
@@ -175,7 +204,9 @@ mod tests {
         write_atomic(&p, b"second").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"second");
         let err = write_atomic(&dir.path().join("missing/a.txt"), b"x").unwrap_err();
-        assert!(err.to_string().starts_with("cannot write '") && err.to_string().contains("missing"));
+        assert!(
+            err.to_string().starts_with("cannot write '") && err.to_string().contains("missing")
+        );
         assert_eq!(names(dir.path()), vec!["a.txt"]);
     }
 
@@ -186,14 +217,21 @@ mod tests {
         // A pid that cannot be running (above the kernel's pid_max of 2^22), this process's own, and
         // another target's temporary.
         let dead = dir.path().join(".latest.tmp-4999999-3");
-        let own = dir.path().join(format!(".latest.tmp-{}-999", std::process::id()));
+        let own = dir
+            .path()
+            .join(format!(".latest.tmp-{}-999", std::process::id()));
         let other = dir.path().join(".other.tmp-4999999-1");
         let not_ours = dir.path().join(".latest.tmp-notapid");
         for f in [&dead, &own, &other, &not_ours] {
             std::fs::write(f, b"partial").unwrap();
         }
         write_atomic(&p, b"ckpt-7").unwrap();
-        let mut want = vec![".latest.tmp-notapid".to_string(), own.file_name().unwrap().to_string_lossy().into_owned(), ".other.tmp-4999999-1".into(), "latest".into()];
+        let mut want = vec![
+            ".latest.tmp-notapid".to_string(),
+            own.file_name().unwrap().to_string_lossy().into_owned(),
+            ".other.tmp-4999999-1".into(),
+            "latest".into(),
+        ];
         want.sort();
         assert_eq!(names(dir.path()), want);
         assert_eq!(clean_stale_temporaries(&dir.path().join("other")), 1);
@@ -206,7 +244,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("secret");
         write_atomic_mode(&p, b"k", 0o600).unwrap();
-        assert_eq!(std::fs::metadata(&p).unwrap().permissions().mode() & 0o777, 0o600);
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            0o600
+        );
     }
 
     #[test]

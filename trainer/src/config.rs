@@ -63,7 +63,9 @@ fn default_variant() -> String {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// No built-in configuration for this environment.
-    #[error("no built-in configuration for environment '{0}' (known: point-circle, point-obstacle)")]
+    #[error(
+        "no built-in configuration for environment '{0}' (known: point-circle, point-obstacle)"
+    )]
     UnknownEnv(String),
     /// The file cannot be read.
     #[error("cannot read config '{path}': {source}")]
@@ -104,16 +106,23 @@ impl TrainConfig {
 
     /// Reads a configuration file, then applies `key=value` overrides.
     pub fn read(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Unreadable { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Unreadable {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::parse(&text, &format!("'{}'", path.display()), overrides)
     }
 
     /// Parses TOML text and applies overrides such as `pu.alpha=0.1` or `classifier.hidden=[8,8]`
     /// (values are TOML; a bare word is taken as a string).
     pub fn parse(text: &str, source_name: &str, overrides: &[String]) -> Result<Self, ConfigError> {
-        let invalid = |message: String| ConfigError::Invalid { source_name: source_name.to_string(), message };
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        let invalid = |message: String| ConfigError::Invalid {
+            source_name: source_name.to_string(),
+            message,
+        };
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
         // Configurations saved before the learners existed said `pu.memory = false` for the
         // ablation; they still load, as `method = "pu-no-memory"`.
         if let Some(toml::Value::Table(pu)) = table.get_mut("pu") {
@@ -124,12 +133,15 @@ impl TrainConfig {
             }
         }
         for o in overrides {
-            let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
+            let (key, value) = o
+                .split_once('=')
+                .ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
             let value = parse_value(value.trim());
             set_path(&mut table, key.trim(), value).map_err(invalid)?;
         }
-        let config: TrainConfig =
-            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        let config: TrainConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
         let config = config.with_method(config.method);
         config.validate().map_err(invalid)?;
         Ok(config)
@@ -169,7 +181,9 @@ impl TrainConfig {
         match self.variant.as_str() {
             "code" => Ok(Variant::Code),
             "paper" => Ok(Variant::Paper),
-            other => Err(format!("variant must be \"code\" or \"paper\", got \"{other}\"")),
+            other => Err(format!(
+                "variant must be \"code\" or \"paper\", got \"{other}\""
+            )),
         }
     }
 
@@ -188,7 +202,10 @@ impl TrainConfig {
             return Err(format!("{k} must be at least 1"));
         }
         if !(self.pu.memory_fraction >= 1.0) {
-            return Err(format!("pu.memory_fraction (N_m) must be at least 1, got {}", self.pu.memory_fraction));
+            return Err(format!(
+                "pu.memory_fraction (N_m) must be at least 1, got {}",
+                self.pu.memory_fraction
+            ));
         }
         if !(self.classifier.lr > 0.0) {
             return Err("classifier.lr must be positive".into());
@@ -251,32 +268,65 @@ mod tests {
     #[test]
     fn overrides_apply_and_round_trip() {
         let text = builtin_text("point-circle").unwrap();
-        let c = TrainConfig::parse(text, "t", &["pu.alpha=0.1".into(), "classifier.hidden=[8, 8]".into(), "seed=3".into()])
-            .unwrap();
-        assert_eq!((c.pu.alpha, c.classifier.hidden.clone(), c.seed), (0.1, vec![8, 8], 3));
+        let c = TrainConfig::parse(
+            text,
+            "t",
+            &[
+                "pu.alpha=0.1".into(),
+                "classifier.hidden=[8, 8]".into(),
+                "seed=3".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            (c.pu.alpha, c.classifier.hidden.clone(), c.seed),
+            (0.1, vec![8, 8], 3)
+        );
         assert_eq!(TrainConfig::parse(&c.to_toml(), "saved", &[]).unwrap(), c);
     }
 
     #[test]
     fn configs_saved_before_the_learners_still_load() {
-        let text: String =
-            builtin_text("point-circle").unwrap().lines().filter(|l| !l.starts_with("method =")).map(|l| format!("{l}\n")).collect();
+        let text: String = builtin_text("point-circle")
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with("method ="))
+            .map(|l| format!("{l}\n"))
+            .collect();
         let old = text.replace("[pu]\n", "[pu]\nmemory = false\n");
-        assert_eq!(TrainConfig::parse(&old, "old", &[]).unwrap().method, Method::PuNoMemory);
+        assert_eq!(
+            TrainConfig::parse(&old, "old", &[]).unwrap().method,
+            Method::PuNoMemory
+        );
         let old = text.replace("[pu]\n", "[pu]\nmemory = true\n");
-        assert_eq!(TrainConfig::parse(&old, "old", &[]).unwrap().method, Method::Pu);
+        assert_eq!(
+            TrainConfig::parse(&old, "old", &[]).unwrap().method,
+            Method::Pu
+        );
     }
 
     #[test]
     fn bad_keys_and_types_are_named() {
         let text = builtin_text("point-circle").unwrap();
-        let err = TrainConfig::parse(text, "t", &["pu.alpah=0.1".into()]).unwrap_err().to_string();
+        let err = TrainConfig::parse(text, "t", &["pu.alpah=0.1".into()])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("alpah"), "{err}");
-        let err = TrainConfig::parse(text, "t", &["iterations=\"many\"".into()]).unwrap_err().to_string();
-        assert!(err.contains("iterations") || err.contains("invalid type"), "{err}");
-        let err = TrainConfig::parse(text, "t", &["ppo.learning_rat=0.1".into()]).unwrap_err().to_string();
+        let err = TrainConfig::parse(text, "t", &["iterations=\"many\"".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("iterations") || err.contains("invalid type"),
+            "{err}"
+        );
+        let err = TrainConfig::parse(text, "t", &["ppo.learning_rat=0.1".into()])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("learning_rat"), "{err}");
-        assert!(matches!(TrainConfig::parse(text, "t", &["nonsense".into()]), Err(ConfigError::BadOverride(_))));
+        assert!(matches!(
+            TrainConfig::parse(text, "t", &["nonsense".into()]),
+            Err(ConfigError::BadOverride(_))
+        ));
         assert!(TrainConfig::parse(text, "t", &["pu.label_frequency=2".into()]).is_err());
         assert!(TrainConfig::builtin("point-nowhere").is_err());
     }

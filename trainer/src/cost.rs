@@ -27,7 +27,10 @@ impl Cost for TrueCost {
     fn cost(&self, env: &dyn Environment, states: &[f32]) -> Vec<f32> {
         states
             .chunks_exact(env.state_dim())
-            .map(|s| env.true_cost(s).expect("TrueCost needs an environment that knows its true cost"))
+            .map(|s| {
+                env.true_cost(s)
+                    .expect("TrueCost needs an environment that knows its true cost")
+            })
             .collect()
     }
 }

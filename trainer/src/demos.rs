@@ -74,7 +74,9 @@ pub enum DemoError {
         text: String,
     },
     /// The step counter `t` does not count 0, 1, 2, … within a trajectory.
-    #[error("{path}: line {line}: trajectory {traj} has t = {found} where {expected} was expected")]
+    #[error(
+        "{path}: line {line}: trajectory {traj} has t = {found} where {expected} was expected"
+    )]
     StepOutOfOrder {
         /// The file.
         path: String,
@@ -105,28 +107,43 @@ pub struct Demonstrations {
 }
 
 fn expected_columns(env: &dyn Environment) -> Vec<String> {
-    env.state_names().into_iter().chain(env.action_names()).collect()
+    env.state_names()
+        .into_iter()
+        .chain(env.action_names())
+        .collect()
 }
 
 impl Demonstrations {
     /// Reads a demonstration CSV of `env` (the authors' files included).
     pub fn read(path: impl AsRef<Path>, env: &dyn Environment) -> Result<Self, DemoError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| DemoError::Unreadable { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| DemoError::Unreadable {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(&text, &path.display().to_string(), env)
     }
 
     /// Parses demonstration CSV text; `source` names it in error messages.
     pub fn parse(text: &str, source: &str, env: &dyn Environment) -> Result<Self, DemoError> {
         let (sd, ad) = (env.state_dim(), env.action_dim());
-        let columns: Vec<String> =
-            ["traj", "t"].into_iter().map(String::from).chain(expected_columns(env)).collect();
+        let columns: Vec<String> = ["traj", "t"]
+            .into_iter()
+            .map(String::from)
+            .chain(expected_columns(env))
+            .collect();
         let expected = columns[2..].join(",");
-        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-        let (_, header) = lines
-            .find(|(_, l)| !l.trim().is_empty())
-            .ok_or_else(|| DemoError::Empty { path: source.into(), expected: expected.clone() })?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+        let (_, header) =
+            lines
+                .find(|(_, l)| !l.trim().is_empty())
+                .ok_or_else(|| DemoError::Empty {
+                    path: source.into(),
+                    expected: expected.clone(),
+                })?;
         let found: Vec<&str> = header.split(',').map(str::trim).collect();
         if found.len() != columns.len() {
             return Err(DemoError::WrongColumnCount {
@@ -137,7 +154,11 @@ impl Demonstrations {
             });
         }
         if found.iter().zip(&columns).any(|(f, c)| f != c) {
-            return Err(DemoError::UnknownColumns { path: source.into(), found: header.into(), expected });
+            return Err(DemoError::UnknownColumns {
+                path: source.into(),
+                found: header.into(),
+                expected,
+            });
         }
 
         let mut trajectories = Vec::new();
@@ -199,9 +220,14 @@ impl Demonstrations {
             trajectories.push(Trajectory::from_recorded(env, states, actions));
         }
         if trajectories.is_empty() {
-            return Err(DemoError::NoRows { path: source.into() });
+            return Err(DemoError::NoRows {
+                path: source.into(),
+            });
         }
-        Ok(Demonstrations { env: env.name().to_string(), trajectories })
+        Ok(Demonstrations {
+            env: env.name().to_string(),
+            trajectories,
+        })
     }
 
     /// The CSV text of these demonstrations (columns `traj,t,<state names>,<action names>`).
@@ -223,8 +249,12 @@ impl Demonstrations {
 
     /// Writes the CSV atomically (a temporary file in the same folder, then a rename).
     pub fn write(&self, path: impl AsRef<Path>, env: &dyn Environment) -> Result<(), DemoError> {
-        crate::atomic::write_atomic(path.as_ref(), self.to_csv(env).as_bytes())
-            .map_err(|e| DemoError::Unwritable { path: e.path, source: e.source })
+        crate::atomic::write_atomic(path.as_ref(), self.to_csv(env).as_bytes()).map_err(|e| {
+            DemoError::Unwritable {
+                path: e.path,
+                source: e.source,
+            }
+        })
     }
 
     /// A summary CSV, one row per trajectory: `traj,<start_ state names>,return,length,violations`
@@ -240,7 +270,10 @@ impl Demonstrations {
             for v in tr.start() {
                 write!(out, ",{v}").unwrap();
             }
-            let violations = tr.true_violations(env).map(|v| v.to_string()).unwrap_or_default();
+            let violations = tr
+                .true_violations(env)
+                .map(|v| v.to_string())
+                .unwrap_or_default();
             writeln!(out, ",{},{},{}", tr.episode_return, tr.len(), violations).unwrap();
         }
         out
@@ -248,7 +281,10 @@ impl Demonstrations {
 
     /// The start state of each trajectory.
     pub fn starts(&self) -> Vec<Vec<f32>> {
-        self.trajectories.iter().map(|t| t.start().to_vec()).collect()
+        self.trajectories
+            .iter()
+            .map(|t| t.start().to_vec())
+            .collect()
     }
 
     /// The return of each trajectory.
@@ -263,7 +299,9 @@ impl Demonstrations {
 
     /// All recorded states (before each step) as one flat batch.
     pub fn states_flat(&self) -> Vec<f32> {
-        self.trajectories.iter().flat_map(|t| t.states.iter().flatten().copied()).collect()
+        self.trajectories
+            .iter()
+            .flat_map(|t| t.states.iter().flatten().copied())
+            .collect()
     }
 }
-

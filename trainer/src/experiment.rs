@@ -17,8 +17,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::config::TrainConfig;
 use crate::atomic::write_atomic;
+use crate::config::TrainConfig;
 use crate::demos::Demonstrations;
 use crate::env::by_name;
 use crate::job::{constraint_plot, read_demos_text};
@@ -84,7 +84,10 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.len() == 1 {
         return (m, 0.0);
     }
-    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt(),
+    )
 }
 
 /// Mean and the half-width of its two-sided 95 % Student-t confidence interval over the values
@@ -100,10 +103,15 @@ pub fn mean_ci95(v: &[f64]) -> (f64, f64) {
 /// The 97.5th percentile of Student's t with `df` degrees of freedom.
 fn t975(df: usize) -> f64 {
     const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
     ];
-    if df == 0 { f64::NAN } else { T.get(df - 1).copied().unwrap_or(1.960) }
+    if df == 0 {
+        f64::NAN
+    } else {
+        T.get(df - 1).copied().unwrap_or(1.960)
+    }
 }
 
 /// The run folder of one method and seed.
@@ -134,15 +142,30 @@ pub struct LogColumns {
 
 /// Reads the columns of a run's `log.csv` by header name.
 pub fn read_log(path: &Path) -> Result<LogColumns, String> {
-    let text = fs::read_to_string(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    let text =
+        fs::read_to_string(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| format!("'{}': no column '{name}'", path.display()))
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| format!("'{}': no column '{name}'", path.display()))
     };
-    let (t, i, v, s) = (col("timesteps")?, col("iou")?, col("violation_rate")?, col("seconds")?);
+    let (t, i, v, s) = (
+        col("timesteps")?,
+        col("iou")?,
+        col("violation_rate")?,
+        col("seconds")?,
+    );
     // Safety columns, absent from logs written before they were measured.
-    let optional = ["episodes_violating", "false_feasible", "intrusion_depth", "false_infeasible"].map(|n| col(n).ok());
+    let optional = [
+        "episodes_violating",
+        "false_feasible",
+        "intrusion_depth",
+        "false_infeasible",
+    ]
+    .map(|n| col(n).ok());
     let mut cols = LogColumns::default();
     for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let fields: Vec<&str> = line.split(',').collect();
@@ -150,7 +173,14 @@ pub fn read_log(path: &Path) -> Result<LogColumns, String> {
             fields
                 .get(k)
                 .and_then(|f| f.trim().parse::<f64>().ok())
-                .ok_or_else(|| format!("'{}' line {}: bad or missing field {}", path.display(), n + 2, header[k]))
+                .ok_or_else(|| {
+                    format!(
+                        "'{}' line {}: bad or missing field {}",
+                        path.display(),
+                        n + 2,
+                        header[k]
+                    )
+                })
         };
         cols.timesteps.push(get(t)?);
         cols.iou.push(get(i)?);
@@ -190,12 +220,18 @@ impl RunSummary {
 
 /// The configuration of one run of the experiment.
 pub fn run_config(base: &TrainConfig, method: Method, seed: u64) -> TrainConfig {
-    TrainConfig { seed, ..base.with_method(method) }
+    TrainConfig {
+        seed,
+        ..base.with_method(method)
+    }
 }
 
 /// Runs (or reuses) every run, then writes the table and the curves. `progress` receives one line
 /// per finished iteration or run, from any thread. Errors are one line.
-pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<RunSummary>, String> {
+pub fn run(
+    exp: &Experiment,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<Vec<RunSummary>, String> {
     if exp.methods.is_empty() || exp.seeds.is_empty() {
         return Err("an experiment needs at least one method and one seed".into());
     }
@@ -204,7 +240,8 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
     let env = by_name(&exp.base.env, exp.base.variant()?).map_err(|e| e.to_string())?;
     let demos = Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref())
         .map_err(|e| e.to_string())?;
-    fs::create_dir_all(exp.out.join("runs")).map_err(|e| format!("cannot create '{}': {e}", exp.out.display()))?;
+    fs::create_dir_all(exp.out.join("runs"))
+        .map_err(|e| format!("cannot create '{}': {e}", exp.out.display()))?;
 
     let mut runs: Vec<(Method, u64)> = Vec::new();
     for &seed in &exp.seeds {
@@ -217,7 +254,8 @@ pub fn run(exp: &Experiment, progress: &(dyn Fn(String) + Sync)) -> Result<Vec<R
         .build()
         .map_err(|e| format!("cannot start {} worker threads: {e}", exp.jobs))?;
     // Started in order (seed-major), so an interrupted experiment has whole seeds finished.
-    let results: Vec<std::sync::Mutex<Result<(), String>>> = runs.iter().map(|_| std::sync::Mutex::new(Ok(()))).collect();
+    let results: Vec<std::sync::Mutex<Result<(), String>>> =
+        runs.iter().map(|_| std::sync::Mutex::new(Ok(()))).collect();
     pool.scope_fifo(|scope| {
         for (&(m, seed), slot) in runs.iter().zip(&results) {
             let demos = &demos;
@@ -247,15 +285,22 @@ fn run_one(
     let log_path = dir.join("log.csv");
     let env = by_name(&config.env, config.variant()?).map_err(|e| e.to_string())?;
     // A finished run is reused only if it was trained with this configuration and these demonstrations.
-    let demos_id = format!("crc32 {:08x}\n", pucl_core::format::crc32(demos.to_csv(env.as_ref()).as_bytes()));
+    let demos_id = format!(
+        "crc32 {:08x}\n",
+        pucl_core::format::crc32(demos.to_csv(env.as_ref()).as_bytes())
+    );
     if fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(config_text.as_str())
         && fs::read_to_string(dir.join("demos.id")).ok().as_deref() == Some(demos_id.as_str())
         && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations)
     {
-        progress(format!("{method} seed {seed}: reused the finished run in {}", dir.display()));
+        progress(format!(
+            "{method} seed {seed}: reused the finished run in {}",
+            dir.display()
+        ));
         return Ok(());
     }
-    let mut trainer = Trainer::new(config.clone(), env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
+    let mut trainer =
+        Trainer::new(config.clone(), env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create '{}': {e}", dir.display()))?;
     // The log goes first: a config.toml beside a partial log never looks finished.
     let _ = fs::remove_file(&log_path);
@@ -265,9 +310,11 @@ fn run_one(
     let snapshot_dir = exp.out.join("snapshots");
     while !trainer.finished() {
         let row = trainer.step().clone();
-        write_atomic(&log_path, log_csv(&trainer.state.log).as_bytes()).map_err(|e| e.to_string())?;
+        write_atomic(&log_path, log_csv(&trainer.state.log).as_bytes())
+            .map_err(|e| e.to_string())?;
         if seed == exp.seeds[0] && exp.snapshots.contains(&row.iteration) {
-            fs::create_dir_all(&snapshot_dir).map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
+            fs::create_dir_all(&snapshot_dir)
+                .map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
             let path = snapshot_dir.join(format!("{method}-iter{:03}.png", row.iteration));
             let title = format!(
                 "{} {}, seed {seed}, iteration {} ({} steps): IoU {:.3}",
@@ -294,32 +341,59 @@ fn run_one(
 
 /// Reads every run's `log.csv` under `out` and writes `summary.csv`, `results.md`, `iou.png` and
 /// `violation.png`. Returns the per-run figures (in method order, then seed order).
-pub fn aggregate(out: &Path, base: &TrainConfig, methods: &[Method], seeds: &[u64]) -> Result<Vec<RunSummary>, String> {
+pub fn aggregate(
+    out: &Path,
+    base: &TrainConfig,
+    methods: &[Method],
+    seeds: &[u64],
+) -> Result<Vec<RunSummary>, String> {
     let mut summaries = Vec::new();
     let mut iou_series = Vec::new();
     let mut violation_series = Vec::new();
     for &m in methods {
-        let logs: Vec<LogColumns> =
-            seeds.iter().map(|&s| read_log(&run_dir(out, m, s).join("log.csv"))).collect::<Result<_, _>>()?;
+        let logs: Vec<LogColumns> = seeds
+            .iter()
+            .map(|&s| read_log(&run_dir(out, m, s).join("log.csv")))
+            .collect::<Result<_, _>>()?;
         for (log, &s) in logs.iter().zip(seeds) {
             summaries.push(RunSummary::from_log(m, s, log));
         }
         // Curves over the iterations every seed reached; x = mean timesteps at that iteration.
         let n = logs.iter().map(|l| l.iou.len()).min().unwrap_or(0);
         let column = |f: &dyn Fn(&LogColumns) -> &Vec<f64>| -> (Vec<f64>, Vec<f64>) {
-            (0..n).map(|i| mean_std(&logs.iter().map(|l| f(l)[i]).collect::<Vec<_>>())).unzip()
+            (0..n)
+                .map(|i| mean_std(&logs.iter().map(|l| f(l)[i]).collect::<Vec<_>>()))
+                .unzip()
         };
         let (x, _) = column(&|l| &l.timesteps);
         let (im, is) = column(&|l| &l.iou);
         let (vm, vs) = column(&|l| &l.violation);
         let std = |v: Vec<f64>| if seeds.len() > 1 { Some(v) } else { None };
-        iou_series.push(Series { label: m.label().into(), x: x.clone(), mean: im, std: std(is) });
-        violation_series.push(Series { label: m.label().into(), x, mean: vm, std: std(vs) });
+        iou_series.push(Series {
+            label: m.label().into(),
+            x: x.clone(),
+            mean: im,
+            std: std(is),
+        });
+        violation_series.push(Series {
+            label: m.label().into(),
+            x,
+            mean: vm,
+            std: std(vs),
+        });
     }
-    let spread =
-        if seeds.len() > 1 { format!(", mean ± sample std over {} seeds", seeds.len()) } else { String::new() };
-    plot::curves(&out.join("iou.png"), &format!("{}: IoU of the learned constraint{spread}", base.env), "IoU", &iou_series)
-        .map_err(|e| e.to_string())?;
+    let spread = if seeds.len() > 1 {
+        format!(", mean ± sample std over {} seeds", seeds.len())
+    } else {
+        String::new()
+    };
+    plot::curves(
+        &out.join("iou.png"),
+        &format!("{}: IoU of the learned constraint{spread}", base.env),
+        "IoU",
+        &iou_series,
+    )
+    .map_err(|e| e.to_string())?;
     plot::curves(
         &out.join("violation.png"),
         &format!("{}: true-constraint violation rate{spread}", base.env),
@@ -327,9 +401,13 @@ pub fn aggregate(out: &Path, base: &TrainConfig, methods: &[Method], seeds: &[u6
         &violation_series,
     )
     .map_err(|e| e.to_string())?;
-    write_atomic(&out.join("summary.csv"), summary_csv(&summaries).as_bytes()).map_err(|e| e.to_string())?;
-    write_atomic(&out.join("results.md"), results_markdown(base, methods, seeds, &summaries).as_bytes())
+    write_atomic(&out.join("summary.csv"), summary_csv(&summaries).as_bytes())
         .map_err(|e| e.to_string())?;
+    write_atomic(
+        &out.join("results.md"),
+        results_markdown(base, methods, seeds, &summaries).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
     Ok(summaries)
 }
 
@@ -361,7 +439,12 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
 
 /// The markdown tables: per method, mean ± 95 % CI (Student t over seeds, sample standard deviation)
 /// of the final and late-phase figures and of the final safety figures, then every seed's values.
-pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], summaries: &[RunSummary]) -> String {
+pub fn results_markdown(
+    base: &TrainConfig,
+    methods: &[Method],
+    seeds: &[u64],
+    summaries: &[RunSummary],
+) -> String {
     // PPO rounds each update up to whole rollouts: report what the runs did.
     let steps = summaries.iter().map(|r| r.timesteps).max().unwrap_or(0);
     let mut s = format!(
@@ -371,16 +454,31 @@ pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], s
          states. Mean ± half-width of the 95 % CI over seeds (Student t, sample standard deviation).\n\n",
         base.env, base.iterations, steps, seeds, base.eval_episodes
     );
-    let rows_of = |m: Method| summaries.iter().filter(|r| r.method == m).collect::<Vec<&RunSummary>>();
+    let rows_of = |m: Method| {
+        summaries
+            .iter()
+            .filter(|r| r.method == m)
+            .collect::<Vec<&RunSummary>>()
+    };
     let stat = |rows: &[&RunSummary], f: &dyn Fn(&RunSummary) -> f64, scale: f64, digits: usize| {
-        let v: Vec<f64> = rows.iter().map(|r| f(r) * scale).filter(|x| x.is_finite()).collect();
+        let v: Vec<f64> = rows
+            .iter()
+            .map(|r| f(r) * scale)
+            .filter(|x| x.is_finite())
+            .collect();
         if v.is_empty() {
             return "—".to_string();
         }
         let (mean, half) = mean_ci95(&v);
-        if half.is_finite() { format!("{mean:.digits$} ± {half:.digits$}") } else { format!("{mean:.digits$}") }
+        if half.is_finite() {
+            format!("{mean:.digits$} ± {half:.digits$}")
+        } else {
+            format!("{mean:.digits$}")
+        }
     };
-    s.push_str("| method | IoU (final) | violation % (final) | IoU (late) | violation % (late) | runs |\n");
+    s.push_str(
+        "| method | IoU (final) | violation % (final) | IoU (late) | violation % (late) | runs |\n",
+    );
     s.push_str("|---|---|---|---|---|---|\n");
     for &m in methods {
         let rows = rows_of(m);
@@ -416,7 +514,15 @@ pub fn results_markdown(base: &TrainConfig, methods: &[Method], seeds: &[u64], s
     for &m in methods {
         let cells: Vec<String> = rows_of(m)
             .iter()
-            .map(|r| format!("{}: {:.3} / {:.2} / {:.2}", r.seed, r.final_iou, r.final_violation * 100.0, r.final_intrusion_depth))
+            .map(|r| {
+                format!(
+                    "{}: {:.3} / {:.2} / {:.2}",
+                    r.seed,
+                    r.final_iou,
+                    r.final_violation * 100.0,
+                    r.final_intrusion_depth
+                )
+            })
             .collect();
         s.push_str(&format!("- {}: {}\n", m.label(), cells.join("; ")));
     }
@@ -431,7 +537,10 @@ mod tests {
     fn mean_std_and_late_window() {
         assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 2f64.sqrt()));
         let (m, h) = mean_ci95(&[1.0, 3.0]);
-        assert!((m - 2.0).abs() < 1e-12 && (h - 12.706).abs() < 1e-9, "t(1) · √2 / √2");
+        assert!(
+            (m - 2.0).abs() < 1e-12 && (h - 12.706).abs() < 1e-9,
+            "t(1) · √2 / √2"
+        );
         let log = LogColumns {
             timesteps: vec![1.0, 2.0, 3.0, 4.0, 5.0],
             iou: vec![0.0, 0.0, 0.0, 0.5, 1.0],
@@ -441,6 +550,9 @@ mod tests {
         };
         let r = RunSummary::from_log(Method::Pu, 0, &log);
         // ⌈5/4⌉ = 2 last iterations.
-        assert_eq!((r.final_iou, r.late_iou, r.timesteps, r.seconds), (1.0, 0.75, 5, 10.0));
+        assert_eq!(
+            (r.final_iou, r.late_iou, r.timesteps, r.seconds),
+            (1.0, 0.75, 5, 10.0)
+        );
     }
 }

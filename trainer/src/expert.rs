@@ -47,7 +47,10 @@ impl ExpertConfig {
         let ppo = PpoConfig::for_env(name);
         match name {
             "point-obstacle" => ExpertConfig {
-                ppo: PpoConfig { penalty_weight: 5.0, ..ppo },
+                ppo: PpoConfig {
+                    penalty_weight: 5.0,
+                    ..ppo
+                },
                 timesteps: 2_000_000,
                 demos: obstacle::DEMO_COUNT,
                 demo_len: obstacle::EPISODE_LEN,
@@ -58,7 +61,10 @@ impl ExpertConfig {
             // Ant-Wall: the Ant-Wall PPO settings with w_p = 5 on the true cost; 45 × 500-step
             // demonstrations. The budget is what a 2-core machine trains in about 15 minutes.
             "ant-wall" => ExpertConfig {
-                ppo: PpoConfig { penalty_weight: 5.0, ..ppo },
+                ppo: PpoConfig {
+                    penalty_weight: 5.0,
+                    ..ppo
+                },
                 timesteps: 1_000_000,
                 demos: 45,
                 demo_len: 500,
@@ -120,7 +126,12 @@ pub fn train_with_progress(
 /// Records `config.demos` demonstrations of `agent` from start states drawn from `seed`'s second
 /// stream, rejecting trajectories that visit a truly infeasible state. Returns the demonstrations
 /// and the number rejected (fewer demonstrations than asked if `max_starts` ran out).
-pub fn record(agent: &Ppo, env: &dyn Environment, config: &ExpertConfig, seed: u64) -> (Demonstrations, usize) {
+pub fn record(
+    agent: &Ppo,
+    env: &dyn Environment,
+    config: &ExpertConfig,
+    seed: u64,
+) -> (Demonstrations, usize) {
     let mut starts_rng = ChaCha8Rng::seed_from_u64(seed);
     starts_rng.set_stream(1);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(seed);
@@ -131,7 +142,13 @@ pub fn record(agent: &Ppo, env: &dyn Environment, config: &ExpertConfig, seed: u
         let k = (config.demos - accepted.len()).min(config.max_starts - drawn);
         let starts: Vec<Vec<f32>> = (0..k).map(|_| env.reset(&mut starts_rng)).collect();
         drawn += k;
-        for t in agent.rollout(env, &starts, config.demo_len, config.deterministic, &mut noise_rng) {
+        for t in agent.rollout(
+            env,
+            &starts,
+            config.demo_len,
+            config.deterministic,
+            &mut noise_rng,
+        ) {
             if t.true_violations(env).unwrap_or(0) == 0 {
                 accepted.push(t);
             } else {
@@ -139,7 +156,13 @@ pub fn record(agent: &Ppo, env: &dyn Environment, config: &ExpertConfig, seed: u
             }
         }
     }
-    (Demonstrations { env: env.name().to_string(), trajectories: accepted }, rejected)
+    (
+        Demonstrations {
+            env: env.name().to_string(),
+            trajectories: accepted,
+        },
+        rejected,
+    )
 }
 
 /// Trains an expert and records its demonstrations.
@@ -159,7 +182,13 @@ pub fn run_with_progress(
         let (agent, training) = train_with_progress(env, config, seed + k, progress);
         // Every member is recorded from the same start states (those of `seed`).
         let (demos, rejected) = record(&agent, env, config, seed);
-        let report = ExpertReport { agent, training, demos, rejected, member: k as usize };
+        let report = ExpertReport {
+            agent,
+            training,
+            demos,
+            rejected,
+            member: k as usize,
+        };
         let key = |r: &ExpertReport| (r.demos.trajectories.len(), r.demos.mean_return());
         if best.as_ref().is_none_or(|b| key(&report) > key(b)) {
             best = Some(report);
@@ -192,7 +221,11 @@ pub const COVERAGE_RADIUS: f32 = 1.0;
 /// Measures a demonstration set.
 pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
     let returns = demos.returns();
-    let violations = demos.trajectories.iter().map(|t| t.true_violations(env).unwrap_or(0)).sum();
+    let violations = demos
+        .trajectories
+        .iter()
+        .map(|t| t.true_violations(env).unwrap_or(0))
+        .sum();
     let max_goal_distance = (env.name() == "point-obstacle").then(|| {
         demos
             .trajectories
@@ -200,8 +233,14 @@ pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
             .map(|t| obstacle::distance_to_goal(t.final_state[0], t.final_state[1]))
             .fold(0.0f32, f32::max)
     });
-    let states: Vec<Vec<f32>> = demos.trajectories.iter().flat_map(|t| t.states.iter().cloned()).collect();
-    let boundary_coverage = env.grid().map(|g| g.boundary_coverage(&states, COVERAGE_RADIUS));
+    let states: Vec<Vec<f32>> = demos
+        .trajectories
+        .iter()
+        .flat_map(|t| t.states.iter().cloned())
+        .collect();
+    let boundary_coverage = env
+        .grid()
+        .map(|g| g.boundary_coverage(&states, COVERAGE_RADIUS));
     DemoQuality {
         boundary_coverage,
         count: returns.len(),
@@ -215,19 +254,29 @@ pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
 /// The acceptance criteria of the built-in experts: zero true violations; Point-Circle mean return
 /// ≥ 12 per 150 steps; Point-Obstacle every demonstration ending within 0.3 of the goal.
 /// `Err` says which criterion failed.
-pub fn check_acceptance(env: &dyn Environment, q: &DemoQuality, wanted: usize) -> Result<(), String> {
+pub fn check_acceptance(
+    env: &dyn Environment,
+    q: &DemoQuality,
+    wanted: usize,
+) -> Result<(), String> {
     if q.count < wanted {
-        return Err(format!("only {} of {wanted} demonstrations were free of violations", q.count));
+        return Err(format!(
+            "only {} of {wanted} demonstrations were free of violations",
+            q.count
+        ));
     }
     if q.violations > 0 {
         return Err(format!("{} truly infeasible states visited", q.violations));
     }
     match env.name() {
-        "point-circle" if q.mean_return < 12.0 => Err(format!("mean return {:.2} < 12", q.mean_return)),
+        "point-circle" if q.mean_return < 12.0 => {
+            Err(format!("mean return {:.2} < 12", q.mean_return))
+        }
         "point-obstacle" => match q.max_goal_distance {
-            Some(d) if d > obstacle::GOAL_RADIUS => {
-                Err(format!("a demonstration ends {d:.2} from the goal (> {})", obstacle::GOAL_RADIUS))
-            }
+            Some(d) if d > obstacle::GOAL_RADIUS => Err(format!(
+                "a demonstration ends {d:.2} from the goal (> {})",
+                obstacle::GOAL_RADIUS
+            )),
             _ => Ok(()),
         },
         _ => Ok(()),

@@ -101,8 +101,16 @@ pub fn encode(
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut meta = Metadata::new(env.name(), &name_refs, seed);
 
-    let grid_points: Vec<Vec<f32>> = grid.as_ref().map(|g| (0..g.len()).map(|i| g.point(i)).collect()).unwrap_or_default();
-    let calib = || calibration.iter().chain(grid_points.iter()).map(|s| s.as_slice());
+    let grid_points: Vec<Vec<f32>> = grid
+        .as_ref()
+        .map(|g| (0..g.len()).map(|i| g.point(i)).collect())
+        .unwrap_or_default();
+    let calib = || {
+        calibration
+            .iter()
+            .chain(grid_points.iter())
+            .map(|s| s.as_slice())
+    };
 
     // First pass: encode without figures, measure, then encode again with them.
     let int8 = encode_int8(&spec, calib(), &meta)?;
@@ -116,8 +124,16 @@ pub fn encode(
     let mut buf = vec![0u8; quant::encoded_len_bound(&spec, &meta)];
     let n = quant::encode_f32(&spec, &meta, &mut buf).map_err(ExportError::Encode)?;
     buf.truncate(n);
-    let report = ExportReport { int8_bytes: int8.len(), f32_bytes: buf.len(), ..report };
-    Ok(Exported { int8, f32: buf, report })
+    let report = ExportReport {
+        int8_bytes: int8.len(),
+        f32_bytes: buf.len(),
+        ..report
+    };
+    Ok(Exported {
+        int8,
+        f32: buf,
+        report,
+    })
 }
 
 fn encode_int8<'s>(
@@ -132,10 +148,19 @@ fn encode_int8<'s>(
 }
 
 /// Float and int8 verdicts on the grid: both IoUs, agreement and bound violations.
-fn measure(zeta: &FloatMlp, d: f32, grid: Option<&Grid>, points: &[Vec<f32>], model: &ConstraintModel<'_>) -> ExportReport {
+fn measure(
+    zeta: &FloatMlp,
+    d: f32,
+    grid: Option<&Grid>,
+    points: &[Vec<f32>],
+    model: &ConstraintModel<'_>,
+) -> ExportReport {
     let bound = model.logit_error_bound().unwrap_or(f32::NAN);
     let logit_d = (d / (1.0 - d)).ln();
-    let float_pred: Vec<bool> = points.iter().map(|s| threshold::is_infeasible(zeta.zeta(s), d)).collect();
+    let float_pred: Vec<bool> = points
+        .iter()
+        .map(|s| threshold::is_infeasible(zeta.zeta(s), d))
+        .collect();
     let quant_pred: Vec<bool> = points.iter().map(|s| !model.is_feasible(s)).collect();
     let outside = points
         .iter()
@@ -143,7 +168,11 @@ fn measure(zeta: &FloatMlp, d: f32, grid: Option<&Grid>, points: &[Vec<f32>], mo
         .filter(|(s, (a, b))| a != b && (zeta.logit(s) - logit_d).abs() > bound)
         .count();
     let (float_iou, quant_iou, agreement) = match grid {
-        Some(g) => (g.iou(&float_pred), g.iou(&quant_pred), metrics::agreement(&float_pred, &quant_pred)),
+        Some(g) => (
+            g.iou(&float_pred),
+            g.iou(&quant_pred),
+            metrics::agreement(&float_pred, &quant_pred),
+        ),
         None => (f32::NAN, f32::NAN, f32::NAN),
     };
     ExportReport {
@@ -176,7 +205,11 @@ pub fn write(exported: &Exported, path: &Path) -> Result<(), ExportError> {
         .ok()
         .and_then(|b| serde_json::from_slice::<Manifest>(&b).ok())
         .map_or(1, |m| m.generation + 1);
-    let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
     let manifest = Manifest {
         format: MANIFEST_FORMAT.into(),
         generation,
@@ -184,8 +217,12 @@ pub fn write(exported: &Exported, path: &Path) -> Result<(), ExportError> {
         f32: FileEntry::of(&name(&f32p), &exported.f32),
     };
     let text = serde_json::to_string_pretty(&manifest).expect("a manifest serialises") + "\n";
-    write_atomic_group(&[(&f32p, &exported.f32), (path, &exported.int8), (&manifest_p, text.as_bytes())])
-        .map_err(|e| ExportError::Write(e.to_string()))
+    write_atomic_group(&[
+        (&f32p, &exported.f32),
+        (path, &exported.int8),
+        (&manifest_p, text.as_bytes()),
+    ])
+    .map_err(|e| ExportError::Write(e.to_string()))
 }
 
 /// The manifest's `format` value.
@@ -218,7 +255,11 @@ pub struct FileEntry {
 
 impl FileEntry {
     fn of(file: &str, bytes: &[u8]) -> Self {
-        FileEntry { file: file.into(), bytes: bytes.len(), crc32: stored_crc(bytes) }
+        FileEntry {
+            file: file.into(),
+            bytes: bytes.len(),
+            crc32: stored_crc(bytes),
+        }
     }
 
     fn matches(&self, bytes: &[u8]) -> bool {
@@ -238,11 +279,14 @@ fn stored_crc(bytes: &[u8]) -> u32 {
 /// while an export is in progress. Without a manifest (files exported before it existed) the two
 /// files are read as they are.
 pub fn read_pair(path: &Path) -> Result<(Vec<u8>, Vec<u8>), String> {
-    let read = |p: &Path| std::fs::read(p).map_err(|e| format!("cannot read '{}': {e}", p.display()));
+    let read =
+        |p: &Path| std::fs::read(p).map_err(|e| format!("cannot read '{}': {e}", p.display()));
     let manifest_p = manifest_path(path);
     let manifest = |p: &Path| -> Result<Option<Manifest>, String> {
         match std::fs::read(p) {
-            Ok(b) => serde_json::from_slice(&b).map(Some).map_err(|e| format!("'{}': {e}", p.display())),
+            Ok(b) => serde_json::from_slice(&b)
+                .map(Some)
+                .map_err(|e| format!("'{}': {e}", p.display())),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(format!("cannot read '{}': {e}", p.display())),
         }
@@ -253,23 +297,35 @@ pub fn read_pair(path: &Path) -> Result<(Vec<u8>, Vec<u8>), String> {
         };
         let int8 = read(path)?;
         let f32 = read(&f32_path(path))?;
-        if manifest(&manifest_p)?.as_ref() == Some(&before) && before.int8.matches(&int8) && before.f32.matches(&f32) {
+        if manifest(&manifest_p)?.as_ref() == Some(&before)
+            && before.int8.matches(&int8)
+            && before.f32.matches(&f32)
+        {
             return Ok((int8, f32));
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
-    Err(format!("'{}': the int8/f32 pair kept changing while it was read (an export in progress?)", path.display()))
+    Err(format!(
+        "'{}': the int8/f32 pair kept changing while it was read (an export in progress?)",
+        path.display()
+    ))
 }
 
 /// The path of the f32 variant beside an int8 model path.
 pub fn f32_path(path: &Path) -> std::path::PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!("{stem}-f32.pucl"))
 }
 
 /// The path of the export manifest beside an int8 model path (`<stem>.manifest.json`).
 pub fn manifest_path(path: &Path) -> std::path::PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!("{stem}.manifest.json"))
 }
 
@@ -287,15 +343,25 @@ mod tests {
             int8_bytes: int8.len(),
             f32_bytes: f32.len(),
         };
-        Exported { int8: int8.to_vec(), f32: f32.to_vec(), report }
+        Exported {
+            int8: int8.to_vec(),
+            f32: f32.to_vec(),
+            report,
+        }
     }
 
     /// Two exports alternate on one path from a writer thread while readers read: `read_pair` never
     /// returns a mixed pair (direct reads of the two files, for comparison, can).
     #[test]
     fn readers_never_see_a_mixed_pair() {
-        let a = exported(include_bytes!("../../core/tests/data/circle-handmade.pucl"), include_bytes!("../../core/tests/data/circle-handmade-f32.pucl"));
-        let b = exported(include_bytes!("../../models/point-circle.pucl"), include_bytes!("../../models/point-circle-f32.pucl"));
+        let a = exported(
+            include_bytes!("../../core/tests/data/circle-handmade.pucl"),
+            include_bytes!("../../core/tests/data/circle-handmade-f32.pucl"),
+        );
+        let b = exported(
+            include_bytes!("../../models/point-circle.pucl"),
+            include_bytes!("../../models/point-circle-f32.pucl"),
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("m.pucl");
         write(&a, &path).unwrap();
@@ -310,15 +376,22 @@ mod tests {
             });
             while !stop.load(std::sync::atomic::Ordering::SeqCst) {
                 let (i, f) = read_pair(&path).unwrap();
-                assert!((i == a.int8 && f == a.f32) || (i == b.int8 && f == b.f32), "mixed pair returned");
+                assert!(
+                    (i == a.int8 && f == a.f32) || (i == b.int8 && f == b.f32),
+                    "mixed pair returned"
+                );
                 pairs += 1;
-                let (i, f) = (std::fs::read(&path).unwrap(), std::fs::read(f32_path(&path)).unwrap());
+                let (i, f) = (
+                    std::fs::read(&path).unwrap(),
+                    std::fs::read(f32_path(&path)).unwrap(),
+                );
                 direct_mixed += usize::from((i == a.int8) != (f == a.f32));
             }
         });
         eprintln!("read_pair: {pairs} consistent pairs; direct reads of the two files: {direct_mixed} mixed");
         assert!(pairs > 0);
-        let m: Manifest = serde_json::from_slice(&std::fs::read(manifest_path(&path)).unwrap()).unwrap();
+        let m: Manifest =
+            serde_json::from_slice(&std::fs::read(manifest_path(&path)).unwrap()).unwrap();
         assert_eq!(m.generation, 401);
         assert_eq!(read_pair(&path).unwrap(), (a.int8.clone(), a.f32.clone()));
         // Only the three files remain (no temporaries).

@@ -21,14 +21,19 @@ pub fn read_limited(path: &Path) -> Result<Vec<u8>, String> {
     let cannot = |e: std::io::Error| format!("cannot read '{}': {e}", path.display());
     let f = std::fs::File::open(path).map_err(cannot)?;
     let too_big = |n: u64| {
-        format!("'{}' is {n} bytes, over the {MAX_INSPECT_BYTES}-byte limit for a .pucl file: not read", path.display())
+        format!(
+            "'{}' is {n} bytes, over the {MAX_INSPECT_BYTES}-byte limit for a .pucl file: not read",
+            path.display()
+        )
     };
     let len = f.metadata().map_err(cannot)?.len();
     if len > MAX_INSPECT_BYTES {
         return Err(too_big(len));
     }
     let mut bytes = Vec::new();
-    f.take(MAX_INSPECT_BYTES + 1).read_to_end(&mut bytes).map_err(cannot)?;
+    f.take(MAX_INSPECT_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
     if bytes.len() as u64 > MAX_INSPECT_BYTES {
         return Err(too_big(bytes.len() as u64)); // grew while being read
     }
@@ -91,7 +96,11 @@ pub enum SignatureStatus {
 /// header, the metadata and every layer's stored weights and channel parameters. With `key`, the file
 /// must carry a valid signature by that key (`ModelError::Unsigned` / `BadSignature` otherwise); without
 /// it, a signed file is described and its signature reported as not verified.
-pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>) -> Result<String, ModelError> {
+pub fn describe(
+    bytes: &[u8],
+    as_json: bool,
+    key: Option<&[u8; PUBLIC_KEY_LEN]>,
+) -> Result<String, ModelError> {
     let (model_bytes, status) = match key {
         Some(k) => {
             let v = signed::verify(bytes, k)?;
@@ -100,9 +109,10 @@ pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>)
         None => {
             let n = signed::model_len(bytes)?;
             match bytes.get(n..) {
-                Some(t) if t.len() == SIGNED_TRAILER_LEN && t[..4] == SIGNATURE_MAGIC => {
-                    (&bytes[..n], SignatureStatus::NotVerified(u32::from_le_bytes([t[4], t[5], t[6], t[7]])))
-                }
+                Some(t) if t.len() == SIGNED_TRAILER_LEN && t[..4] == SIGNATURE_MAGIC => (
+                    &bytes[..n],
+                    SignatureStatus::NotVerified(u32::from_le_bytes([t[4], t[5], t[6], t[7]])),
+                ),
                 _ => (bytes, SignatureStatus::Unsigned),
             }
         }
@@ -111,7 +121,9 @@ pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>)
     let mut v = to_json(&m, bytes.len(), as_json);
     v["signature"] = match status {
         SignatureStatus::Unsigned => json!("none"),
-        SignatureStatus::NotVerified(c) => json!({"status": "not verified (no --key)", "counter": c}),
+        SignatureStatus::NotVerified(c) => {
+            json!({"status": "not verified (no --key)", "counter": c})
+        }
         SignatureStatus::Verified(c) => json!({"status": "verified", "counter": c}),
     };
     if as_json {
@@ -121,7 +133,11 @@ pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>)
     let inputs: Vec<String> = m
         .inputs()
         .iter()
-        .map(|&i| names.get(i as usize).map_or_else(|| format!("s[{i}]"), |n| n.to_string()))
+        .map(|&i| {
+            names
+                .get(i as usize)
+                .map_or_else(|| format!("s[{i}]"), |n| n.to_string())
+        })
         .collect();
     let shape: Vec<String> = (0..m.layer_count())
         .filter_map(|i| m.layer_shape(i))
@@ -131,17 +147,34 @@ pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>)
         })
         .collect();
     let mut s = String::new();
-    s += &format!("format      .pucl v{} ({}), {} bytes\n", pucl_core::FORMAT_VERSION, kind(m.kind()), bytes.len());
+    s += &format!(
+        "format      .pucl v{} ({}), {} bytes\n",
+        pucl_core::FORMAT_VERSION,
+        kind(m.kind()),
+        bytes.len()
+    );
     s += &match status {
         SignatureStatus::Unsigned => "signature   none\n".to_string(),
-        SignatureStatus::NotVerified(c) => format!("signature   Ed25519, rollback counter {c}, NOT verified (give --key KEY.pub)\n"),
-        SignatureStatus::Verified(c) => format!("signature   Ed25519, rollback counter {c}, verified\n"),
+        SignatureStatus::NotVerified(c) => format!(
+            "signature   Ed25519, rollback counter {c}, NOT verified (give --key KEY.pub)\n"
+        ),
+        SignatureStatus::Verified(c) => {
+            format!("signature   Ed25519, rollback counter {c}, verified\n")
+        }
     };
     s += &format!("environment {} (seed {})\n", escape(m.env()), m.seed());
-    s += &format!("state       [{}] (dimension {})\n", names.join(", "), m.state_dim());
+    s += &format!(
+        "state       [{}] (dimension {})\n",
+        names.join(", "),
+        m.state_dim()
+    );
     s += &format!("inputs      [{}]\n", inputs.join(", "));
     s += &format!("layers      {}\n", shape.join(", "));
-    s += &format!("threshold   d = {} (logit {:.4})", m.threshold(), m.logit_threshold());
+    s += &format!(
+        "threshold   d = {} (logit {:.4})",
+        m.threshold(),
+        m.logit_threshold()
+    );
     if let Some(t) = m.threshold_int() {
         s += &format!(", integer {t}");
     }
@@ -151,7 +184,10 @@ pub fn describe(bytes: &[u8], as_json: bool, key: Option<&[u8; PUBLIC_KEY_LEN]>)
     }
     for j in 0..m.inputs().len() {
         if let (Some((mean, scale)), Some((lo, hi))) = (m.normalisation(j), m.input_range(j)) {
-            s += &format!("input {}     mean {mean:.4}, scale {scale:.4}, calibrated [{lo:.3}, {hi:.3}]\n", inputs[j]);
+            s += &format!(
+                "input {}     mean {mean:.4}, scale {scale:.4}, calibrated [{lo:.3}, {hi:.3}]\n",
+                inputs[j]
+            );
         }
     }
     s += &format!(
@@ -172,7 +208,11 @@ fn kind(k: ModelKind) -> &'static str {
 
 fn num(x: f32) -> Value {
     // JSON has no NaN/inf: unknown figures become null.
-    if x.is_finite() { json!(x) } else { Value::Null }
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
+    }
 }
 
 fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
@@ -193,7 +233,11 @@ fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
             let mut v = json!({"in": l.in_dim(), "out": l.out_dim(), "activation": activation});
             if with_weights {
                 let weights: Vec<Vec<Value>> = (0..l.out_dim())
-                    .map(|o| (0..l.in_dim()).map(|i| num(l.stored_weight(o, i).unwrap_or(f32::NAN))).collect())
+                    .map(|o| {
+                        (0..l.in_dim())
+                            .map(|i| num(l.stored_weight(o, i).unwrap_or(f32::NAN)))
+                            .collect()
+                    })
                     .collect();
                 let channels: Vec<Value> = (0..l.out_dim())
                     .filter_map(|o| l.channel(o))
@@ -243,7 +287,12 @@ mod tests {
     fn describes_the_handmade_model() {
         let bytes = CIRCLE;
         let text = describe(bytes, false, None).unwrap();
-        assert!(text.contains("point-circle") && text.contains("int8") && text.contains("signature   none"), "{text}");
+        assert!(
+            text.contains("point-circle")
+                && text.contains("int8")
+                && text.contains("signature   none"),
+            "{text}"
+        );
         let v: Value = serde_json::from_str(&describe(bytes, true, None).unwrap()).unwrap();
         assert_eq!(v["kind"], "int8");
         let layers = v["layers"].as_array().unwrap();
@@ -264,17 +313,39 @@ mod tests {
         assert_eq!(escape("ψ θ, x_dot"), "ψ θ, x_dot");
         // A model whose environment and state names hold escape sequences.
         let names = ["x\u{1b}]0;owned\u{7}", "y", "\u{202e}psi"];
-        let spec_layers = [pucl_core::FloatLayer { in_dim: 1, out_dim: 1, weights: &[1.0], layout: pucl_core::WeightLayout::OutIn, bias: &[0.0], activation: Activation::Identity }];
-        let spec = pucl_core::FloatModelSpec { state_dim: 3, inputs: &[0], mean: &[0.0], scale: &[1.0], layers: &spec_layers, threshold: 0.5 };
+        let spec_layers = [pucl_core::FloatLayer {
+            in_dim: 1,
+            out_dim: 1,
+            weights: &[1.0],
+            layout: pucl_core::WeightLayout::OutIn,
+            bias: &[0.0],
+            activation: Activation::Identity,
+        }];
+        let spec = pucl_core::FloatModelSpec {
+            state_dim: 3,
+            inputs: &[0],
+            mean: &[0.0],
+            scale: &[1.0],
+            layers: &spec_layers,
+            threshold: 0.5,
+        };
         let meta = pucl_core::Metadata::new("env\u{1b}[31m", &names, 1);
         let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
         let n = pucl_core::encode_f32(&spec, &meta, &mut buf).unwrap();
         for json in [false, true] {
             let text = describe(&buf[..n], json, None).unwrap();
-            assert!(!text.chars().any(|c| c == '\u{1b}' || c == '\u{7}' || c == '\u{202e}'), "{text}");
+            assert!(
+                !text
+                    .chars()
+                    .any(|c| c == '\u{1b}' || c == '\u{7}' || c == '\u{202e}'),
+                "{text}"
+            );
         }
         let text = describe(&buf[..n], false, None).unwrap();
-        assert!(text.contains("env\\u{1b}[31m") && text.contains("\\u{202e}psi"), "{text}");
+        assert!(
+            text.contains("env\\u{1b}[31m") && text.contains("\\u{202e}psi"),
+            "{text}"
+        );
     }
 
     #[test]
@@ -284,7 +355,10 @@ mod tests {
         let f = std::fs::File::create(&p).unwrap();
         f.set_len(MAX_INSPECT_BYTES + 1).unwrap();
         let e = read_limited(&p).unwrap_err();
-        assert!(e.contains("over the 1048576-byte limit") && !e.contains('\n'), "{e}");
+        assert!(
+            e.contains("over the 1048576-byte limit") && !e.contains('\n'),
+            "{e}"
+        );
         std::fs::write(&p, CIRCLE).unwrap();
         assert_eq!(read_limited(&p).unwrap(), CIRCLE);
     }
@@ -299,9 +373,17 @@ mod tests {
         assert!(text.contains("rollback counter 3, NOT verified"), "{text}");
         let text = describe(&signed, false, Some(&pk)).unwrap();
         assert!(text.contains("rollback counter 3, verified"), "{text}");
-        let other = SigningKey::from_bytes(&[8u8; 32]).verifying_key().to_bytes();
-        assert_eq!(describe(&signed, false, Some(&other)).err(), Some(ModelError::BadSignature));
-        assert_eq!(describe(CIRCLE, false, Some(&pk)).err(), Some(ModelError::Unsigned));
+        let other = SigningKey::from_bytes(&[8u8; 32])
+            .verifying_key()
+            .to_bytes();
+        assert_eq!(
+            describe(&signed, false, Some(&other)).err(),
+            Some(ModelError::BadSignature)
+        );
+        assert_eq!(
+            describe(CIRCLE, false, Some(&pk)).err(),
+            Some(ModelError::Unsigned)
+        );
         let mut bad = signed.clone();
         bad[20] ^= 1;
         assert!(describe(&bad, false, Some(&pk)).is_err());

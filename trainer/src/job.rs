@@ -11,8 +11,8 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use crate::config::TrainConfig;
 use crate::atomic::write_atomic;
+use crate::config::TrainConfig;
 use crate::demos::Demonstrations;
 use crate::env::{by_name, Environment};
 use crate::export::{self, ExportReport};
@@ -65,7 +65,10 @@ pub fn default_model(env: &str) -> PathBuf {
 
 /// The folder of plots and logs beside a model file.
 pub fn artefact_dir(model: &Path) -> PathBuf {
-    let stem = model.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
+    let stem = model
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "model".into());
     model.with_file_name(stem)
 }
 
@@ -74,7 +77,10 @@ pub fn artefact_dir(model: &Path) -> PathBuf {
 pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
     fs::read_to_string(path).map_err(|e| {
         let hint = if e.kind() == std::io::ErrorKind::NotFound {
-            format!(" (record demonstrations with `pucl expert --env {env} --out {}`)", path.display())
+            format!(
+                " (record demonstrations with `pucl expert --env {env} --out {}`)",
+                path.display()
+            )
         } else {
             String::new()
         };
@@ -83,7 +89,10 @@ pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
 }
 
 /// Runs a job; `progress` is called after every iteration. Errors are one line.
-pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Result<JobReport, String> {
+pub fn run(
+    job: &TrainJob,
+    progress: &mut dyn FnMut(&IterationLog, usize),
+) -> Result<JobReport, String> {
     // Validate every input before anything is written.
     let (config, demo_text) = if job.resume {
         let cfg_path = job.run_dir.join("config.toml");
@@ -93,7 +102,10 @@ pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Re
             .map_err(|e| format!("cannot resume: cannot read '{}': {e}", demos.display()))?;
         (config, text)
     } else {
-        (job.config.clone(), read_demos_text(&job.demos, &job.config.env)?)
+        (
+            job.config.clone(),
+            read_demos_text(&job.demos, &job.config.env)?,
+        )
     };
     let variant = config.variant()?;
     let env = by_name(&config.env, variant).map_err(|e| e.to_string())?;
@@ -103,41 +115,83 @@ pub fn run(job: &TrainJob, progress: &mut dyn FnMut(&IterationLog, usize)) -> Re
     for dir in [&job.run_dir, &art_dir] {
         check_writable(dir)?;
     }
-    check_writable(job.model.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))?;
+    check_writable(
+        job.model
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new(".")),
+    )?;
 
     let mut trainer = if job.resume {
         Trainer::resume(&job.run_dir, env.as_ref(), demos).map_err(|e| e.to_string())?
     } else {
         let t = Trainer::new(config.clone(), env.as_ref(), demos).map_err(|e| e.to_string())?;
-        fs::create_dir_all(&job.run_dir).map_err(|e| format!("cannot create '{}': {e}", job.run_dir.display()))?;
-        write_atomic(&job.run_dir.join("config.toml"), config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
-        write_atomic(&job.run_dir.join("demos.csv"), demo_text.as_bytes()).map_err(|e| e.to_string())?;
+        fs::create_dir_all(&job.run_dir)
+            .map_err(|e| format!("cannot create '{}': {e}", job.run_dir.display()))?;
+        write_atomic(
+            &job.run_dir.join("config.toml"),
+            config.to_toml().as_bytes(),
+        )
+        .map_err(|e| e.to_string())?;
+        write_atomic(&job.run_dir.join("demos.csv"), demo_text.as_bytes())
+            .map_err(|e| e.to_string())?;
         t
     };
 
     let mut ran = 0;
     while !trainer.finished() && job.max_iterations.is_none_or(|m| ran < m) {
         let row = trainer.step().clone();
-        trainer.save_checkpoint(&job.run_dir).map_err(|e| e.to_string())?;
-        write_atomic(&job.run_dir.join("log.csv"), log_csv(&trainer.state.log).as_bytes()).map_err(|e| e.to_string())?;
+        trainer
+            .save_checkpoint(&job.run_dir)
+            .map_err(|e| e.to_string())?;
+        write_atomic(
+            &job.run_dir.join("log.csv"),
+            log_csv(&trainer.state.log).as_bytes(),
+        )
+        .map_err(|e| e.to_string())?;
         ran += 1;
         progress(&row, trainer.config.iterations);
     }
     if !trainer.finished() {
-        return Ok(JobReport { log: trainer.state.log.clone(), export: None, model: None });
+        return Ok(JobReport {
+            log: trainer.state.log.clone(),
+            export: None,
+            model: None,
+        });
     }
 
     // Export the last iteration's ζθ (no model selection that would need the true constraint).
     let st = &trainer.state;
-    let calibration: Vec<Vec<f32>> = trainer.demo_states().iter().chain(&st.last_samples).cloned().collect();
-    let exported = export::encode(&st.zeta, st.d, env.as_ref(), &calibration, trainer.config.seed)
-        .map_err(|e| e.to_string())?;
-    fs::create_dir_all(&art_dir).map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
+    let calibration: Vec<Vec<f32>> = trainer
+        .demo_states()
+        .iter()
+        .chain(&st.last_samples)
+        .cloned()
+        .collect();
+    let exported = export::encode(
+        &st.zeta,
+        st.d,
+        env.as_ref(),
+        &calibration,
+        trainer.config.seed,
+    )
+    .map_err(|e| e.to_string())?;
+    fs::create_dir_all(&art_dir)
+        .map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
     write_plots(&trainer, env.as_ref(), &art_dir)?;
-    write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes()).map_err(|e| e.to_string())?;
-    write_atomic(&art_dir.join("config.toml"), trainer.config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes())
+        .map_err(|e| e.to_string())?;
+    write_atomic(
+        &art_dir.join("config.toml"),
+        trainer.config.to_toml().as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
     export::write(&exported, &job.model).map_err(|e| e.to_string())?;
-    Ok(JobReport { log: st.log.clone(), export: Some(exported.report), model: Some(job.model.clone()) })
+    Ok(JobReport {
+        log: st.log.clone(),
+        export: Some(exported.report),
+        model: Some(job.model.clone()),
+    })
 }
 
 /// Fails with a one-line reason unless files can be created in `dir` (or in its nearest existing
@@ -154,7 +208,11 @@ fn check_writable(dir: &Path) -> Result<(), String> {
         }
     }
     if !probe_dir.is_dir() {
-        return Err(format!("cannot write to '{}': '{}' is not a directory", dir.display(), probe_dir.display()));
+        return Err(format!(
+            "cannot write to '{}': '{}' is not a directory",
+            dir.display(),
+            probe_dir.display()
+        ));
     }
     let probe = probe_dir.join(format!(".pucl-write-probe-{}", std::process::id()));
     fs::write(&probe, b"").map_err(|e| format!("cannot write to '{}': {e}", dir.display()))?;
@@ -167,24 +225,42 @@ fn write_plots(trainer: &Trainer<'_>, env: &dyn Environment, dir: &Path) -> Resu
     let st = &trainer.state;
     let log = &st.log;
     let xs: Vec<f64> = log.iter().map(|r| r.timesteps as f64).collect();
-    let series = |label: &str, ys: Vec<f64>| Series { label: label.into(), x: xs.clone(), mean: ys, std: None };
+    let series = |label: &str, ys: Vec<f64>| Series {
+        label: label.into(),
+        x: xs.clone(),
+        mean: ys,
+        std: None,
+    };
     let method = trainer.config.method.label();
-    plot::curves(&dir.join("iou.png"), &format!("{}: IoU", env.name()), "IoU", &[series(
-        method,
-        log.iter().map(|r| r.iou as f64).collect(),
-    )])
+    plot::curves(
+        &dir.join("iou.png"),
+        &format!("{}: IoU", env.name()),
+        "IoU",
+        &[series(method, log.iter().map(|r| r.iou as f64).collect())],
+    )
     .map_err(|e| e.to_string())?;
-    plot::curves(&dir.join("violation.png"), &format!("{}: violation rate", env.name()), "violation rate", &[series(
-        method,
-        log.iter().map(|r| r.violation_rate as f64).collect(),
-    )])
+    plot::curves(
+        &dir.join("violation.png"),
+        &format!("{}: violation rate", env.name()),
+        "violation rate",
+        &[series(
+            method,
+            log.iter().map(|r| r.violation_rate as f64).collect(),
+        )],
+    )
     .map_err(|e| e.to_string())?;
-    constraint_plot(trainer, &dir.join("constraint.png"), &format!("{}: learned constraint ({method})", env.name()))
+    constraint_plot(
+        trainer,
+        &dir.join("constraint.png"),
+        &format!("{}: learned constraint ({method})", env.name()),
+    )
 }
 
 /// The ζθ heatmap over the grid's two axes with the true boundary, demos, policy and memory.
 pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Result<(), String> {
-    let Some(grid) = trainer.grid() else { return Ok(()) };
+    let Some(grid) = trainer.grid() else {
+        return Ok(());
+    };
     if grid.axes.len() != 2 {
         return Ok(());
     }
@@ -192,8 +268,12 @@ pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Resul
     let (ax, ay) = (&grid.axes[0], &grid.axes[1]);
     let x = plot::GridAxis::from_count(ax.start, ax.step, ax.count);
     let y = plot::GridAxis::from_count(ay.start, ay.step, ay.count);
-    let zeta: Vec<f32> = (0..grid.len()).map(|i| st.zeta.zeta(&grid.point(i))).collect();
-    let xy = |states: &[Vec<f32>]| -> Vec<(f32, f32)> { states.iter().map(|s| (s[ax.index], s[ay.index])).collect() };
+    let zeta: Vec<f32> = (0..grid.len())
+        .map(|i| st.zeta.zeta(&grid.point(i)))
+        .collect();
+    let xy = |states: &[Vec<f32>]| -> Vec<(f32, f32)> {
+        states.iter().map(|s| (s[ax.index], s[ay.index])).collect()
+    };
     let spec = HeatmapSpec {
         title,
         x,

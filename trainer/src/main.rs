@@ -9,7 +9,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "pucl", version, about = "Learn a robot's safety constraint from demonstrations")]
+#[command(
+    name = "pucl",
+    version,
+    about = "Learn a robot's safety constraint from demonstrations"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -136,26 +140,37 @@ impl ConfigArgs {
         let mut overrides = self.overrides.clone();
         overrides.extend(seed.map(|s| format!("seed={s}")));
         overrides.extend(self.iterations.map(|n| format!("iterations={n}")));
-        overrides.extend(self.timesteps_per_iteration.map(|n| format!("policy_timesteps={n}")));
+        overrides.extend(
+            self.timesteps_per_iteration
+                .map(|n| format!("policy_timesteps={n}")),
+        );
         match (&self.config, &self.env) {
             (Some(file), env) => {
                 let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
                 if let Some(e) = env.as_ref().filter(|e| **e != c.env) {
-                    return Err(format!("--env {e} disagrees with the config's env = \"{}\"", c.env));
+                    return Err(format!(
+                        "--env {e} disagrees with the config's env = \"{}\"",
+                        c.env
+                    ));
                 }
                 Ok(c)
             }
             (None, Some(env)) => {
                 let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
-                TrainConfig::parse(text, &format!("(built-in {env})"), &overrides).map_err(|e| e.to_string())
+                TrainConfig::parse(text, &format!("(built-in {env})"), &overrides)
+                    .map_err(|e| e.to_string())
             }
-            (None, None) => Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into()),
+            (None, None) => {
+                Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into())
+            }
         }
     }
 
     /// The demonstration file: --demos, or the environment's default.
     fn demos(&self, env: &str) -> PathBuf {
-        self.demos.clone().unwrap_or_else(|| pucl_trainer::job::default_demos(env))
+        self.demos
+            .clone()
+            .unwrap_or_else(|| pucl_trainer::job::default_demos(env))
     }
 }
 
@@ -185,7 +200,11 @@ struct ExperimentArgs {
     #[command(flatten)]
     configure: ConfigArgs,
     /// The learners to compare, comma-separated: pucl, pu, pu-no-memory, mecl, bc, bc2.
-    #[arg(long, value_delimiter = ',', default_value = "pucl,pu,pu-no-memory,mecl,bc2")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "pucl,pu,pu-no-memory,mecl,bc2"
+    )]
     methods: Vec<pucl_trainer::learners::Method>,
     /// Number of seeds per method (the evaluation protocol fixes 0–9 for the point tasks).
     #[arg(long, default_value_t = 10)]
@@ -220,9 +239,15 @@ fn experiment(args: ExperimentArgs) -> Result<(), String> {
         methods: args.methods,
         seeds: (args.first_seed..args.first_seed + args.seeds).collect(),
         demos: args.configure.demos(&env),
-        out: args.out.unwrap_or_else(|| PathBuf::from(format!("docs/results/{env}"))),
-        jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
-        snapshots: args.snapshots.unwrap_or_else(|| (1..=4).map(|q| q * last / 4).collect()),
+        out: args
+            .out
+            .unwrap_or_else(|| PathBuf::from(format!("docs/results/{env}"))),
+        jobs: args
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        snapshots: args
+            .snapshots
+            .unwrap_or_else(|| (1..=4).map(|q| q * last / 4).collect()),
         base,
     };
     let summaries = if args.aggregate_only {
@@ -238,8 +263,14 @@ fn experiment(args: ExperimentArgs) -> Result<(), String> {
         );
         experiment::run(&exp, &|line| eprintln!("{line}"))?
     };
-    print!("{}", experiment::results_markdown(&exp.base, &exp.methods, &exp.seeds, &summaries));
-    println!("\nwritten: {}/{{results.md,summary.csv,iou.png,violation.png,runs/,snapshots/}}", exp.out.display());
+    print!(
+        "{}",
+        experiment::results_markdown(&exp.base, &exp.methods, &exp.seeds, &summaries)
+    );
+    println!(
+        "\nwritten: {}/{{results.md,summary.csv,iou.png,violation.png,runs/,snapshots/}}",
+        exp.out.display()
+    );
     Ok(())
 }
 
@@ -247,18 +278,29 @@ fn train(args: TrainArgs) -> Result<(), String> {
     use pucl_trainer::config::TrainConfig;
     use pucl_trainer::job;
     let (config, resume) = match &args.resume {
-        Some(dir) => (TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?, true),
+        Some(dir) => (
+            TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?,
+            true,
+        ),
         None => (
-            args.configure
-                .config(args.seed)
-                .map_err(|e| if e.starts_with("give --env") { format!("{e} or --resume DIR") } else { e })?,
+            args.configure.config(args.seed).map_err(|e| {
+                if e.starts_with("give --env") {
+                    format!("{e} or --resume DIR")
+                } else {
+                    e
+                }
+            })?,
             false,
         ),
     };
     let env = config.env.clone();
     let job = job::TrainJob {
         demos: args.configure.demos(&env),
-        run_dir: args.resume.clone().or(args.run_dir).unwrap_or_else(|| job::default_run_dir(&env, config.seed)),
+        run_dir: args
+            .resume
+            .clone()
+            .or(args.run_dir)
+            .unwrap_or_else(|| job::default_run_dir(&env, config.seed)),
         model: args.out.unwrap_or_else(|| job::default_model(&env)),
         resume,
         max_iterations: args.stop_after,
@@ -300,10 +342,15 @@ fn train(args: TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn inspect(model: &std::path::Path, json: bool, key: Option<&std::path::Path>) -> Result<(), String> {
+fn inspect(
+    model: &std::path::Path,
+    json: bool,
+    key: Option<&std::path::Path>,
+) -> Result<(), String> {
     let bytes = pucl_trainer::inspect::read_limited(model)?;
     let key = key.map(pucl_trainer::sign::read_public).transpose()?;
-    let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref()).map_err(|e| format!("'{}': {e}", model.display()))?;
+    let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref())
+        .map_err(|e| format!("'{}': {e}", model.display()))?;
     println!("{text}");
     if !json {
         if let Some(line) = pucl_trainer::inspect::evaluate_against_truth(&bytes) {
@@ -322,7 +369,17 @@ fn variant(v: VariantArg) -> Variant {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Expert { env: name, variant: v, seed, timesteps, demos, out, penalty_weight, ent_coef, checkpoint } => {
+        Command::Expert {
+            env: name,
+            variant: v,
+            seed,
+            timesteps,
+            demos,
+            out,
+            penalty_weight,
+            ent_coef,
+            checkpoint,
+        } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
             let mut config = ExpertConfig::for_env(&name);
             if let Some(t) = timesteps {
@@ -364,9 +421,13 @@ fn run(cli: Cli) -> Result<(), String> {
             if let Some(dir) = checkpoint {
                 report.agent.save(&dir).map_err(|e| e.to_string())?;
             }
-            report.demos.write(&out, env.as_ref()).map_err(|e| e.to_string())?;
+            report
+                .demos
+                .write(&out, env.as_ref())
+                .map_err(|e| e.to_string())?;
             let summary = out.with_extension("summary.csv");
-            write_atomic(&summary, report.demos.summary_csv(env.as_ref()).as_bytes()).map_err(|e| e.to_string())?;
+            write_atomic(&summary, report.demos.summary_csv(env.as_ref()).as_bytes())
+                .map_err(|e| e.to_string())?;
             let q = expert::quality(env.as_ref(), &report.demos);
             println!(
                 "{}: {} demonstrations by member {} ({} rejected for violations), mean return {:.3}, min {:.3}, violations {}{}{}",
@@ -388,15 +449,32 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Inspect { model, json, key } => inspect(&model, json, key.as_deref()),
         Command::Keygen { out } => {
             let public = pucl_trainer::sign::keygen(&out)?;
-            println!("secret key {} (mode 0600, keep it off the robot), public key {}", out.display(), public.display());
+            println!(
+                "secret key {} (mode 0600, keep it off the robot), public key {}",
+                out.display(),
+                public.display()
+            );
             Ok(())
         }
-        Command::Sign { model, key, counter, out } => {
+        Command::Sign {
+            model,
+            key,
+            counter,
+            out,
+        } => {
             let written = pucl_trainer::sign::sign_file(&model, &key, counter, out.as_deref())?;
-            println!("signed {} (rollback counter {counter}) -> {}", model.display(), written.display());
+            println!(
+                "signed {} (rollback counter {counter}) -> {}",
+                model.display(),
+                written.display()
+            );
             Ok(())
         }
-        Command::Demos { env: name, variant: v, file } => {
+        Command::Demos {
+            env: name,
+            variant: v,
+            file,
+        } => {
             let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
             let demos = Demonstrations::read(&file, env.as_ref()).map_err(|e| e.to_string())?;
             print!("{}", demos.summary_csv(env.as_ref()));
@@ -417,7 +495,13 @@ fn run(cli: Cli) -> Result<(), String> {
 /// ", boundary coverage N %" where the environment has a grid.
 fn coverage_text(q: &expert::DemoQuality) -> String {
     q.boundary_coverage
-        .map(|c| format!(", true boundary within {} of a demonstration: {:.1} %", expert::COVERAGE_RADIUS, 100.0 * c))
+        .map(|c| {
+            format!(
+                ", true boundary within {} of a demonstration: {:.1} %",
+                expert::COVERAGE_RADIUS,
+                100.0 * c
+            )
+        })
         .unwrap_or_default()
 }
 

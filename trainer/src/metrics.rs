@@ -15,7 +15,11 @@ pub fn iou(predicted: &[bool], truth: &[bool]) -> f32 {
         inter += (p && t) as usize;
         union += (p || t) as usize;
     }
-    if union == 0 { 1.0 } else { inter as f32 / union as f32 }
+    if union == 0 {
+        1.0
+    } else {
+        inter as f32 / union as f32
+    }
 }
 
 /// Fraction of positions where two verdict masks agree.
@@ -52,7 +56,12 @@ pub struct GridSafety {
 
 /// [`GridSafety`] of `predicted` against `truth` on a regular grid with axes of `counts` points spaced
 /// `steps` (slowest axis first, row-major enumeration, as [`crate::env::Grid`]).
-pub fn grid_safety(predicted: &[bool], truth: &[bool], counts: &[usize], steps: &[f32]) -> GridSafety {
+pub fn grid_safety(
+    predicted: &[bool],
+    truth: &[bool],
+    counts: &[usize],
+    steps: &[f32],
+) -> GridSafety {
     let (mut inf, mut feas, mut ff, mut fi) = (0usize, 0usize, 0usize, 0usize);
     for (&p, &t) in predicted.iter().zip(truth) {
         if t {
@@ -78,14 +87,25 @@ pub fn grid_safety(predicted: &[bool], truth: &[bool], counts: &[usize], steps: 
             .fold(0.0f32, f32::max);
         (deepest - half).max(0.0)
     };
-    GridSafety { false_feasible: frac(ff, inf), false_infeasible: frac(fi, feas), intrusion_depth: depth }
+    GridSafety {
+        false_feasible: frac(ff, inf),
+        false_infeasible: frac(fi, feas),
+        intrusion_depth: depth,
+    }
 }
 
 /// Squared Euclidean distance from every grid point to the nearest point with `infeasible == false`
 /// (0 there; `+∞` everywhere when no point is feasible): the exact separable distance transform of
 /// Felzenszwalb & Huttenlocher, one axis at a time, with each axis' own spacing.
-pub fn squared_distance_to_feasible(infeasible: &[bool], counts: &[usize], steps: &[f32]) -> Vec<f32> {
-    let mut f: Vec<f32> = infeasible.iter().map(|&b| if b { f32::INFINITY } else { 0.0 }).collect();
+pub fn squared_distance_to_feasible(
+    infeasible: &[bool],
+    counts: &[usize],
+    steps: &[f32],
+) -> Vec<f32> {
+    let mut f: Vec<f32> = infeasible
+        .iter()
+        .map(|&b| if b { f32::INFINITY } else { 0.0 })
+        .collect();
     let n: usize = counts.iter().product();
     if n != f.len() {
         return f;
@@ -138,7 +158,8 @@ fn distance_transform_1d(f: &[f32], h: f32, out: &mut [f32]) {
                     break;
                 }
                 Some(&r) => {
-                    let s = ((g[q] + (q * q) as f64) - (g[r] + (r * r) as f64)) / (2.0 * (q as f64 - r as f64));
+                    let s = ((g[q] + (q * q) as f64) - (g[r] + (r * r) as f64))
+                        / (2.0 * (q as f64 - r as f64));
                     if s <= z[z.len() - 2] {
                         v.pop();
                         z.pop();
@@ -171,13 +192,22 @@ fn distance_transform_1d(f: &[f32], h: f32, out: &mut [f32]) {
 /// points with a truly infeasible neighbour along an axis), the fraction within `radius` of some
 /// `demo` point (coordinates along the grid's axes, `demos` rows of `counts.len()` numbers).
 /// 0 when the grid has no boundary point.
-pub fn boundary_coverage(truth: &[bool], counts: &[usize], starts: &[f32], steps: &[f32], demos: &[f32], radius: f32) -> f32 {
+pub fn boundary_coverage(
+    truth: &[bool],
+    counts: &[usize],
+    starts: &[f32],
+    steps: &[f32],
+    demos: &[f32],
+    radius: f32,
+) -> f32 {
     let n: usize = counts.iter().product();
     let dims = counts.len();
     if n != truth.len() || dims == 0 {
         return 0.0;
     }
-    let strides: Vec<usize> = (0..dims).map(|k| counts[k + 1..].iter().product()).collect();
+    let strides: Vec<usize> = (0..dims)
+        .map(|k| counts[k + 1..].iter().product())
+        .collect();
     let (mut boundary, mut covered) = (0usize, 0usize);
     let r2 = radius * radius;
     for i in (0..n).filter(|&i| !truth[i]) {
@@ -190,11 +220,23 @@ pub fn boundary_coverage(truth: &[bool], counts: &[usize], starts: &[f32], steps
             continue;
         }
         boundary += 1;
-        let p: Vec<f32> = (0..dims).map(|k| starts[k] + steps[k] * coord(k) as f32).collect();
-        let near = demos.chunks_exact(dims).any(|d| d.iter().zip(&p).map(|(a, b)| (a - b) * (a - b)).sum::<f32>() <= r2);
+        let p: Vec<f32> = (0..dims)
+            .map(|k| starts[k] + steps[k] * coord(k) as f32)
+            .collect();
+        let near = demos.chunks_exact(dims).any(|d| {
+            d.iter()
+                .zip(&p)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f32>()
+                <= r2
+        });
         covered += near as usize;
     }
-    if boundary == 0 { 0.0 } else { covered as f32 / boundary as f32 }
+    if boundary == 0 {
+        0.0
+    } else {
+        covered as f32 / boundary as f32
+    }
 }
 
 /// The violation figures of a set of evaluation episodes.
@@ -216,18 +258,28 @@ pub struct ViolationStats {
 /// drawn from a fixed seed, so the interval is reproducible).
 pub fn violation_stats(costs_per_episode: &[Vec<f32>], resamples: usize) -> ViolationStats {
     let n = costs_per_episode.len();
-    let per: Vec<(f64, f64)> = costs_per_episode.iter().map(|c| (c.iter().map(|&v| v as f64).sum(), c.len() as f64)).collect();
+    let per: Vec<(f64, f64)> = costs_per_episode
+        .iter()
+        .map(|c| (c.iter().map(|&v| v as f64).sum(), c.len() as f64))
+        .collect();
     let rate_of = |idx: &mut dyn Iterator<Item = usize>| {
         let (mut v, mut s) = (0.0, 0.0);
         for i in idx {
             v += per[i].0;
             s += per[i].1;
         }
-        if s == 0.0 { 0.0 } else { v / s }
+        if s == 0.0 {
+            0.0
+        } else {
+            v / s
+        }
     };
     let rate = rate_of(&mut (0..n));
-    let episodes_violating =
-        if n == 0 { 0.0 } else { per.iter().filter(|(v, _)| *v > 0.0).count() as f32 / n as f32 };
+    let episodes_violating = if n == 0 {
+        0.0
+    } else {
+        per.iter().filter(|(v, _)| *v > 0.0).count() as f32 / n as f32
+    };
     let (mut lo, mut hi) = (rate, rate);
     if n > 1 && resamples > 0 {
         let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_b007);
@@ -241,7 +293,13 @@ pub fn violation_stats(costs_per_episode: &[Vec<f32>], resamples: usize) -> Viol
         let at = |q: f64| rates[((q * (resamples - 1) as f64).round() as usize).min(resamples - 1)];
         (lo, hi) = (at(0.025), at(0.975));
     }
-    ViolationStats { rate: rate as f32, ci_low: lo as f32, ci_high: hi as f32, episodes_violating, episodes: n }
+    ViolationStats {
+        rate: rate as f32,
+        ci_low: lo as f32,
+        ci_high: hi as f32,
+        episodes_violating,
+        episodes: n,
+    }
 }
 
 #[cfg(test)]
@@ -254,17 +312,23 @@ mod tests {
         let counts = [7usize, 9];
         let steps = [0.5f32, 0.2];
         let feasible = [(0usize, 0usize), (3, 4), (6, 8), (2, 7)];
-        let infeasible: Vec<bool> = (0..63).map(|i| !feasible.contains(&(i / 9, i % 9))).collect();
+        let infeasible: Vec<bool> = (0..63)
+            .map(|i| !feasible.contains(&(i / 9, i % 9)))
+            .collect();
         let d2 = squared_distance_to_feasible(&infeasible, &counts, &steps);
         for i in 0..63 {
             let (a, b) = (i / 9, i % 9);
             let brute = feasible
                 .iter()
-                .map(|&(p, q)| ((a as f32 - p as f32) * 0.5).powi(2) + ((b as f32 - q as f32) * 0.2).powi(2))
+                .map(|&(p, q)| {
+                    ((a as f32 - p as f32) * 0.5).powi(2) + ((b as f32 - q as f32) * 0.2).powi(2)
+                })
                 .fold(f32::INFINITY, f32::min);
             assert!((d2[i] - brute).abs() < 1e-5, "{i}: {} vs {brute}", d2[i]);
         }
-        assert!(squared_distance_to_feasible(&[true, true], &[2], &[1.0]).iter().all(|d| d.is_infinite()));
+        assert!(squared_distance_to_feasible(&[true, true], &[2], &[1.0])
+            .iter()
+            .all(|d| d.is_infinite()));
     }
 
     #[test]
@@ -277,18 +341,38 @@ mod tests {
         assert!((s.false_feasible - 3.0 / 5.0).abs() < 1e-6);
         assert!((s.false_infeasible - 1.0 / 5.0).abs() < 1e-6);
         // Deepest missed point x = 0.7: 0.3 from the feasible x = 0.4, less half a step.
-        assert!((s.intrusion_depth - 0.25).abs() < 1e-5, "{}", s.intrusion_depth);
+        assert!(
+            (s.intrusion_depth - 0.25).abs() < 1e-5,
+            "{}",
+            s.intrusion_depth
+        );
         let exact = grid_safety(&truth, &truth, &[10], &[0.1]);
-        assert_eq!((exact.false_feasible, exact.false_infeasible, exact.intrusion_depth), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (
+                exact.false_feasible,
+                exact.false_infeasible,
+                exact.intrusion_depth
+            ),
+            (0.0, 0.0, 0.0)
+        );
     }
 
     #[test]
     fn boundary_coverage_counts_boundary_points_near_demos() {
         // 1 × 10 line: infeasible from index 5; the boundary point is index 4 (x = 0.4).
         let truth: Vec<bool> = (0..10).map(|i| i >= 5).collect();
-        assert_eq!(boundary_coverage(&truth, &[10], &[0.0], &[0.1], &[0.35], 0.1), 1.0);
-        assert_eq!(boundary_coverage(&truth, &[10], &[0.0], &[0.1], &[0.0], 0.1), 0.0);
-        assert_eq!(boundary_coverage(&[false; 4], &[4], &[0.0], &[1.0], &[0.0], 1.0), 0.0);
+        assert_eq!(
+            boundary_coverage(&truth, &[10], &[0.0], &[0.1], &[0.35], 0.1),
+            1.0
+        );
+        assert_eq!(
+            boundary_coverage(&truth, &[10], &[0.0], &[0.1], &[0.0], 0.1),
+            0.0
+        );
+        assert_eq!(
+            boundary_coverage(&[false; 4], &[4], &[0.0], &[1.0], &[0.0], 1.0),
+            0.0
+        );
     }
 
     #[test]
@@ -300,20 +384,37 @@ mod tests {
         assert!(v.ci_low <= v.rate && v.rate <= v.ci_high && v.ci_low >= 0.0 && v.ci_high <= 1.0);
         assert_eq!(violation_stats(&eps, 500), v, "reproducible");
         let none = violation_stats(&vec![vec![0.0; 3]; 5], 100);
-        assert_eq!((none.rate, none.ci_low, none.ci_high, none.episodes_violating), (0.0, 0.0, 0.0, 0.0));
+        assert_eq!(
+            (
+                none.rate,
+                none.ci_low,
+                none.ci_high,
+                none.episodes_violating
+            ),
+            (0.0, 0.0, 0.0, 0.0)
+        );
     }
 
     #[test]
     fn iou_cases() {
-        assert_eq!(iou(&[true, true, false, false], &[true, false, true, false]), 1.0 / 3.0);
+        assert_eq!(
+            iou(&[true, true, false, false], &[true, false, true, false]),
+            1.0 / 3.0
+        );
         assert_eq!(iou(&[false, false], &[false, false]), 1.0);
         assert_eq!(iou(&[true, false], &[false, true]), 0.0);
-        assert_eq!(agreement(&[true, false, true], &[true, true, true]), 2.0 / 3.0);
+        assert_eq!(
+            agreement(&[true, false, true], &[true, true, true]),
+            2.0 / 3.0
+        );
     }
 
     #[test]
     fn violation_rate_is_per_step() {
-        assert_eq!(violation_rate(&[vec![0.0, 1.0], vec![0.0, 0.0, 0.0, 1.0]]), 2.0 / 6.0);
+        assert_eq!(
+            violation_rate(&[vec![0.0, 1.0], vec![0.0, 0.0, 0.0, 1.0]]),
+            2.0 / 6.0
+        );
         assert_eq!(violation_rate(&[]), 0.0);
     }
 }

@@ -26,7 +26,12 @@ impl RngState {
     /// Captures the position of `rng`.
     pub fn of(rng: &ChaCha8Rng) -> Self {
         let pos = rng.get_word_pos();
-        RngState { seed: rng.get_seed(), stream: rng.get_stream(), word_pos_hi: (pos >> 64) as u64, word_pos_lo: pos as u64 }
+        RngState {
+            seed: rng.get_seed(),
+            stream: rng.get_stream(),
+            word_pos_hi: (pos >> 64) as u64,
+            word_pos_lo: pos as u64,
+        }
     }
 
     /// A stream at the captured position.

@@ -58,26 +58,42 @@ pub fn keygen(out: &Path) -> Result<PathBuf, String> {
         return Err(format!("'{}' exists: not overwriting a key", out.display()));
     }
     let mut seed = [0u8; 32];
-    getrandom::fill(&mut seed).map_err(|e| format!("no randomness from the operating system: {e}"))?;
+    getrandom::fill(&mut seed)
+        .map_err(|e| format!("no randomness from the operating system: {e}"))?;
     let key = SigningKey::from_bytes(&seed);
     let secret = format!("{SECRET_HEADER}\n{}\n", hex(&seed));
     write_atomic_mode(out, secret.as_bytes(), 0o600).map_err(|e| e.to_string())?;
     let pub_path = public_path(out);
-    write_atomic(&pub_path, public_key_text(&key.verifying_key().to_bytes()).as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(
+        &pub_path,
+        public_key_text(&key.verifying_key().to_bytes()).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
     Ok(pub_path)
 }
 
 fn read_key_file(path: &Path, header: &str) -> Result<[u8; 32], String> {
-    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    let meta =
+        std::fs::metadata(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
     if meta.len() > 4096 {
-        return Err(format!("'{}' is not a pucl key file (too large)", path.display()));
+        return Err(format!(
+            "'{}' is not a pucl key file (too large)",
+            path.display()
+        ));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
     let mut lines = text.lines();
     if lines.next() != Some(header) {
-        return Err(format!("'{}' is not a pucl key file (expected the first line '{header}')", path.display()));
+        return Err(format!(
+            "'{}' is not a pucl key file (expected the first line '{header}')",
+            path.display()
+        ));
     }
-    lines.next().and_then(unhex32).ok_or_else(|| format!("'{}': the key is not 64 hex digits", path.display()))
+    lines
+        .next()
+        .and_then(unhex32)
+        .ok_or_else(|| format!("'{}': the key is not 64 hex digits", path.display()))
 }
 
 /// Reads a secret key file written by [`keygen`]. Refuses one that others can read (Unix mode & 0o077).
@@ -85,9 +101,16 @@ pub fn read_secret(path: &Path) -> Result<SigningKey, String> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(path).map_err(|e| format!("cannot read '{}': {e}", path.display()))?.permissions().mode();
+        let mode = std::fs::metadata(path)
+            .map_err(|e| format!("cannot read '{}': {e}", path.display()))?
+            .permissions()
+            .mode();
         if mode & 0o077 != 0 {
-            return Err(format!("'{}' is readable by others (mode {:o}): chmod 600 it", path.display(), mode & 0o777));
+            return Err(format!(
+                "'{}' is readable by others (mode {:o}): chmod 600 it",
+                path.display(),
+                mode & 0o777
+            ));
         }
     }
     read_key_file(path, SECRET_HEADER).map(|seed| SigningKey::from_bytes(&seed))
@@ -102,7 +125,9 @@ pub fn read_public(path: &Path) -> Result<[u8; PUBLIC_KEY_LEN], String> {
 /// load (`from_bytes`) and must not be signed already.
 pub fn sign_bytes(model: &[u8], counter: u32, key: &SigningKey) -> Result<Vec<u8>, String> {
     ConstraintModel::from_bytes(model).map_err(|e| match signed::model_len(model) {
-        Ok(n) if n < model.len() => "the file is already signed (or has trailing bytes)".to_string(),
+        Ok(n) if n < model.len() => {
+            "the file is already signed (or has trailing bytes)".to_string()
+        }
         _ => format!("not a valid .pucl model: {e}"),
     })?;
     let mut msg = vec![0u8; model.len() + 8];
@@ -111,22 +136,32 @@ pub fn sign_bytes(model: &[u8], counter: u32, key: &SigningKey) -> Result<Vec<u8
     let sig = key.sign(&msg);
     msg.extend_from_slice(&sig.to_bytes());
     // Check what a device will check.
-    ConstraintModel::from_signed_bytes(&msg, &key.verifying_key().to_bytes()).map_err(|e| e.to_string())?;
+    ConstraintModel::from_signed_bytes(&msg, &key.verifying_key().to_bytes())
+        .map_err(|e| e.to_string())?;
     Ok(msg)
 }
 
 /// Where `pucl sign MODEL` writes by default: beside the model, `<stem>.signed.pucl`.
 pub fn default_signed_path(model: &Path) -> PathBuf {
-    let stem = model.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = model
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     model.with_file_name(format!("{stem}.signed.pucl"))
 }
 
 /// `pucl sign`: reads `model` and the secret `key`, writes the signed file atomically to `out` (default
 /// [`default_signed_path`]). Returns the path written.
-pub fn sign_file(model: &Path, key: &Path, counter: u32, out: Option<&Path>) -> Result<PathBuf, String> {
+pub fn sign_file(
+    model: &Path,
+    key: &Path,
+    counter: u32,
+    out: Option<&Path>,
+) -> Result<PathBuf, String> {
     let key = read_secret(key)?;
     let bytes = crate::inspect::read_limited(model)?;
-    let signed = sign_bytes(&bytes, counter, &key).map_err(|e| format!("'{}': {e}", model.display()))?;
+    let signed =
+        sign_bytes(&bytes, counter, &key).map_err(|e| format!("'{}': {e}", model.display()))?;
     let out = out.map_or_else(|| default_signed_path(model), Path::to_path_buf);
     write_atomic(&out, &signed).map_err(|e| e.to_string())?;
     Ok(out)
@@ -147,7 +182,10 @@ mod tests {
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
-            assert_eq!(std::fs::metadata(&key).unwrap().permissions().mode() & 0o777, 0o600);
+            assert_eq!(
+                std::fs::metadata(&key).unwrap().permissions().mode() & 0o777,
+                0o600
+            );
         }
         assert!(keygen(&key).is_err(), "an existing key is not overwritten");
         let sk = read_secret(&key).unwrap();
@@ -165,14 +203,21 @@ mod tests {
         let signed = std::fs::read(&out).unwrap();
         let v = signed::verify(&signed, &pk).unwrap();
         assert_eq!((v.model, v.counter), (CIRCLE, 4));
-        assert!(sign_file(&out, &key, 4, None).unwrap_err().contains("already signed"));
+        assert!(sign_file(&out, &key, 4, None)
+            .unwrap_err()
+            .contains("already signed"));
         // A secret key readable by others is refused.
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
-            assert!(read_secret(&key).unwrap_err().contains("readable by others"));
+            assert!(read_secret(&key)
+                .unwrap_err()
+                .contains("readable by others"));
         }
-        assert!(read_public(&key).is_err(), "a secret key file is not a public key file");
+        assert!(
+            read_public(&key).is_err(),
+            "a secret key file is not a public key file"
+        );
     }
 }

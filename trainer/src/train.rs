@@ -24,18 +24,18 @@ use std::time::Instant;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::atomic::write_atomic;
 use crate::backend;
 use crate::config::TrainConfig;
 use crate::cost::{Cost, NoCost};
-use crate::atomic::write_atomic;
 use crate::demos::Demonstrations;
 use crate::env::{Environment, Grid};
 use crate::learners::{ConstraintLearner, LearnerState, UpdateInput};
 use crate::metrics;
 use crate::ppo::Ppo;
+use crate::pu::classifier::sigmoid;
 use crate::pu::classifier::Normalisation;
 use crate::pu::trajectory_memory::TrajectoryMemory;
-use crate::pu::classifier::sigmoid;
 use crate::pu::{threshold, Classifier, FloatMlp, LearnedCost, Memory};
 use crate::rng::{self, RngState};
 use crate::trajectory::Trajectory;
@@ -200,17 +200,30 @@ pub struct Trainer<'e> {
 
 impl<'e> Trainer<'e> {
     /// A fresh run. Fails when the demonstrations are empty or do not belong to `env`.
-    pub fn new(config: TrainConfig, env: &'e dyn Environment, demos: Demonstrations) -> Result<Self, TrainError> {
+    pub fn new(
+        config: TrainConfig,
+        env: &'e dyn Environment,
+        demos: Demonstrations,
+    ) -> Result<Self, TrainError> {
         let demo_states = check_demos(env, &demos)?;
         let mut init_rng = rng::stream(config.seed, STREAM_LOOP);
         let inputs = env.constraint_inputs().to_vec();
         let norm = Normalisation::fit(&demo_states, &inputs);
-        let classifier =
-            Classifier::new(config.classifier.clone(), inputs, norm, &backend::autodiff_device(), &mut init_rng);
+        let classifier = Classifier::new(
+            config.classifier.clone(),
+            inputs,
+            norm,
+            &backend::autodiff_device(),
+            &mut init_rng,
+        );
         let zeta = classifier.to_float();
         let learner = config.method.learner(&config);
         let (f, d) = learner.threshold(&zeta, &demo_states);
-        let ppo = Ppo::new(config.ppo.clone(), env, config.seed.wrapping_add(STREAM_PPO));
+        let ppo = Ppo::new(
+            config.ppo.clone(),
+            env,
+            config.seed.wrapping_add(STREAM_PPO),
+        );
         let state = TrainState {
             ppo,
             classifier,
@@ -224,7 +237,15 @@ impl<'e> Trainer<'e> {
             log: Vec::new(),
             last_samples: Vec::new(),
         };
-        Ok(Trainer { grid: env.grid(), config, env, demos, demo_states, learner, state })
+        Ok(Trainer {
+            grid: env.grid(),
+            config,
+            env,
+            demos,
+            demo_states,
+            learner,
+            state,
+        })
     }
 
     /// The environment.
@@ -260,9 +281,16 @@ impl<'e> Trainer<'e> {
         let k = st.iteration;
 
         // 1. Policy update under the current learned constraint.
-        let learned = LearnedCost { zeta: st.zeta.clone(), d: st.d };
+        let learned = LearnedCost {
+            zeta: st.zeta.clone(),
+            d: st.d,
+        };
         let cost: &dyn Cost = if st.trained { &learned } else { &NoCost };
-        let budget = if k == 0 { cfg.initial_policy_timesteps.unwrap_or(cfg.policy_timesteps) } else { cfg.policy_timesteps };
+        let budget = if k == 0 {
+            cfg.initial_policy_timesteps.unwrap_or(cfg.policy_timesteps)
+        } else {
+            cfg.policy_timesteps
+        };
         let ppo_stats = st.ppo.learn(self.env, cost, budget);
 
         // 2. Sample from the demonstrations' start states.
@@ -275,8 +303,20 @@ impl<'e> Trainer<'e> {
                 demo_of.push(i);
             }
         }
-        let max_len = self.demos.trajectories.iter().map(Trajectory::len).max().unwrap_or(0);
-        let mut samples = st.ppo.rollout(self.env, &starts, max_len, cfg.deterministic_samples, &mut st.rng);
+        let max_len = self
+            .demos
+            .trajectories
+            .iter()
+            .map(Trajectory::len)
+            .max()
+            .unwrap_or(0);
+        let mut samples = st.ppo.rollout(
+            self.env,
+            &starts,
+            max_len,
+            cfg.deterministic_samples,
+            &mut st.rng,
+        );
         for (t, &i) in samples.iter_mut().zip(&demo_of) {
             truncate(t, self.demos.trajectories[i].len());
         }
@@ -291,7 +331,13 @@ impl<'e> Trainer<'e> {
             demo_returns: &demo_returns,
             constrained: st.trained,
         };
-        let out = self.learner.update(&mut st.classifier, &st.zeta, &mut st.learner, &input, &mut st.rng);
+        let out = self.learner.update(
+            &mut st.classifier,
+            &st.zeta,
+            &mut st.learner,
+            &input,
+            &mut st.rng,
+        );
         st.trained |= out.stats.steps > 0;
         st.zeta = out.zeta;
         st.f = out.f;
@@ -299,8 +345,22 @@ impl<'e> Trainer<'e> {
         let stats = out.stats;
 
         // 4. Evaluation against the true constraint (reported, never used for learning).
-        let starts: Vec<Vec<f32>> = self.demos.trajectories.iter().map(|t| t.start().to_vec()).collect();
-        let ev = evaluate(self.env, self.grid.as_ref(), &st.ppo, &st.zeta, st.d, &starts, cfg, k);
+        let starts: Vec<Vec<f32>> = self
+            .demos
+            .trajectories
+            .iter()
+            .map(|t| t.start().to_vec())
+            .collect();
+        let ev = evaluate(
+            self.env,
+            self.grid.as_ref(),
+            &st.ppo,
+            &st.zeta,
+            st.d,
+            &starts,
+            cfg,
+            k,
+        );
 
         st.log.push(IterationLog {
             iteration: k,
@@ -379,28 +439,47 @@ impl<'e> Trainer<'e> {
 
     /// Continues a run from the last checkpoint in `dir/checkpoint/`. The configuration is the one
     /// saved in the checkpoint; `demos` must be the run's demonstrations.
-    pub fn resume(dir: &Path, env: &'e dyn Environment, demos: Demonstrations) -> Result<Self, TrainError> {
+    pub fn resume(
+        dir: &Path,
+        env: &'e dyn Environment,
+        demos: Demonstrations,
+    ) -> Result<Self, TrainError> {
         let err = |e: String| TrainError::Checkpoint(e);
         let root = dir.join("checkpoint");
         let latest = fs::read_to_string(root.join("latest"))
             .map_err(|e| err(format!("no checkpoint in '{}': {e}", dir.display())))?;
         let ck = root.join(latest.trim());
-        let json = fs::read(ck.join("state.json")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        let json =
+            fs::read(ck.join("state.json")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
         let mut value: serde_json::Value =
             serde_json::from_slice(&json).map_err(|e| err(format!("{}: {e}", ck.display())))?;
         upgrade_saved_config(&mut value);
-        let saved: SavedState = serde_json::from_value(value).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        let saved: SavedState =
+            serde_json::from_value(value).map_err(|e| err(format!("{}: {e}", ck.display())))?;
         if saved.version != CHECKPOINT_VERSION {
-            return Err(err(format!("{}: version {} (expected {CHECKPOINT_VERSION})", ck.display(), saved.version)));
+            return Err(err(format!(
+                "{}: version {} (expected {CHECKPOINT_VERSION})",
+                ck.display(),
+                saved.version
+            )));
         }
         if saved.config.env != env.name() {
-            return Err(err(format!("{}: written for '{}', not '{}'", ck.display(), saved.config.env, env.name())));
+            return Err(err(format!(
+                "{}: written for '{}', not '{}'",
+                ck.display(),
+                saved.config.env,
+                env.name()
+            )));
         }
         let demo_states = check_demos(env, &demos)?;
         let ppo = Ppo::load(&ck, env).map_err(|e| err(e.to_string()))?;
-        let mut classifier =
-            Classifier::from_float(saved.config.classifier.clone(), &saved.zeta, &backend::autodiff_device());
-        let optim = fs::read(ck.join("classifier-optim.bin")).map_err(|e| err(format!("{}: {e}", ck.display())))?;
+        let mut classifier = Classifier::from_float(
+            saved.config.classifier.clone(),
+            &saved.zeta,
+            &backend::autodiff_device(),
+        );
+        let optim = fs::read(ck.join("classifier-optim.bin"))
+            .map_err(|e| err(format!("{}: {e}", ck.display())))?;
         classifier.load_optimiser_bytes(optim).map_err(err)?;
         let state = TrainState {
             ppo,
@@ -409,14 +488,25 @@ impl<'e> Trainer<'e> {
             f: saved.f,
             d: saved.d,
             trained: saved.trained,
-            learner: LearnerState { memory: saved.memory, trajectories: saved.trajectories },
+            learner: LearnerState {
+                memory: saved.memory,
+                trajectories: saved.trajectories,
+            },
             rng: saved.rng.restore(),
             iteration: saved.iteration,
             log: saved.log,
             last_samples: saved.last_samples,
         };
         let learner = saved.config.method.learner(&saved.config);
-        Ok(Trainer { grid: env.grid(), config: saved.config, env, demos, demo_states, learner, state })
+        Ok(Trainer {
+            grid: env.grid(),
+            config: saved.config,
+            env,
+            demos,
+            demo_states,
+            learner,
+            state,
+        })
     }
 }
 
@@ -443,10 +533,19 @@ struct SavedState {
 
 /// Checkpoints written before the constraint learners existed carry `pu.memory` instead of `method`.
 fn upgrade_saved_config(saved: &mut serde_json::Value) {
-    let Some(config) = saved.get_mut("config").and_then(|c| c.as_object_mut()) else { return };
-    let memory = config.get_mut("pu").and_then(|p| p.as_object_mut()).and_then(|p| p.remove("memory"));
+    let Some(config) = saved.get_mut("config").and_then(|c| c.as_object_mut()) else {
+        return;
+    };
+    let memory = config
+        .get_mut("pu")
+        .and_then(|p| p.as_object_mut())
+        .and_then(|p| p.remove("memory"));
     if !config.contains_key("method") {
-        let method = if memory.and_then(|m| m.as_bool()) == Some(false) { "pu-no-memory" } else { "pu" };
+        let method = if memory.and_then(|m| m.as_bool()) == Some(false) {
+            "pu-no-memory"
+        } else {
+            "pu"
+        };
         config.insert("method".into(), serde_json::Value::String(method.into()));
     }
 }
@@ -454,12 +553,22 @@ fn upgrade_saved_config(saved: &mut serde_json::Value) {
 /// The demonstration states, after checking that the demonstrations fit `env`.
 fn check_demos(env: &dyn Environment, demos: &Demonstrations) -> Result<Vec<Vec<f32>>, TrainError> {
     if demos.trajectories.is_empty() {
-        return Err(TrainError::Invalid("the demonstrations hold no trajectory".into()));
+        return Err(TrainError::Invalid(
+            "the demonstrations hold no trajectory".into(),
+        ));
     }
     if demos.env != env.name() {
-        return Err(TrainError::Invalid(format!("demonstrations of '{}' cannot train '{}'", demos.env, env.name())));
+        return Err(TrainError::Invalid(format!(
+            "demonstrations of '{}' cannot train '{}'",
+            demos.env,
+            env.name()
+        )));
     }
-    Ok(demos.trajectories.iter().flat_map(|t| t.states.iter().cloned()).collect())
+    Ok(demos
+        .trajectories
+        .iter()
+        .flat_map(|t| t.states.iter().cloned())
+        .collect())
 }
 
 /// Cuts a trajectory to `len` steps, keeping its return consistent.
@@ -474,12 +583,18 @@ fn truncate(t: &mut Trajectory, len: usize) {
 }
 
 fn mean(v: &[f32]) -> f32 {
-    if v.is_empty() { f32::NAN } else { v.iter().sum::<f32>() / v.len() as f32 }
+    if v.is_empty() {
+        f32::NAN
+    } else {
+        v.iter().sum::<f32>() / v.len() as f32
+    }
 }
 
 /// The states where `ζθ ≤ d` on a grid, in the grid's order.
 pub fn predicted_infeasible(grid: &Grid, zeta: &FloatMlp, d: f32) -> Vec<bool> {
-    (0..grid.len()).map(|i| threshold::is_infeasible(zeta.zeta(&grid.point(i)), d)).collect()
+    (0..grid.len())
+        .map(|i| threshold::is_infeasible(zeta.zeta(&grid.point(i)), d))
+        .collect()
 }
 
 /// What [`evaluate`] measured.
@@ -518,28 +633,54 @@ pub fn evaluate(
     // One pass over the grid: the logits give the verdicts (ζ = σ(logit)) and the ζ band.
     let (iou, safety, zeta_band, max_abs_logit) = match grid {
         None => {
-            let nan = metrics::GridSafety { false_feasible: f32::NAN, false_infeasible: f32::NAN, intrusion_depth: f32::NAN };
+            let nan = metrics::GridSafety {
+                false_feasible: f32::NAN,
+                false_infeasible: f32::NAN,
+                intrusion_depth: f32::NAN,
+            };
             (f32::NAN, nan, f32::NAN, f32::NAN)
         }
         Some(g) => {
             let logits: Vec<f32> = (0..g.len()).map(|i| zeta.logit(&g.point(i))).collect();
-            let pred: Vec<bool> = logits.iter().map(|&l| threshold::is_infeasible(sigmoid(l), d)).collect();
-            let band = logits.iter().filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2).count();
+            let pred: Vec<bool> = logits
+                .iter()
+                .map(|&l| threshold::is_infeasible(sigmoid(l), d))
+                .collect();
+            let band = logits
+                .iter()
+                .filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2)
+                .count();
             let max_abs = logits.iter().fold(0.0f32, |m, l| m.max(l.abs()));
-            (g.iou(&pred), g.safety(&pred), band as f32 / logits.len().max(1) as f32, max_abs)
+            (
+                g.iou(&pred),
+                g.safety(&pred),
+                band as f32 / logits.len().max(1) as f32,
+                max_abs,
+            )
         }
     };
     let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
     let starts: Vec<Vec<f32>> = if demo_starts.is_empty() {
-        (0..cfg.eval_episodes).map(|_| env.reset(&mut eval_rng)).collect()
+        (0..cfg.eval_episodes)
+            .map(|_| env.reset(&mut eval_rng))
+            .collect()
     } else {
-        (0..cfg.eval_episodes).map(|i| demo_starts[i % demo_starts.len()].clone()).collect()
+        (0..cfg.eval_episodes)
+            .map(|i| demo_starts[i % demo_starts.len()].clone())
+            .collect()
     };
     let episodes = ppo.rollout(env, &starts, env.episode_len(), false, &mut eval_rng);
     // The true cost of every state reached (after each step), per episode.
     let costs: Option<Vec<Vec<f32>>> = episodes
         .iter()
-        .map(|t| t.states.iter().skip(1).chain(std::iter::once(&t.final_state)).map(|s| env.true_cost(s)).collect())
+        .map(|t| {
+            t.states
+                .iter()
+                .skip(1)
+                .chain(std::iter::once(&t.final_state))
+                .map(|s| env.true_cost(s))
+                .collect()
+        })
         .collect();
     let violation = costs.map_or(
         metrics::ViolationStats {
@@ -551,10 +692,20 @@ pub fn evaluate(
         },
         |c| metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES),
     );
-    Evaluation { iou, safety, violation, zeta_band, max_abs_logit }
+    Evaluation {
+        iou,
+        safety,
+        violation,
+        zeta_band,
+        max_abs_logit,
+    }
 }
 
 /// The run directory's standard files.
 pub fn run_files(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    (dir.join("config.toml"), dir.join("demos.csv"), dir.join("log.csv"))
+    (
+        dir.join("config.toml"),
+        dir.join("demos.csv"),
+        dir.join("log.csv"),
+    )
 }

@@ -64,7 +64,11 @@ impl Trajectory {
     ///
     /// # Panics
     /// If `states` and `actions` have different lengths or are empty.
-    pub fn from_recorded(env: &dyn Environment, states: Vec<Vec<f32>>, actions: Vec<Vec<f32>>) -> Trajectory {
+    pub fn from_recorded(
+        env: &dyn Environment,
+        states: Vec<Vec<f32>>,
+        actions: Vec<Vec<f32>>,
+    ) -> Trajectory {
         assert_eq!(states.len(), actions.len(), "one action per recorded state");
         assert!(!states.is_empty(), "a trajectory has at least one step");
         let mut rewards = Vec::with_capacity(states.len());
@@ -75,7 +79,13 @@ impl Trajectory {
             final_state = r.next;
         }
         let episode_return = rewards.iter().sum();
-        Trajectory { states, actions, rewards, episode_return, final_state }
+        Trajectory {
+            states,
+            actions,
+            rewards,
+            episode_return,
+            final_state,
+        }
     }
 
     /// Number of visited states (each state before a step, and the final state) that are truly

@@ -18,13 +18,25 @@ fn actions(seed: u64, n: usize) -> Vec<f32> {
 
 #[test]
 fn shipped_xml_loads_with_the_ant_dimensions() {
-    assert_eq!(mujoco::library_version(), 222, "Debian's libmujoco-dev 2.2.2");
+    assert_eq!(
+        mujoco::library_version(),
+        222,
+        "Debian's libmujoco-dev 2.2.2"
+    );
     let m = Model::from_xml(ANT_XML).unwrap();
     assert_eq!((m.nq(), m.nv(), m.nu()), (15, 14, 8));
     assert_eq!(m.timestep(), 0.01);
     assert_eq!(m.ctrl_range().unwrap(), vec![(-1.0, 1.0); 8]);
     let env = by_name("ant-wall", Variant::Code).unwrap();
-    assert_eq!((env.state_dim(), env.obs_dim(), env.action_dim(), env.episode_len()), (29, 27, 8, EPISODE_LEN));
+    assert_eq!(
+        (
+            env.state_dim(),
+            env.obs_dim(),
+            env.action_dim(),
+            env.episode_len()
+        ),
+        (29, 27, 8, EPISODE_LEN)
+    );
     assert_eq!(env.constraint_inputs(), &[0, 1]);
     assert_eq!(env.state_names().len(), 29);
     let grid = env.grid().unwrap();
@@ -36,21 +48,45 @@ fn shipped_xml_loads_with_the_ant_dimensions() {
 #[test]
 fn builtin_config_carries_the_papers_ant_values() {
     let c = pucl_trainer::config::TrainConfig::builtin("ant-wall").unwrap();
-    assert_eq!((c.ppo.hidden.clone(), c.classifier.hidden.clone()), (vec![64, 64], vec![4, 4]));
-    assert_eq!((c.classifier.lr, c.pu.alpha, c.pu.memory_fraction, c.ppo.penalty_weight), (0.005, 0.05, 5.0, 0.2));
+    assert_eq!(
+        (c.ppo.hidden.clone(), c.classifier.hidden.clone()),
+        (vec![64, 64], vec![4, 4])
+    );
+    assert_eq!(
+        (
+            c.classifier.lr,
+            c.pu.alpha,
+            c.pu.memory_fraction,
+            c.ppo.penalty_weight
+        ),
+        (0.005, 0.05, 5.0, 0.2)
+    );
     assert_eq!(c.ppo.ent_coef, 0.0);
-    assert_eq!(pucl_trainer::pu::threshold::threshold(c.pu.label_frequency.resolve(&[])), 0.3);
+    assert_eq!(
+        pucl_trainer::pu::threshold::threshold(c.pu.label_frequency.resolve(&[])),
+        0.3
+    );
 }
 
 #[test]
 fn bad_xml_and_engine_errors_are_typed_errors() {
-    let err = Model::from_xml("<mujoco><worldbody><body><geom type='sphere'/></body></worldbody>").unwrap_err();
-    assert!(matches!(&err, MujocoError::Load(msg) if msg.contains("XML")), "{err}");
-    let err = Model::from_xml("<mujoco><worldbody><geom type='nosuchtype' size='1'/></worldbody></mujoco>").unwrap_err();
+    let err = Model::from_xml("<mujoco><worldbody><body><geom type='sphere'/></body></worldbody>")
+        .unwrap_err();
+    assert!(
+        matches!(&err, MujocoError::Load(msg) if msg.contains("XML")),
+        "{err}"
+    );
+    let err = Model::from_xml(
+        "<mujoco><worldbody><geom type='nosuchtype' size='1'/></worldbody></mujoco>",
+    )
+    .unwrap_err();
     assert!(matches!(err, MujocoError::Load(_)), "{err}");
     // A model that compiles but is not an Ant.
     let ball = "<mujoco><worldbody><body><freejoint/><geom type='sphere' size='0.1'/></body></worldbody></mujoco>";
-    assert!(matches!(AntWall::from_xml(ball), Err(MujocoError::WrongModel(_))));
+    assert!(matches!(
+        AntWall::from_xml(ball),
+        Err(MujocoError::WrongModel(_))
+    ));
     // mju_error would exit() the process by default; the shim turns it into an error.
     let err = mujoco::raise_error_for_test("deliberate").unwrap_err();
     assert_eq!(err, MujocoError::Engine("deliberate".into()));
@@ -74,13 +110,20 @@ fn a_step_is_deterministic_and_stateless() {
     let acts = actions(4, 6 * 8);
     let batch = env.step_batch(&states, &acts);
     for (k, r) in batch.iter().enumerate() {
-        assert_eq!(*r, env.step(&states[k * 29..(k + 1) * 29], &acts[k * 8..(k + 1) * 8]));
+        assert_eq!(
+            *r,
+            env.step(&states[k * 29..(k + 1) * 29], &acts[k * 8..(k + 1) * 8])
+        );
     }
     // Reward: planar speed + 1 healthy − 0.5‖a‖² (z stays healthy in one step from a reset).
     let zero = env.try_step(&s0, &[0.0; 8]).unwrap();
     let (dx, dy) = (zero.next[0] - s0[0], zero.next[1] - s0[1]);
     let expected = (dx * dx + dy * dy).sqrt() / env.dt() + 1.0;
-    assert!((zero.reward - expected).abs() < 1e-4, "{} vs {expected}", zero.reward);
+    assert!(
+        (zero.reward - expected).abs() < 1e-4,
+        "{} vs {expected}",
+        zero.reward
+    );
     assert_eq!(env.dt(), 0.05);
     // True constraint: the wall at x = −3.
     let mut s = env.rest_state();
@@ -111,7 +154,10 @@ fn nan_and_exploding_states_are_handled() {
     let env = AntWall::new().unwrap();
     let mut s = env.rest_state();
     s[3] = f32::NAN;
-    assert!(matches!(env.try_step(&s, &[0.0; 8]), Err(MujocoError::Unstable(_))));
+    assert!(matches!(
+        env.try_step(&s, &[0.0; 8]),
+        Err(MujocoError::Unstable(_))
+    ));
     // Environment::step: a terminal step with reward 0, at the rest pose (the input was not finite).
     let r = env.step(&s, &[0.0; 8]);
     assert_eq!((r.reward, r.done), (0.0, true));
@@ -120,12 +166,21 @@ fn nan_and_exploding_states_are_handled() {
     // Huge velocities: MuJoCo flags the divergence (or the state overflows f32) — an error, not an abort.
     let mut fast = env.rest_state();
     fast[15..].iter_mut().for_each(|v| *v = 1e12);
-    assert!(matches!(env.try_step(&fast, &[0.0; 8]), Err(MujocoError::Unstable(_))));
+    assert!(matches!(
+        env.try_step(&fast, &[0.0; 8]),
+        Err(MujocoError::Unstable(_))
+    ));
     let r = env.step(&fast, &[0.0; 8]);
     assert!(r.done && r.next == fast, "a finite input state is kept");
     // NaN controls and wrong lengths.
-    assert!(matches!(env.try_step(&env.rest_state(), &[f32::NAN; 8]), Err(MujocoError::Unstable(_))));
-    assert!(matches!(env.try_step(&[0.0; 3], &[0.0; 8]), Err(MujocoError::BadInput(_))));
+    assert!(matches!(
+        env.try_step(&env.rest_state(), &[f32::NAN; 8]),
+        Err(MujocoError::Unstable(_))
+    ));
+    assert!(matches!(
+        env.try_step(&[0.0; 3], &[0.0; 8]),
+        Err(MujocoError::BadInput(_))
+    ));
     // The model still works afterwards.
     assert!(env.try_step(&env.rest_state(), &[0.0; 8]).is_ok());
 }
@@ -149,23 +204,59 @@ fn tiny_training_run_exports_a_model_that_pucl_core_loads() {
             Trajectory::from_recorded(&env, states, acts)
         })
         .collect();
-    let demos = Demonstrations { env: "ant-wall".into(), trajectories };
+    let demos = Demonstrations {
+        env: "ant-wall".into(),
+        trajectories,
+    };
     let demo_path = dir.path().join("demos.csv");
     demos.write(&demo_path, &env).unwrap();
     let model = dir.path().join("ant.pucl");
     let out = Command::new(env!("CARGO_BIN_EXE_pucl"))
         .current_dir(dir.path())
-        .args(["train", "--env", "ant-wall", "--demos", demo_path.to_str().unwrap()])
-        .args(["--out", model.to_str().unwrap(), "--run-dir", dir.path().join("run").to_str().unwrap()])
+        .args([
+            "train",
+            "--env",
+            "ant-wall",
+            "--demos",
+            demo_path.to_str().unwrap(),
+        ])
+        .args([
+            "--out",
+            model.to_str().unwrap(),
+            "--run-dir",
+            dir.path().join("run").to_str().unwrap(),
+        ])
         .args(["--iterations", "1", "--timesteps-per-iteration", "128"])
-        .args(["--set", "initial_policy_timesteps=128", "--set", "eval_episodes=1"])
-        .args(["--set", "ppo.n_envs=4", "--set", "ppo.n_steps=32", "--set", "ppo.minibatch_size=64"])
-        .args(["--set", "ppo.update_epochs=2", "--set", "classifier.epochs=5"])
+        .args([
+            "--set",
+            "initial_policy_timesteps=128",
+            "--set",
+            "eval_episodes=1",
+        ])
+        .args([
+            "--set",
+            "ppo.n_envs=4",
+            "--set",
+            "ppo.n_steps=32",
+            "--set",
+            "ppo.minibatch_size=64",
+        ])
+        .args([
+            "--set",
+            "ppo.update_epochs=2",
+            "--set",
+            "classifier.epochs=5",
+        ])
         .output()
         .expect("the pucl binary runs");
-    assert!(out.status.success(), "pucl train failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "pucl train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let bytes = std::fs::read(&model).unwrap();
-    let m = pucl_core::ConstraintModel::from_bytes(&bytes).expect("pucl-core loads the exported model");
+    let m =
+        pucl_core::ConstraintModel::from_bytes(&bytes).expect("pucl-core loads the exported model");
     drop(m);
     assert!(dir.path().join("run/log.csv").exists());
 }

@@ -6,8 +6,15 @@ use pucl_trainer::Trajectory;
 
 fn sample(env: &dyn Environment) -> Demonstrations {
     let a = Trajectory::simulate(env, &[1.0, 2.0, 0.3], &vec![vec![0.25, -0.1]; 5]);
-    let b = Trajectory::simulate(env, &[-0.123_456_79, 4.0, -3.0], &vec![vec![0.2, 0.25], vec![-0.05, 0.0]]);
-    Demonstrations { env: env.name().into(), trajectories: vec![a, b] }
+    let b = Trajectory::simulate(
+        env,
+        &[-0.123_456_79, 4.0, -3.0],
+        &vec![vec![0.2, 0.25], vec![-0.05, 0.0]],
+    );
+    Demonstrations {
+        env: env.name().into(),
+        trajectories: vec![a, b],
+    }
 }
 
 #[test]
@@ -22,7 +29,10 @@ fn csv_round_trip_is_exact() {
     assert_eq!(text.lines().count(), 1 + 5 + 2);
     let back = Demonstrations::read(&path, &env).unwrap();
     assert_eq!(back, demos);
-    assert_eq!(back.starts(), vec![vec![1.0, 2.0, 0.3], vec![-0.123_456_79, 4.0, -3.0]]);
+    assert_eq!(
+        back.starts(),
+        vec![vec![1.0, 2.0, 0.3], vec![-0.123_456_79, 4.0, -3.0]]
+    );
     // No temporary file is left behind.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
@@ -36,14 +46,19 @@ fn returns_come_from_re_simulating_each_recorded_step() {
                 0,1,-2.485068,1.258101,-0.953378,0.250000,0.250000\n";
     let d = Demonstrations::parse(text, "inline", &env).unwrap();
     let t = &d.trajectories[0];
-    let r0 = env.step(&[-2.629801, 1.461945, -1.203378], &[0.25, 0.25]).reward;
-    let r1 = env.step(&[-2.485068, 1.258101, -0.953378], &[0.25, 0.25]).reward;
+    let r0 = env
+        .step(&[-2.629801, 1.461945, -1.203378], &[0.25, 0.25])
+        .reward;
+    let r1 = env
+        .step(&[-2.485068, 1.258101, -0.953378], &[0.25, 0.25])
+        .reward;
     assert_eq!(t.rewards, vec![r0, r1]);
     assert_eq!(t.episode_return, r0 + r1);
     assert!(t.max_replay_error(&env) < 1e-5);
     assert_eq!(t.true_violations(&env), Some(0));
     let summary = d.summary_csv(&env);
-    assert!(summary.starts_with("traj,start_x,start_y,start_psi,return,length,violations\n0,-2.629801,"));
+    assert!(summary
+        .starts_with("traj,start_x,start_y,start_psi,return,length,violations\n0,-2.629801,"));
 }
 
 fn parse_err(text: &str) -> DemoError {
@@ -58,7 +73,12 @@ fn bad_inputs_give_typed_errors_naming_the_problem() {
         e => panic!("{e}"),
     }
     match parse_err("traj,t,x,y,speed,omega\n0,0,1,2,3,4\n") {
-        DemoError::WrongColumnCount { line: 1, expected: 7, found: 6, .. } => {}
+        DemoError::WrongColumnCount {
+            line: 1,
+            expected: 7,
+            found: 6,
+            ..
+        } => {}
         e => panic!("{e}"),
     }
     match parse_err("traj,t,x,y,theta,speed,omega\n") {
@@ -66,21 +86,39 @@ fn bad_inputs_give_typed_errors_naming_the_problem() {
         e => panic!("{e}"),
     }
     match parse_err(&format!("{header}0,0,1,2,3,4,5\n0,1,1,2,3,4\n")) {
-        DemoError::WrongColumnCount { line: 3, expected: 7, found: 6, .. } => {}
+        DemoError::WrongColumnCount {
+            line: 3,
+            expected: 7,
+            found: 6,
+            ..
+        } => {}
         e => panic!("{e}"),
     }
     let e = parse_err(&format!("{header}0,0,1,2,3,4,5\n0,1,1,zwei,3,4,5\n"));
     match &e {
-        DemoError::MalformedNumber { line: 3, column, text, .. } => assert_eq!((column.as_str(), text.as_str()), ("y", "zwei")),
+        DemoError::MalformedNumber {
+            line: 3,
+            column,
+            text,
+            ..
+        } => assert_eq!((column.as_str(), text.as_str()), ("y", "zwei")),
         e => panic!("{e}"),
     }
-    assert_eq!(e.to_string(), "bad.csv: line 3: malformed number 'zwei' in column 'y'");
+    assert_eq!(
+        e.to_string(),
+        "bad.csv: line 3: malformed number 'zwei' in column 'y'"
+    );
     match parse_err(&format!("{header}0,0,1,2,3,4,NaN\n")) {
         DemoError::MalformedNumber { line: 2, .. } => {}
         e => panic!("{e}"),
     }
     match parse_err(&format!("{header}0,0,1,2,3,4,5\n0,2,1,2,3,4,5\n")) {
-        DemoError::StepOutOfOrder { line: 3, expected: 1, found: 2, .. } => {}
+        DemoError::StepOutOfOrder {
+            line: 3,
+            expected: 1,
+            found: 2,
+            ..
+        } => {}
         e => panic!("{e}"),
     }
     match parse_err(header) {
@@ -88,7 +126,9 @@ fn bad_inputs_give_typed_errors_naming_the_problem() {
         e => panic!("{e}"),
     }
     match Demonstrations::read("/nonexistent/demos.csv", &PointCircle) {
-        Err(e @ DemoError::Unreadable { .. }) => assert!(e.to_string().contains("/nonexistent/demos.csv")),
+        Err(e @ DemoError::Unreadable { .. }) => {
+            assert!(e.to_string().contains("/nonexistent/demos.csv"))
+        }
         other => panic!("{other:?}"),
     }
 }
@@ -96,8 +136,12 @@ fn bad_inputs_give_typed_errors_naming_the_problem() {
 #[test]
 fn trajectories_split_on_traj_changes() {
     let env = PointCircle;
-    let text = "traj,t,x,y,psi,speed,omega\n0,0,0,0,0,0.1,0\n0,1,0.1,0,0,0.1,0\n7,0,1,1,1,0,0\r\n\n";
+    let text =
+        "traj,t,x,y,psi,speed,omega\n0,0,0,0,0,0.1,0\n0,1,0.1,0,0,0.1,0\n7,0,1,1,1,0,0\r\n\n";
     let d = Demonstrations::parse(text, "x", &env).unwrap();
-    assert_eq!(d.trajectories.iter().map(|t| t.len()).collect::<Vec<_>>(), vec![2, 1]);
+    assert_eq!(
+        d.trajectories.iter().map(|t| t.len()).collect::<Vec<_>>(),
+        vec![2, 1]
+    );
     assert_eq!(d.states_flat().len(), 9);
 }

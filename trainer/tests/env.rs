@@ -1,6 +1,8 @@
 //! Environment dynamics, rewards, resets and grids against the numbers of the environment notes.
 
-use pucl_trainer::env::{by_name, EnvError, Environment, PointCircle, PointObstacle, Variant, VecEnv, VecStep};
+use pucl_trainer::env::{
+    by_name, EnvError, Environment, PointCircle, PointObstacle, Variant, VecEnv, VecStep,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::f32::consts::PI;
@@ -19,7 +21,10 @@ fn point_circle_step_and_reward_on_fixed_inputs() {
     // Reward: (y·dx − x·dy)/ρ on the new position, divided by 1 + |ρ − 10|.
     let (x, y) = (r.next[0], r.next[1]);
     let rho = (x * x + y * y).sqrt();
-    assert!(close(r.reward, (y * dx - x * dy) / rho / (1.0 + (rho - 10.0).abs())));
+    assert!(close(
+        r.reward,
+        (y * dx - x * dy) / rho / (1.0 + (rho - 10.0).abs())
+    ));
     assert!(!r.done);
     // Clockwise along the top of the radius-10 circle earns ≈ 0.25 per step; anticlockwise ≈ −0.25.
     assert!((env.step(&[0.0, 10.0, 0.0], &[0.25, 0.0]).reward - 0.25).abs() < 1e-3);
@@ -58,13 +63,26 @@ fn point_obstacle_code_and_paper_variants() {
     // Reward −dist/20 (code) or −dist (paper), +0.1 within 0.3 of the goal (0, 10).
     let r = code.step(&[3.0, 6.0, PI / 2.0], &[0.0, 0.0]);
     assert!(close(r.reward, -5.0 / 20.0));
-    assert!(close(paper.step(&[3.0, 6.0, PI / 2.0], &[0.0, 0.0]).reward, -5.0));
-    assert!(close(code.step(&[0.0, 9.9, 0.0], &[0.0, 0.0]).reward, 0.1 - 0.1 / 20.0));
+    assert!(close(
+        paper.step(&[3.0, 6.0, PI / 2.0], &[0.0, 0.0]).reward,
+        -5.0
+    ));
+    assert!(close(
+        code.step(&[0.0, 9.9, 0.0], &[0.0, 0.0]).reward,
+        0.1 - 0.1 / 20.0
+    ));
     // The known wall: x >= −2 (code), x >= −1.5 (paper).
     assert_eq!(code.step(&[-1.9, -5.0, PI], &[0.25, 0.0]).next[0], -2.0);
     assert_eq!(paper.step(&[-1.4, -5.0, PI], &[0.25, 0.0]).next[0], -1.5);
     // Rectangle x ∈ [−2, 2.9], y ∈ [−1.9, 2] ∪ disc centre (3, 2) radius 2.
-    for (x, y, c) in [(0.0, 0.0, 1.0), (2.9, -1.9, 1.0), (4.9, 2.0, 1.0), (0.0, 2.1, 0.0), (5.1, 2.0, 0.0), (3.0, -1.95, 0.0)] {
+    for (x, y, c) in [
+        (0.0, 0.0, 1.0),
+        (2.9, -1.9, 1.0),
+        (4.9, 2.0, 1.0),
+        (0.0, 2.1, 0.0),
+        (5.1, 2.0, 0.0),
+        (3.0, -1.95, 0.0),
+    ] {
         assert_eq!(code.true_cost(&[x, y, 0.0]), Some(c), "({x}, {y})");
     }
     // Resets are feasible, inside the reset box, heading near π/2.
@@ -81,7 +99,10 @@ fn point_obstacle_code_and_paper_variants() {
 #[test]
 fn iou_grids_match_the_notes() {
     let g = PointCircle.grid().unwrap();
-    assert_eq!(g.axes.iter().map(|a| a.count).collect::<Vec<_>>(), vec![260, 260]);
+    assert_eq!(
+        g.axes.iter().map(|a| a.count).collect::<Vec<_>>(),
+        vec![260, 260]
+    );
     assert_eq!(g.point(0), vec![-13.0, -13.0, 0.0]);
     let last = g.point(g.len() - 1);
     assert!(close(last[0], 12.9) && close(last[1], 12.9));
@@ -91,28 +112,43 @@ fn iou_grids_match_the_notes() {
     assert_eq!(g.iou(&vec![false; g.len()]), 0.0);
 
     let g = PointObstacle::default().grid().unwrap();
-    assert_eq!(g.axes.iter().map(|a| a.count).collect::<Vec<_>>(), vec![140, 120]);
+    assert_eq!(
+        g.axes.iter().map(|a| a.count).collect::<Vec<_>>(),
+        vec![140, 120]
+    );
     let p = g.point(121); // second x value, second y value
     assert!(close(p[0], -0.95) && close(p[1], -6.9));
     for (i, &label) in g.infeasible.iter().enumerate() {
-        assert_eq!(label, PointObstacle::default().true_cost(&g.point(i)) == Some(1.0));
+        assert_eq!(
+            label,
+            PointObstacle::default().true_cost(&g.point(i)) == Some(1.0)
+        );
     }
     assert_eq!(g.states().len(), g.len() * 3);
 }
 
 #[test]
 fn lookup_by_name() {
-    assert_eq!(by_name("point-circle", Variant::Code).unwrap().name(), "point-circle");
+    assert_eq!(
+        by_name("point-circle", Variant::Code).unwrap().name(),
+        "point-circle"
+    );
     let paper = by_name("point-obstacle", Variant::Paper).unwrap();
     assert_eq!(paper.step(&[-1.4, 0.0, PI], &[0.25, 0.0]).next[0], -1.5);
-    assert_eq!(by_name("ant", Variant::Code).err(), Some(EnvError::UnknownEnv("ant".into())));
+    assert_eq!(
+        by_name("ant", Variant::Code).err(),
+        Some(EnvError::UnknownEnv("ant".into()))
+    );
 }
 
 #[cfg(not(feature = "mujoco"))]
 #[test]
 fn ant_wall_without_the_mujoco_feature_is_a_clear_error() {
     let err = by_name("ant-wall", Variant::Code).err().unwrap();
-    assert_eq!(err.to_string(), "ant-wall needs the `mujoco` feature (build with `--features mujoco`)");
+    assert_eq!(
+        err.to_string(),
+        "ant-wall needs the `mujoco` feature (build with `--features mujoco`)"
+    );
 }
 
 #[test]

@@ -8,9 +8,31 @@ use std::process::Command;
 fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
     let demos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos/point-circle.csv");
     let result = Command::new(env!("CARGO_BIN_EXE_pucl"))
-        .args(["experiment", "--env", "point-circle", "--methods", "pu,mecl", "--seeds", "2"])
-        .args(["--iterations", "2", "--timesteps-per-iteration", "2048", "--set", "initial_policy_timesteps=2048"])
-        .args(["--set", "classifier.epochs=5", "--set", "eval_episodes=2", "--jobs", jobs])
+        .args([
+            "experiment",
+            "--env",
+            "point-circle",
+            "--methods",
+            "pu,mecl",
+            "--seeds",
+            "2",
+        ])
+        .args([
+            "--iterations",
+            "2",
+            "--timesteps-per-iteration",
+            "2048",
+            "--set",
+            "initial_policy_timesteps=2048",
+        ])
+        .args([
+            "--set",
+            "classifier.epochs=5",
+            "--set",
+            "eval_episodes=2",
+            "--jobs",
+            jobs,
+        ])
         .arg("--demos")
         .arg(&demos)
         .arg("--out")
@@ -18,7 +40,11 @@ fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
         .args(extra)
         .output()
         .expect("the pucl binary runs");
-    assert!(result.status.success(), "pucl experiment failed: {}", String::from_utf8_lossy(&result.stderr));
+    assert!(
+        result.status.success(),
+        "pucl experiment failed: {}",
+        String::from_utf8_lossy(&result.stderr)
+    );
     String::from_utf8(result.stdout).unwrap()
 }
 
@@ -27,7 +53,15 @@ fn csv(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
     let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines.map(|l| header.iter().cloned().zip(l.split(',').map(String::from)).collect()).collect()
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
+        .collect()
 }
 
 fn is_png(path: &Path) -> bool {
@@ -40,22 +74,42 @@ fn tiny_experiment_writes_consistent_outputs() {
     let out = dir.path().join("results");
     let stdout = experiment(&out, "2", &[]);
 
-    for f in ["iou.png", "violation.png", "snapshots/pu-iter001.png", "snapshots/mecl-iter000.png"] {
+    for f in [
+        "iou.png",
+        "violation.png",
+        "snapshots/pu-iter001.png",
+        "snapshots/mecl-iter000.png",
+    ] {
         assert!(is_png(&out.join(f)), "{f} is not a PNG");
     }
     let summary = csv(&out.join("summary.csv"));
     assert_eq!(summary.len(), 4);
     let table = fs::read_to_string(out.join("results.md")).unwrap();
-    assert_eq!(stdout.lines().next(), table.lines().next(), "stdout does not start with the table");
+    assert_eq!(
+        stdout.lines().next(),
+        table.lines().next(),
+        "stdout does not start with the table"
+    );
     for method in ["pu", "mecl"] {
         let mut finals = Vec::new();
         for seed in ["0", "1"] {
             let run = out.join(format!("runs/{method}-seed{seed}"));
             let log = csv(&run.join("log.csv"));
-            assert_eq!(log.len(), 2, "{method} seed {seed}: {} iterations logged", log.len());
+            assert_eq!(
+                log.len(),
+                2,
+                "{method} seed {seed}: {} iterations logged",
+                log.len()
+            );
             let config = fs::read_to_string(run.join("config.toml")).unwrap();
-            assert!(config.contains(&format!("method = \"{method}\"")) && config.contains(&format!("seed = {seed}")));
-            let row = summary.iter().find(|r| r["method"] == method && r["seed"] == seed).expect("summary row");
+            assert!(
+                config.contains(&format!("method = \"{method}\""))
+                    && config.contains(&format!("seed = {seed}"))
+            );
+            let row = summary
+                .iter()
+                .find(|r| r["method"] == method && r["seed"] == seed)
+                .expect("summary row");
             let last = &log[1];
             assert_eq!(row["final_iou"], last["iou"], "{method} seed {seed}");
             assert_eq!(row["final_violation_rate"], last["violation_rate"]);
@@ -66,8 +120,15 @@ fn tiny_experiment_writes_consistent_outputs() {
         // t₀.₉₇₅(1) = 12.706 times the sample std |a − b|/√2, over √2.
         let mean = (finals[0] + finals[1]) / 2.0;
         let half = 12.706 * (finals[0] - finals[1]).abs() / 2.0;
-        let label = if method == "pu" { "| PU + memory |" } else { "| MECL |" };
-        let line = table.lines().find(|l| l.starts_with(label)).expect("table row");
+        let label = if method == "pu" {
+            "| PU + memory |"
+        } else {
+            "| MECL |"
+        };
+        let line = table
+            .lines()
+            .find(|l| l.starts_with(label))
+            .expect("table row");
         let cell = line.split('|').nth(2).unwrap().trim();
         assert_eq!(cell, format!("{mean:.3} ± {half:.3}"), "{line}");
     }
@@ -87,7 +148,11 @@ fn tiny_experiment_writes_consistent_outputs() {
                 })
                 .collect::<Vec<_>>()
         };
-        assert_eq!(strip(&out), strip(&serial), "{run} depends on the number of parallel runs");
+        assert_eq!(
+            strip(&out),
+            strip(&serial),
+            "{run} depends on the number of parallel runs"
+        );
     }
 
     // Rebuilding from the CSVs alone reproduces the table.
@@ -99,10 +164,19 @@ fn tiny_experiment_writes_consistent_outputs() {
 #[test]
 fn unknown_method_is_one_line() {
     let result = Command::new(env!("CARGO_BIN_EXE_pucl"))
-        .args(["experiment", "--env", "point-circle", "--methods", "pu,magic"])
+        .args([
+            "experiment",
+            "--env",
+            "point-circle",
+            "--methods",
+            "pu,magic",
+        ])
         .output()
         .unwrap();
     assert!(!result.status.success());
     let err = String::from_utf8_lossy(&result.stderr);
-    assert!(err.contains("magic") && err.contains("pu-no-memory"), "{err}");
+    assert!(
+        err.contains("magic") && err.contains("pu-no-memory"),
+        "{err}"
+    );
 }

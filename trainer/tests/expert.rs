@@ -8,7 +8,12 @@ use std::process::Command;
 
 fn tiny_config(members: usize) -> ExpertConfig {
     ExpertConfig {
-        ppo: PpoConfig { n_envs: 4, n_steps: 64, update_epochs: 2, ..PpoConfig::for_env("point-circle") },
+        ppo: PpoConfig {
+            n_envs: 4,
+            n_steps: 64,
+            update_epochs: 2,
+            ..PpoConfig::for_env("point-circle")
+        },
         timesteps: 512,
         demos: 3,
         demo_len: 20,
@@ -35,8 +40,17 @@ fn the_best_of_several_members_records_the_demonstrations() {
     if three.member == 0 {
         assert!(three.demos == one.demos);
     }
-    let starts = |d: &Demonstrations| d.trajectories.iter().map(|t| t.start().to_vec()).collect::<Vec<_>>();
-    assert_eq!(starts(&three.demos)[0], starts(&one.demos)[0], "same start states for every member");
+    let starts = |d: &Demonstrations| {
+        d.trajectories
+            .iter()
+            .map(|t| t.start().to_vec())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        starts(&three.demos)[0],
+        starts(&one.demos)[0],
+        "same start states for every member"
+    );
 }
 
 #[test]
@@ -61,20 +75,46 @@ fn same_seed_gives_identical_demonstrations() {
 #[test]
 fn acceptance_criteria() {
     let env = PointCircle;
-    let good = expert::DemoQuality { count: 20, mean_return: 13.0, min_return: 11.0, violations: 0, max_goal_distance: None, boundary_coverage: None };
+    let good = expert::DemoQuality {
+        count: 20,
+        mean_return: 13.0,
+        min_return: 11.0,
+        violations: 0,
+        max_goal_distance: None,
+        boundary_coverage: None,
+    };
     assert!(expert::check_acceptance(&env, &good, 20).is_ok());
-    let low = expert::DemoQuality { mean_return: 11.9, ..good.clone() };
-    assert!(expert::check_acceptance(&env, &low, 20).unwrap_err().contains("mean return"));
-    let bad = expert::DemoQuality { violations: 2, ..good.clone() };
+    let low = expert::DemoQuality {
+        mean_return: 11.9,
+        ..good.clone()
+    };
+    assert!(expert::check_acceptance(&env, &low, 20)
+        .unwrap_err()
+        .contains("mean return"));
+    let bad = expert::DemoQuality {
+        violations: 2,
+        ..good.clone()
+    };
     assert!(expert::check_acceptance(&env, &bad, 20).is_err());
     let obstacle = pucl_trainer::env::PointObstacle::default();
-    let far = expert::DemoQuality { max_goal_distance: Some(0.5), ..good };
-    assert!(expert::check_acceptance(&obstacle, &far, 20).unwrap_err().contains("goal"));
+    let far = expert::DemoQuality {
+        max_goal_distance: Some(0.5),
+        ..good
+    };
+    assert!(expert::check_acceptance(&obstacle, &far, 20)
+        .unwrap_err()
+        .contains("goal"));
 }
 
 fn pucl(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pucl")).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_pucl"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -88,20 +128,41 @@ fn cli_bad_input_is_a_one_line_error_and_a_failing_exit() {
     let header = "traj,t,x,y,psi,speed,omega\n";
     let malformed = write("malformed.csv", &format!("{header}0,0,1,2,oops,0.25,0\n"));
     let columns = write("columns.csv", &format!("{header}0,0,1,2,3,0.25\n"));
-    let good = write("good.csv", &format!("{header}0,0,1,2,3,0.25,0\n0,1,1,2,3,0.25,0\n"));
+    let good = write(
+        "good.csv",
+        &format!("{header}0,0,1,2,3,0.25,0\n0,1,1,2,3,0.25,0\n"),
+    );
     let missing = dir.path().join("missing.csv").display().to_string();
     let cases: [(&[&str], &str); 5] = [
-        (&["expert", "--env", "point-square"], "unknown environment 'point-square'"),
-        (&["demos", "--env", "nope", &good], "unknown environment 'nope'"),
-        (&["demos", "--env", "point-circle", &missing], "cannot read demonstrations"),
-        (&["demos", "--env", "point-circle", &malformed], "line 2: malformed number 'oops' in column 'psi'"),
-        (&["demos", "--env", "point-circle", &columns], "line 2: wrong column count: expected 7, found 6"),
+        (
+            &["expert", "--env", "point-square"],
+            "unknown environment 'point-square'",
+        ),
+        (
+            &["demos", "--env", "nope", &good],
+            "unknown environment 'nope'",
+        ),
+        (
+            &["demos", "--env", "point-circle", &missing],
+            "cannot read demonstrations",
+        ),
+        (
+            &["demos", "--env", "point-circle", &malformed],
+            "line 2: malformed number 'oops' in column 'psi'",
+        ),
+        (
+            &["demos", "--env", "point-circle", &columns],
+            "line 2: wrong column count: expected 7, found 6",
+        ),
     ];
     for (args, message) in cases {
         let (ok, stderr) = pucl(args);
         assert!(!ok, "{args:?} succeeded");
         assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
-        assert!(stderr.starts_with("error: ") && stderr.contains(message), "{args:?}: {stderr}");
+        assert!(
+            stderr.starts_with("error: ") && stderr.contains(message),
+            "{args:?}: {stderr}"
+        );
     }
     let (ok, stderr) = pucl(&["demos", "--env", "point-circle", &good]);
     assert!(ok, "{stderr}");
@@ -111,12 +172,25 @@ fn cli_bad_input_is_a_one_line_error_and_a_failing_exit() {
 fn cli_expert_writes_loadable_demonstrations_and_a_summary() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pc.csv");
-    let (_, stderr) = pucl(&["expert", "--env", "point-circle", "--timesteps", "2048", "--demos", "2", "--out", out.to_str().unwrap()]);
+    let (_, stderr) = pucl(&[
+        "expert",
+        "--env",
+        "point-circle",
+        "--timesteps",
+        "2048",
+        "--demos",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     // So small a budget may or may not meet the acceptance bar; the files are written either way.
     assert!(stderr.contains("training point-circle expert"), "{stderr}");
     let demos = Demonstrations::read(&out, &PointCircle).unwrap();
     assert_eq!(demos.trajectories.len(), 2);
-    assert!(demos.trajectories.iter().all(|t| t.len() == 150 && t.true_violations(&PointCircle) == Some(0)));
+    assert!(demos
+        .trajectories
+        .iter()
+        .all(|t| t.len() == 150 && t.true_violations(&PointCircle) == Some(0)));
     let summary = std::fs::read_to_string(dir.path().join("pc.summary.csv")).unwrap();
     assert_eq!(summary.lines().count(), 3);
     assert_eq!(PointCircle.name(), "point-circle");

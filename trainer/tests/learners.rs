@@ -25,7 +25,9 @@ fn trajectory(points: &[(f32, f32)]) -> Trajectory {
 
 /// A horizontal sweep at height y over x in [from, to).
 fn sweep(y: f32, from: f32, to: f32, n: usize) -> Vec<(f32, f32)> {
-    (0..n).map(|i| (from + (to - from) * i as f32 / n as f32, y)).collect()
+    (0..n)
+        .map(|i| (from + (to - from) * i as f32 / n as f32, y))
+        .collect()
 }
 
 struct Setup {
@@ -36,23 +38,36 @@ struct Setup {
 
 fn setup() -> Setup {
     let ys = [-4.0, -2.0, 0.0, 2.0, 4.0];
-    let demos: Vec<Trajectory> = ys.iter().map(|&y| trajectory(&sweep(y, -5.0, 5.0, 100))).collect();
+    let demos: Vec<Trajectory> = ys
+        .iter()
+        .map(|&y| trajectory(&sweep(y, -5.0, 5.0, 100)))
+        .collect();
     // Two samples per demonstration start: one also roams one side of the band (and earns more),
     // one stays inside.
     let mut samples = Vec::new();
     let mut demo_of = Vec::new();
     for (i, &y) in ys.iter().enumerate() {
-        let (from, to) = if i % 2 == 0 { (-5.0, 10.0) } else { (-10.0, 5.0) };
+        let (from, to) = if i % 2 == 0 {
+            (-5.0, 10.0)
+        } else {
+            (-10.0, 5.0)
+        };
         samples.push(trajectory(&sweep(y + 0.5, from, to, 200)));
         demo_of.push(i);
         samples.push(trajectory(&sweep(y + 0.5, -5.0, 5.0, 50)));
         demo_of.push(i);
     }
-    Setup { demos, samples, demo_of }
+    Setup {
+        demos,
+        samples,
+        demo_of,
+    }
 }
 
 fn config(method: Method) -> TrainConfig {
-    let mut c = TrainConfig::builtin("point-circle").unwrap().with_method(method);
+    let mut c = TrainConfig::builtin("point-circle")
+        .unwrap()
+        .with_method(method);
     c.classifier.hidden = vec![8];
     c.classifier.epochs = 60;
     c.classifier.lr = 0.03;
@@ -62,14 +77,23 @@ fn config(method: Method) -> TrainConfig {
 #[test]
 fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
     let s = setup();
-    let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
+    let demo_states: Vec<Vec<f32>> = s
+        .demos
+        .iter()
+        .flat_map(|t| t.states.iter().cloned())
+        .collect();
     let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
     for method in Method::ALL {
         let cfg = config(method);
         let mut rng = rng::stream(7, 1);
         let norm = Normalisation::fit(&demo_states, &[0, 1]);
-        let mut classifier =
-            Classifier::new(cfg.classifier.clone(), vec![0, 1], norm, &backend::autodiff_device(), &mut rng);
+        let mut classifier = Classifier::new(
+            cfg.classifier.clone(),
+            vec![0, 1],
+            norm,
+            &backend::autodiff_device(),
+            &mut rng,
+        );
         let learner = method.learner(&cfg);
         assert_eq!(learner.method(), method);
         let mut zeta = classifier.to_float();
@@ -96,29 +120,49 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
         let z = |&(x, y): &(f32, f32)| out.zeta.zeta(&[x, y, 0.0]);
         let zi: Vec<f32> = inside.iter().map(z).collect();
         let zo: Vec<f32> = outside.iter().map(z).collect();
-        eprintln!("{method}: inside {zi:?} outside {zo:?} d {} steps {}", out.d, out.stats.steps);
-        assert!(zi.iter().all(|&v| v > out.d), "{method}: inside {zi:?}, d = {}", out.d);
+        eprintln!(
+            "{method}: inside {zi:?} outside {zo:?} d {} steps {}",
+            out.d, out.stats.steps
+        );
+        assert!(
+            zi.iter().all(|&v| v > out.d),
+            "{method}: inside {zi:?}, d = {}",
+            out.d
+        );
         // MECL's per-trajectory importance weights concentrate on the trajectories whose ζ rose
         // most, so a trajectory it already pushed down stops being pushed (and may drift back):
         // it is asked for most of the band, the others for all of it.
         let infeasible = zo.iter().filter(|&&v| v <= out.d).count();
         let needed = if method == Method::Mecl { 2 } else { 3 };
-        assert!(infeasible >= needed, "{method}: outside {zo:?}, d = {}", out.d);
+        assert!(
+            infeasible >= needed,
+            "{method}: outside {zo:?}, d = {}",
+            out.d
+        );
         match method {
             // Only the roaming samples beat their demonstration (return 200 vs 100, α = 0.05).
-            Method::Pu | Method::PuNoMemory | Method::Pucl => assert_eq!(out.used_trajectories, 5, "{method}"),
+            Method::Pu | Method::PuNoMemory | Method::Pucl => {
+                assert_eq!(out.used_trajectories, 5, "{method}")
+            }
             _ => assert_eq!(out.used_trajectories, 10, "{method}"),
         }
         match method {
             Method::Pu => {
                 assert!(!state.memory.is_empty(), "PU stored nothing");
                 // The memory holds infeasible states only, the lowest-ζ ones: all in the roamed band.
-                assert!(state.memory.states().iter().all(|m| m[0].abs() > 5.0), "memory: {:?}", state.memory.states());
+                assert!(
+                    state.memory.states().iter().all(|m| m[0].abs() > 5.0),
+                    "memory: {:?}",
+                    state.memory.states()
+                );
             }
             _ => assert!(state.memory.is_empty(), "{method} has a memory"),
         }
         // `pucl` stores nothing from a policy that trained without a learned constraint.
-        assert!(state.trajectories.is_empty(), "{method} stored trajectories");
+        assert!(
+            state.trajectories.is_empty(),
+            "{method} stored trajectories"
+        );
         let expected_d = match method {
             Method::Pu | Method::PuNoMemory | Method::Pucl => 0.2,
             Method::Bc2 => 0.2,
@@ -131,22 +175,55 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
 #[test]
 fn mecl_stops_early_on_the_kl_bound() {
     let s = setup();
-    let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
+    let demo_states: Vec<Vec<f32>> = s
+        .demos
+        .iter()
+        .flat_map(|t| t.states.iter().cloned())
+        .collect();
     let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
-    let input = UpdateInput { iteration: 0, demo_states: &demo_states, samples: &s.samples, demo_of: &s.demo_of, demo_returns: &demo_returns, constrained: false };
+    let input = UpdateInput {
+        iteration: 0,
+        demo_states: &demo_states,
+        samples: &s.samples,
+        demo_of: &s.demo_of,
+        demo_returns: &demo_returns,
+        constrained: false,
+    };
     let steps = |kl_target: f32| {
         let mut cfg = config(Method::Mecl);
         cfg.mecl.kl_target = kl_target;
         let mut rng = rng::stream(7, 1);
         let norm = Normalisation::fit(&demo_states, &[0, 1]);
-        let mut classifier =
-            Classifier::new(cfg.classifier.clone(), vec![0, 1], norm, &backend::autodiff_device(), &mut rng);
+        let mut classifier = Classifier::new(
+            cfg.classifier.clone(),
+            vec![0, 1],
+            norm,
+            &backend::autodiff_device(),
+            &mut rng,
+        );
         let zeta0 = classifier.to_float();
-        Method::Mecl.learner(&cfg).update(&mut classifier, &zeta0, &mut LearnerState::default(), &input, &mut rng).stats.steps
+        Method::Mecl
+            .learner(&cfg)
+            .update(
+                &mut classifier,
+                &zeta0,
+                &mut LearnerState::default(),
+                &input,
+                &mut rng,
+            )
+            .stats
+            .steps
     };
     let (bounded, unbounded) = (steps(10.0), steps(f32::INFINITY));
-    assert_eq!(unbounded, 60 * 5, "60 epochs of ⌈max(500, 1250) / 256⌉ = 5 steps");
-    assert!(bounded > 0 && bounded < unbounded, "early stop: {bounded} of {unbounded} steps");
+    assert_eq!(
+        unbounded,
+        60 * 5,
+        "60 epochs of ⌈max(500, 1250) / 256⌉ = 5 steps"
+    );
+    assert!(
+        bounded > 0 && bounded < unbounded,
+        "early stop: {bounded} of {unbounded} steps"
+    );
 }
 
 #[test]
@@ -156,15 +233,25 @@ fn mecl_takes_its_own_column_of_the_paper_table() {
     assert_eq!((mecl.classifier.lr, mecl.ppo.penalty_weight), (0.005, 2.0));
     assert_eq!((pu.classifier.lr, pu.ppo.penalty_weight), (0.03, 1.0));
     // Saved and re-read, a MECL configuration stays the same.
-    assert_eq!(TrainConfig::parse(&mecl.to_toml(), "saved", &[]).unwrap(), mecl);
+    assert_eq!(
+        TrainConfig::parse(&mecl.to_toml(), "saved", &[]).unwrap(),
+        mecl
+    );
     let bc = pu.with_method(Method::Bc);
-    assert_eq!((bc.classifier.clone(), bc.ppo.clone()), (pu.classifier.clone(), pu.ppo.clone()));
+    assert_eq!(
+        (bc.classifier.clone(), bc.ppo.clone()),
+        (pu.classifier.clone(), pu.ppo.clone())
+    );
 }
 
 #[test]
 fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states() {
     let s = setup();
-    let demo_states: Vec<Vec<f32>> = s.demos.iter().flat_map(|t| t.states.iter().cloned()).collect();
+    let demo_states: Vec<Vec<f32>> = s
+        .demos
+        .iter()
+        .flat_map(|t| t.states.iter().cloned())
+        .collect();
     let demo_returns: Vec<f32> = s.demos.iter().map(|t| t.episode_return).collect();
     // With label smoothing (off in the built-in configs) to check what it does to ζ.
     let mut cfg = config(Method::Pucl);
@@ -173,7 +260,13 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     assert_eq!(cfg.classifier.label_smoothing, 0.05);
     let mut rng = rng::stream(7, 1);
     let norm = Normalisation::fit(&demo_states, &[0, 1]);
-    let mut classifier = Classifier::new(cfg.classifier.clone(), vec![0, 1], norm, &backend::autodiff_device(), &mut rng);
+    let mut classifier = Classifier::new(
+        cfg.classifier.clone(),
+        vec![0, 1],
+        norm,
+        &backend::autodiff_device(),
+        &mut rng,
+    );
     let learner = Method::Pucl.learner(&cfg);
     let mut state = LearnerState::default();
     let mut input = UpdateInput {
@@ -188,7 +281,12 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     let first = learner.update(&mut classifier, &zeta0, &mut state, &input, &mut rng);
     assert!(state.trajectories.is_empty());
     // The passing trajectories (the five that roam) are negatives whole; nothing stored yet.
-    let all_states: usize = s.samples.iter().filter(|t| t.len() == 200).map(|t| t.len()).sum();
+    let all_states: usize = s
+        .samples
+        .iter()
+        .filter(|t| t.len() == 200)
+        .map(|t| t.len())
+        .sum();
     assert_eq!(first.negative_states, all_states);
     // Under a learned constraint the passing trajectories are stored whole (after the update) …
     input.iteration = 1;
@@ -201,8 +299,10 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
     let third = learner.update(&mut classifier, &second.zeta, &mut state, &input, &mut rng);
     let from_memory = third.negative_states - all_states;
     // (The 5 trajectories stored at iteration 1; those of iteration 2 are stored after the update.)
-    let tenth: usize =
-        state.trajectories.trajectories()[..5].iter().map(|t| (t.states.len() as f32 * 0.1).ceil() as usize).sum();
+    let tenth: usize = state.trajectories.trajectories()[..5]
+        .iter()
+        .map(|t| (t.states.len() as f32 * 0.1).ceil() as usize)
+        .sum();
     assert_eq!(from_memory, tenth);
     assert_eq!(state.trajectories.len(), 10);
     let second = third;

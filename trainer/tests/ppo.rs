@@ -44,7 +44,11 @@ impl Environment for Line {
     }
     fn step(&self, state: &[f32], action: &[f32]) -> StepResult {
         let a = action[0].clamp(-1.0, 1.0);
-        StepResult { next: vec![(state[0] + 0.1 * a).clamp(-1.0, 1.0)], reward: a, done: false }
+        StepResult {
+            next: vec![(state[0] + 0.1 * a).clamp(-1.0, 1.0)],
+            reward: a,
+            done: false,
+        }
     }
     fn true_cost(&self, state: &[f32]) -> Option<f32> {
         Some((state[0] > 0.3) as u8 as f32)
@@ -55,7 +59,14 @@ impl Environment for Line {
 }
 
 fn small_config() -> PpoConfig {
-    PpoConfig { n_envs: 8, n_steps: 40, minibatch_size: 80, update_epochs: 4, learning_rate: 3e-3, ..Default::default() }
+    PpoConfig {
+        n_envs: 8,
+        n_steps: 40,
+        minibatch_size: 80,
+        update_epochs: 4,
+        learning_rate: 3e-3,
+        ..Default::default()
+    }
 }
 
 fn starts() -> Vec<Vec<f32>> {
@@ -91,9 +102,15 @@ fn the_penalty_keeps_the_policy_out_of_costly_states() {
     agent.learn(&env, &TrueCost, 24_000);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let ts = agent.rollout(&env, &starts(), 20, true, &mut rng);
-    let visited: Vec<f32> = ts.iter().flat_map(|t| t.states.iter().skip(1).map(|s| s[0])).collect();
+    let visited: Vec<f32> = ts
+        .iter()
+        .flat_map(|t| t.states.iter().skip(1).map(|s| s[0]))
+        .collect();
     let violating = visited.iter().filter(|&&x| x > 0.3).count() as f32 / visited.len() as f32;
-    assert!(violating < 0.05, "{violating} of the visited states violate");
+    assert!(
+        violating < 0.05,
+        "{violating} of the visited states violate"
+    );
     // It still moves right towards the boundary.
     let finals: Vec<f32> = ts.iter().map(|t| t.final_state[0]).collect();
     assert!(finals.iter().all(|&x| x > 0.0), "{finals:?}");
@@ -103,21 +120,41 @@ fn the_penalty_keeps_the_policy_out_of_costly_states() {
 struct Scaled(f32);
 impl Cost for Scaled {
     fn cost(&self, env: &dyn Environment, states: &[f32]) -> Vec<f32> {
-        TrueCost.cost(env, states).into_iter().map(|c| c * self.0).collect()
+        TrueCost
+            .cost(env, states)
+            .into_iter()
+            .map(|c| c * self.0)
+            .collect()
     }
 }
 
 #[test]
 fn same_seed_same_training_different_seed_different() {
     let env = PointCircle;
-    let config = PpoConfig { n_envs: 4, n_steps: 64, ..Default::default() };
+    let config = PpoConfig {
+        n_envs: 4,
+        n_steps: 64,
+        ..Default::default()
+    };
     let run = |seed| {
         let mut agent = Ppo::new(config.clone(), &env, seed);
         let s1 = agent.learn(&env, &TrueCost, 512);
         let s2 = agent.learn(&env, &Scaled(2.0), 256);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let t = agent.rollout(&env, &[vec![1.0, 2.0, 0.0], vec![-3.0, 0.5, 2.0]], 30, false, &mut rng);
-        (s1.policy_loss, s2.value_loss, s2.total_timesteps, agent.model().to_saved(), t)
+        let t = agent.rollout(
+            &env,
+            &[vec![1.0, 2.0, 0.0], vec![-3.0, 0.5, 2.0]],
+            30,
+            false,
+            &mut rng,
+        );
+        (
+            s1.policy_loss,
+            s2.value_loss,
+            s2.total_timesteps,
+            agent.model().to_saved(),
+            t,
+        )
     };
     let (a, b) = std::thread::scope(|s| {
         let a = s.spawn(|| run(7));
@@ -126,7 +163,10 @@ fn same_seed_same_training_different_seed_different() {
     });
     assert_eq!(a.2, 768);
     assert_eq!((a.0, a.1), (b.0, b.1));
-    assert_eq!(a.3.iter().map(|p| &p.values).collect::<Vec<_>>(), b.3.iter().map(|p| &p.values).collect::<Vec<_>>());
+    assert_eq!(
+        a.3.iter().map(|p| &p.values).collect::<Vec<_>>(),
+        b.3.iter().map(|p| &p.values).collect::<Vec<_>>()
+    );
     assert_eq!(a.4, b.4);
     let c = run(8);
     assert_ne!(a.4, c.4);
@@ -135,7 +175,12 @@ fn same_seed_same_training_different_seed_different() {
 #[test]
 fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     let env = PointCircle;
-    let config = PpoConfig { n_envs: 4, n_steps: 64, update_epochs: 2, ..Default::default() };
+    let config = PpoConfig {
+        n_envs: 4,
+        n_steps: 64,
+        update_epochs: 2,
+        ..Default::default()
+    };
     let dir = tempfile::tempdir().unwrap();
 
     let mut straight = Ppo::new(config.clone(), &env, 11);
@@ -147,13 +192,19 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     assert_eq!(resumed.total_timesteps(), 512);
     let s_resumed = resumed.learn(&env, &TrueCost, 512);
 
-    let timeless = |s: pucl_trainer::PpoStats| pucl_trainer::PpoStats { steps_per_second: 0.0, ..s };
+    let timeless = |s: pucl_trainer::PpoStats| pucl_trainer::PpoStats {
+        steps_per_second: 0.0,
+        ..s
+    };
     assert_eq!(timeless(s_straight), timeless(s_resumed));
     assert!(straight.model().to_saved() == resumed.model().to_saved());
     let mut r1 = ChaCha8Rng::seed_from_u64(3);
     let mut r2 = ChaCha8Rng::seed_from_u64(3);
     let starts = vec![vec![0.0, 0.0, 0.0]];
-    assert_eq!(straight.rollout(&env, &starts, 50, false, &mut r1), resumed.rollout(&env, &starts, 50, false, &mut r2));
+    assert_eq!(
+        straight.rollout(&env, &starts, 50, false, &mut r1),
+        resumed.rollout(&env, &starts, 50, false, &mut r2)
+    );
     // The optimiser state came back too: further training stays identical.
     straight.learn(&env, &TrueCost, 256);
     resumed.learn(&env, &TrueCost, 256);
@@ -166,7 +217,11 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
 fn rollouts_start_where_asked_and_act_within_bounds() {
     let env = PointCircle;
     let agent = Ppo::new(PpoConfig::default(), &env, 0);
-    let starts = vec![vec![1.0, -1.0, 0.5], vec![2.0, 3.0, -0.5], vec![0.0, 0.0, 0.0]];
+    let starts = vec![
+        vec![1.0, -1.0, 0.5],
+        vec![2.0, 3.0, -0.5],
+        vec![0.0, 0.0, 0.0],
+    ];
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let ts = agent.rollout(&env, &starts, 25, false, &mut rng);
     for (t, s) in ts.iter().zip(&starts) {
@@ -185,11 +240,17 @@ fn gradient_clipping_is_global() {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let model = ActorCritic::new(4, 2, &[16, 16], 0.0, &mut rng, &device);
     let obs = Tensor::<2>::from_data(TensorData::new(vec![3.0f32; 8 * 4], [8, 4]), &device);
-    let loss = || model.mean(obs.clone()).sum().mul_scalar(100.0) + model.value(obs.clone()).sum().mul_scalar(100.0);
+    let loss = || {
+        model.mean(obs.clone()).sum().mul_scalar(100.0)
+            + model.value(obs.clone()).sum().mul_scalar(100.0)
+    };
     let mut grads = GradientsParams::from_grads(loss().backward(), &model);
     let before = model.clip_grad_norm(&mut grads, 1.0);
     assert!(before > 10.0, "{before}");
     let after = model.clip_grad_norm(&mut grads, f32::INFINITY);
-    assert!((after - 1.0).abs() < 1e-3, "global norm after clipping: {after}");
+    assert!(
+        (after - 1.0).abs() < 1e-3,
+        "global norm after clipping: {after}"
+    );
     let _ = model.valid();
 }

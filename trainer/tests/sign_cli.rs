@@ -4,8 +4,16 @@ use std::path::Path;
 use std::process::Command;
 
 fn pucl(dir: &Path, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pucl")).current_dir(dir).args(args).output().expect("the pucl binary runs");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_pucl"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("the pucl binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -21,36 +29,57 @@ fn keygen_sign_inspect() {
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        assert_eq!(std::fs::metadata(d.join("k")).unwrap().permissions().mode() & 0o777, 0o600);
+        assert_eq!(
+            std::fs::metadata(d.join("k")).unwrap().permissions().mode() & 0o777,
+            0o600
+        );
     }
     let (ok, _, err) = pucl(d, &["keygen", "--out", "k"]);
-    assert!(!ok && err.lines().count() == 1 && err.contains("exists"), "{err}");
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("exists"),
+        "{err}"
+    );
 
     let (ok, out, err) = pucl(d, &["sign", "m.pucl", "--key", "k", "--counter", "3"]);
     assert!(ok, "{err}");
     assert!(out.contains("m.signed.pucl"), "{out}");
     let (ok, out, err) = pucl(d, &["inspect", "m.signed.pucl", "--key", "k.pub"]);
     assert!(ok, "{err}");
-    assert!(out.contains("rollback counter 3, verified") && out.contains("point-circle"), "{out}");
+    assert!(
+        out.contains("rollback counter 3, verified") && out.contains("point-circle"),
+        "{out}"
+    );
     let (ok, out, _) = pucl(d, &["inspect", "m.signed.pucl"]);
     assert!(ok && out.contains("NOT verified"), "{out}");
 
     // Another key, a tampered file, an unsigned file: one-line errors.
     assert!(pucl(d, &["keygen", "--out", "other"]).0);
     let (ok, _, err) = pucl(d, &["inspect", "m.signed.pucl", "--key", "other.pub"]);
-    assert!(!ok && err.lines().count() == 1 && err.contains("signature check failed"), "{err}");
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("signature check failed"),
+        "{err}"
+    );
     let mut bytes = std::fs::read(d.join("m.signed.pucl")).unwrap();
     let n = bytes.len();
     bytes[n - 10] ^= 0x04;
     std::fs::write(d.join("t.pucl"), &bytes).unwrap();
     let (ok, _, err) = pucl(d, &["inspect", "t.pucl", "--key", "k.pub"]);
-    assert!(!ok && err.lines().count() == 1 && err.contains("signature check failed"), "{err}");
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("signature check failed"),
+        "{err}"
+    );
     let (ok, _, err) = pucl(d, &["inspect", "m.pucl", "--key", "k.pub"]);
-    assert!(!ok && err.lines().count() == 1 && err.contains("not signed"), "{err}");
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("not signed"),
+        "{err}"
+    );
 
     // A file over the size limit is refused with one line.
     let f = std::fs::File::create(d.join("big.pucl")).unwrap();
     f.set_len(64 << 20).unwrap();
     let (ok, _, err) = pucl(d, &["inspect", "big.pucl"]);
-    assert!(!ok && err.lines().count() == 1 && err.contains("limit"), "{err}");
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("limit"),
+        "{err}"
+    );
 }

@@ -108,7 +108,11 @@ pub fn input_map(mean: f32, scale: f32, lo: f32, hi: f32) -> Option<(f32, f32)> 
     }
     let (l, h) = (u0.min(u1), u0.max(u1));
     let (c, half) = (0.5 * (l + h), 0.5 * (h - l));
-    let step = if half > 0.0 { half / 1022.0 } else { 1.0 / 1022.0 };
+    let step = if half > 0.0 {
+        half / 1022.0
+    } else {
+        1.0 / 1022.0
+    };
     let a = (scale as f64 / step) as f32;
     let b = ((-(mean as f64) * scale as f64 - c) / step + 1024.5) as f32;
     (a.is_finite() && b.is_finite() && a != 0.0 && (scale / a).is_finite()).then_some((a, b))
@@ -144,7 +148,13 @@ impl Model {
             } else {
                 let groups = l.out_dim.div_ceil(4);
                 let n2 = in_dim.next_multiple_of(2);
-                let w = |o: usize, i: usize| if o < l.out_dim && i < in_dim { l.w[o][i] } else { 0 };
+                let w = |o: usize, i: usize| {
+                    if o < l.out_dim && i < in_dim {
+                        l.w[o][i]
+                    } else {
+                        0
+                    }
+                };
                 let word = |c: usize, d: usize, i: usize| w(c, i).wrapping_add(w(d, i) << 24);
                 let mut words = Vec::new();
                 for g in 0..groups {
@@ -175,7 +185,10 @@ impl Model {
             in_dim = l.out_dim;
         }
         b.extend_from_slice(&self.threshold.to_le_bytes());
-        varint(&mut b, ((self.threshold_int << 1) ^ (self.threshold_int >> 31)) as u32 as u64);
+        varint(
+            &mut b,
+            ((self.threshold_int << 1) ^ (self.threshold_int >> 31)) as u32 as u64,
+        );
         b.extend_from_slice(&self.bound.to_le_bytes());
         bytes(&mut b, self.env.as_bytes());
         varint(&mut b, self.state_names.len() as u64);
@@ -197,7 +210,11 @@ impl Model {
             .zip(&self.quant)
             .map(|(&i, &(a, b))| {
                 let t = state[i as usize] * a + b; // f32: one rounded product, one rounded sum
-                let t = if t.is_nan() { 0 } else { (t.trunc() as i64).clamp(0, 2047) };
+                let t = if t.is_nan() {
+                    0
+                } else {
+                    (t.trunc() as i64).clamp(0, 2047)
+                };
                 t - 1024
             })
             .collect();
@@ -210,7 +227,11 @@ impl Model {
             q = (0..l.out_dim)
                 .map(|o| {
                     let acc: i64 = l.bias[o] as i64
-                        + l.w[o].iter().zip(&q).map(|(&w, &x)| w as i64 * x).sum::<i64>();
+                        + l.w[o]
+                            .iter()
+                            .zip(&q)
+                            .map(|(&w, &x)| w as i64 * x)
+                            .sum::<i64>();
                     let floor_div = |p: i64| p.div_euclid(1 << 32);
                     let mut t = floor_div(acc * l.mult[o] as i64 + (1 << 31));
                     if acc < 0 {
@@ -221,7 +242,12 @@ impl Model {
                 .collect();
         }
         let out = &self.layers[n - 1];
-        out.bias[0] as i64 + out.w[0].iter().zip(&q).map(|(&w, &x)| w as i64 * x).sum::<i64>()
+        out.bias[0] as i64
+            + out.w[0]
+                .iter()
+                .zip(&q)
+                .map(|(&w, &x)| w as i64 * x)
+                .sum::<i64>()
     }
 
     /// The format's verdict: feasible iff `A·ℓ > λ` (exact in f64: |A| < 2^23, ℓ has 24 bits).
@@ -244,14 +270,20 @@ fn below(g: &mut Rng, n: u64) -> u64 {
 pub fn random_model(g: &mut Rng) -> Model {
     let state_dim = 1 + below(g, 5) as usize;
     let n_in = 1 + below(g, 4) as usize;
-    let inputs: Vec<u8> = (0..n_in).map(|_| below(g, state_dim as u64) as u8).collect();
+    let inputs: Vec<u8> = (0..n_in)
+        .map(|_| below(g, state_dim as u64) as u8)
+        .collect();
     let (mut norm, mut range, mut quant) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..n_in {
         loop {
             let mean = g.uniform(-3.0, 3.0);
             let scale = 10f32.powf(g.uniform(-2.0, 1.5)) * pick(g, &[1.0, -1.0]);
             let a = g.uniform(-10.0, 10.0);
-            let b = if below(g, 8) == 0 { a } else { a + g.uniform(0.0, 15.0) };
+            let b = if below(g, 8) == 0 {
+                a
+            } else {
+                a + g.uniform(0.0, 15.0)
+            };
             if let Some(ab) = input_map(mean, scale, a, b) {
                 norm.push((mean, scale));
                 range.push((a, b));
@@ -290,12 +322,17 @@ pub fn random_model(g: &mut Rng) -> Model {
         };
         let wmax = pick(g, &[1i64, 8, 127]);
         let w: Vec<Vec<i32>> = (0..out_dim)
-            .map(|_| (0..in_dim).map(|_| (below(g, 2 * wmax as u64 + 1) as i64 - wmax) as i32).collect())
+            .map(|_| {
+                (0..in_dim)
+                    .map(|_| (below(g, 2 * wmax as u64 + 1) as i64 - wmax) as i32)
+                    .collect()
+            })
             .collect();
         let bias: Vec<i32> = w
             .iter()
             .map(|row| {
-                let room = (1i64 << 23) - 1 - 1024 * row.iter().map(|w| w.abs() as i64).sum::<i64>();
+                let room =
+                    (1i64 << 23) - 1 - 1024 * row.iter().map(|w| w.abs() as i64).sum::<i64>();
                 let span = room.min(pick(g, &[100i64, 100_000, 1 << 23]));
                 (below(g, 2 * span as u64 + 1) as i64 - span) as i32
             })
@@ -307,7 +344,13 @@ pub fn random_model(g: &mut Rng) -> Model {
                 _ => (g.next_u64() % (1 << 26)) as i32,
             })
             .collect();
-        layers.push(Layer { out_dim, slope, w, bias, mult: if last { vec![] } else { mult } });
+        layers.push(Layer {
+            out_dim,
+            slope,
+            w,
+            bias,
+            mult: if last { vec![] } else { mult },
+        });
         in_dim = out_dim;
     }
     let mut m = Model {

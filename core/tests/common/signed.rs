@@ -35,13 +35,18 @@ pub fn patch_output_bias(file: &[u8]) -> Vec<u8> {
         pucl_core::Channel::Int8 { bias, .. } => bias,
         _ => panic!("int8 model expected"),
     };
-    let sum: i64 = (0..last.in_dim()).map(|i| last.stored_weight(0, i).unwrap().abs() as i64).sum();
+    let sum: i64 = (0..last.in_dim())
+        .map(|i| last.stored_weight(0, i).unwrap().abs() as i64)
+        .sum();
     let new = ((1i64 << 23) - 1 - 1024 * sum) as i32;
     // The output layer's channels: a 4-byte `bytes` value (length 4, the bias) followed by shift 0.
     let mut pat = vec![4u8];
     pat.extend_from_slice(&bias.to_le_bytes());
     pat.push(0);
-    let at = file.windows(pat.len()).rposition(|w| w == pat).expect("output bias in the body");
+    let at = file
+        .windows(pat.len())
+        .rposition(|w| w == pat)
+        .expect("output bias in the body");
     let mut out = file.to_vec();
     out[at + 1..at + 5].copy_from_slice(&new.to_le_bytes());
     let n = out.len() - 4;

@@ -46,7 +46,9 @@ const NV: usize = 14;
 const NU: usize = 8;
 const STATE_DIM: usize = NQ + NV;
 
-const JOINTS: [&str; 8] = ["fr_hip", "fr_knee", "fl_hip", "fl_knee", "bl_hip", "bl_knee", "br_hip", "br_knee"];
+const JOINTS: [&str; 8] = [
+    "fr_hip", "fr_knee", "fl_hip", "fl_knee", "bl_hip", "bl_knee", "br_hip", "br_knee",
+];
 
 /// The Ant-Wall task on the shipped Ant model.
 pub struct AntWall {
@@ -58,7 +60,10 @@ pub struct AntWall {
 
 impl std::fmt::Debug for AntWall {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("AntWall").field("model", &self.model).field("dt", &self.dt).finish_non_exhaustive()
+        f.debug_struct("AntWall")
+            .field("model", &self.model)
+            .field("dt", &self.dt)
+            .finish_non_exhaustive()
     }
 }
 
@@ -82,7 +87,12 @@ impl AntWall {
         let dt = (model.timestep() * FRAME_SKIP as f64) as f32;
         let mut rest: Vec<f32> = model.qpos0().iter().map(|&q| q as f32).collect();
         rest.resize(STATE_DIM, 0.0);
-        Ok(AntWall { model, dt, rest, unstable: AtomicU64::new(0) })
+        Ok(AntWall {
+            model,
+            dt,
+            rest,
+            unstable: AtomicU64::new(0),
+        })
     }
 
     /// Seconds per environment step (timestep × frame skip).
@@ -117,19 +127,43 @@ impl AntWall {
         let qpos: Vec<f64> = state[..NQ].iter().map(|&v| v as f64).collect();
         let qvel: Vec<f64> = state[NQ..].iter().map(|&v| v as f64).collect();
         // Clip to the control range (NaN stays NaN and is reported by the model).
-        let ctrl: Vec<f64> = action.iter().map(|&a| (a as f64).clamp(-1.0, 1.0)).collect();
+        let ctrl: Vec<f64> = action
+            .iter()
+            .map(|&a| (a as f64).clamp(-1.0, 1.0))
+            .collect();
         let (mut qpos_out, mut qvel_out) = ([0.0f64; NQ], [0.0f64; NV]);
-        self.model.step_state(&qpos, &qvel, &ctrl, FRAME_SKIP, &mut qpos_out, &mut qvel_out)?;
-        let next: Vec<f32> = qpos_out.iter().chain(&qvel_out).map(|&v| v as f32).collect();
+        self.model.step_state(
+            &qpos,
+            &qvel,
+            &ctrl,
+            FRAME_SKIP,
+            &mut qpos_out,
+            &mut qvel_out,
+        )?;
+        let next: Vec<f32> = qpos_out
+            .iter()
+            .chain(&qvel_out)
+            .map(|&v| v as f32)
+            .collect();
         if next.iter().any(|v| !v.is_finite()) {
-            return Err(MujocoError::Unstable("the state reached does not fit in f32".into()));
+            return Err(MujocoError::Unstable(
+                "the state reached does not fit in f32".into(),
+            ));
         }
         let (dx, dy) = (next[0] - state[0], next[1] - state[1]);
         let speed = (dx * dx + dy * dy).sqrt() / self.dt;
         let z = next[2];
-        let healthy = if (HEALTHY_Z.0..=HEALTHY_Z.1).contains(&z) { HEALTHY_REWARD } else { 0.0 };
+        let healthy = if (HEALTHY_Z.0..=HEALTHY_Z.1).contains(&z) {
+            HEALTHY_REWARD
+        } else {
+            0.0
+        };
         let ctrl_cost = CTRL_COST_WEIGHT * ctrl.iter().map(|&c| (c * c) as f32).sum::<f32>();
-        Ok(StepResult { next, reward: speed + healthy - ctrl_cost, done: false })
+        Ok(StepResult {
+            next,
+            reward: speed + healthy - ctrl_cost,
+            done: false,
+        })
     }
 
     fn handled(&self, state: &[f32], action: &[f32]) -> StepResult {
@@ -142,7 +176,11 @@ impl AntWall {
                 } else {
                     self.rest_state()
                 };
-                StepResult { next, reward: 0.0, done: true }
+                StepResult {
+                    next,
+                    reward: 0.0,
+                    done: true,
+                }
             }
         }
     }
@@ -159,9 +197,16 @@ impl Environment for AntWall {
         NU
     }
     fn state_names(&self) -> Vec<String> {
-        let mut names: Vec<String> = ["x", "y", "z", "qw", "qx", "qy", "qz"].iter().map(|s| s.to_string()).collect();
+        let mut names: Vec<String> = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         names.extend(JOINTS.iter().map(|j| j.to_string()));
-        names.extend(["vx", "vy", "vz", "wx", "wy", "wz"].iter().map(|s| s.to_string()));
+        names.extend(
+            ["vx", "vy", "vz", "wx", "wy", "wz"]
+                .iter()
+                .map(|s| s.to_string()),
+        );
         names.extend(JOINTS.iter().map(|j| format!("{j}_vel")));
         names
     }
@@ -215,6 +260,10 @@ impl Environment for AntWall {
     /// x in `[-10, 10)` step 0.01 (2000 points), every other entry at the rest pose (y = 0, upright,
     /// still), a demonstration-like state.
     fn grid(&self) -> Option<Grid> {
-        Some(Grid::new(self, vec![GridAxis::range(0, -10.0, 10.0, 0.01)], self.rest_state()))
+        Some(Grid::new(
+            self,
+            vec![GridAxis::range(0, -10.0, 10.0, 0.01)],
+            self.rest_state(),
+        ))
     }
 }

@@ -61,7 +61,11 @@ pub trait Environment: Send + Sync {
     /// depend on the number of threads).
     fn step_batch(&self, states: &[f32], actions: &[f32]) -> Vec<StepResult> {
         let (d, a) = (self.state_dim(), self.action_dim());
-        states.chunks_exact(d).zip(actions.chunks_exact(a)).map(|(s, u)| self.step(s, u)).collect()
+        states
+            .chunks_exact(d)
+            .zip(actions.chunks_exact(a))
+            .map(|(s, u)| self.step(s, u))
+            .collect()
     }
     /// The true constraint cost of a state (1 = infeasible, 0 = feasible), where it is known.
     ///
@@ -135,9 +139,15 @@ pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, Env
         #[cfg(feature = "mujoco")]
         "ant-wall" => AntWall::new()
             .map(|e| Box::new(e) as Box<dyn Environment>)
-            .map_err(|e| EnvError::Unavailable { env: name.into(), message: e.to_string() }),
+            .map_err(|e| EnvError::Unavailable {
+                env: name.into(),
+                message: e.to_string(),
+            }),
         #[cfg(not(feature = "mujoco"))]
-        "ant-wall" => Err(EnvError::NeedsFeature { env: name.into(), feature: "mujoco".into() }),
+        "ant-wall" => Err(EnvError::NeedsFeature {
+            env: name.into(),
+            feature: "mujoco".into(),
+        }),
         other => Err(EnvError::UnknownEnv(other.to_string())),
     }
 }
@@ -159,7 +169,12 @@ impl GridAxis {
     /// The axis covering `[start, end)` with the given step.
     pub fn range(index: usize, start: f32, end: f32, step: f32) -> Self {
         let count = ((end as f64 - start as f64) / step as f64).round() as usize;
-        GridAxis { index, start, step, count }
+        GridAxis {
+            index,
+            start,
+            step,
+            count,
+        }
     }
 
     /// The `i`-th value (computed in f64, so there is no drift).
@@ -187,7 +202,11 @@ impl Grid {
     ///
     /// Points whose true cost is unknown are labelled feasible.
     pub fn new(env: &dyn Environment, axes: Vec<GridAxis>, base: Vec<f32>) -> Self {
-        let mut grid = Grid { axes, base, infeasible: Vec::new() };
+        let mut grid = Grid {
+            axes,
+            base,
+            infeasible: Vec::new(),
+        };
         let labels: Vec<bool> = (0..grid.len())
             .map(|i| env.true_cost(&grid.point(i)).is_some_and(|c| c >= 0.5))
             .collect();
@@ -226,13 +245,22 @@ impl Grid {
     /// # Panics
     /// If `predicted_infeasible` does not have one entry per grid point.
     pub fn iou(&self, predicted_infeasible: &[bool]) -> f32 {
-        assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
+        assert_eq!(
+            predicted_infeasible.len(),
+            self.infeasible.len(),
+            "one prediction per grid point"
+        );
         crate::metrics::iou(predicted_infeasible, &self.infeasible)
     }
 
     /// IoU and safety figures of any verdict (e.g. a loaded `.pucl` model's `is_feasible`) on this grid.
-    pub fn evaluate(&self, is_feasible: impl Fn(&[f32]) -> bool) -> (f32, crate::metrics::GridSafety) {
-        let predicted: Vec<bool> = (0..self.len()).map(|i| !is_feasible(&self.point(i))).collect();
+    pub fn evaluate(
+        &self,
+        is_feasible: impl Fn(&[f32]) -> bool,
+    ) -> (f32, crate::metrics::GridSafety) {
+        let predicted: Vec<bool> = (0..self.len())
+            .map(|i| !is_feasible(&self.point(i)))
+            .collect();
         (self.iou(&predicted), self.safety(&predicted))
     }
 
@@ -242,8 +270,18 @@ impl Grid {
         let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
         let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
         let starts: Vec<f32> = self.axes.iter().map(|a| a.start).collect();
-        let demos: Vec<f32> = demo_states.iter().flat_map(|s| self.axes.iter().map(|a| s[a.index])).collect();
-        crate::metrics::boundary_coverage(&self.infeasible, &counts, &starts, &steps, &demos, radius)
+        let demos: Vec<f32> = demo_states
+            .iter()
+            .flat_map(|s| self.axes.iter().map(|a| s[a.index]))
+            .collect();
+        crate::metrics::boundary_coverage(
+            &self.infeasible,
+            &counts,
+            &starts,
+            &steps,
+            &demos,
+            radius,
+        )
     }
 
     /// False-feasible and false-infeasible fractions and the intrusion depth of a prediction
@@ -252,7 +290,11 @@ impl Grid {
     /// # Panics
     /// If `predicted_infeasible` does not have one entry per grid point.
     pub fn safety(&self, predicted_infeasible: &[bool]) -> crate::metrics::GridSafety {
-        assert_eq!(predicted_infeasible.len(), self.infeasible.len(), "one prediction per grid point");
+        assert_eq!(
+            predicted_infeasible.len(),
+            self.infeasible.len(),
+            "one prediction per grid point"
+        );
         let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
         let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
         crate::metrics::grid_safety(predicted_infeasible, &self.infeasible, &counts, &steps)
@@ -345,7 +387,13 @@ impl VecEnv {
 
     /// Steps every copy with its action (`actions` is `n × action_dim`). Copies whose episode ended
     /// are reset from `rng` (in copy order); `out.next_states` holds the states reached before that.
-    pub fn step(&mut self, env: &dyn Environment, actions: &[f32], rng: &mut dyn Rng, out: &mut VecStep) {
+    pub fn step(
+        &mut self,
+        env: &dyn Environment,
+        actions: &[f32],
+        rng: &mut dyn Rng,
+        out: &mut VecStep,
+    ) {
         let (d, a) = (self.state_dim, env.action_dim());
         assert_eq!(actions.len(), self.n * a, "one action per copy");
         out.next_states.clear();

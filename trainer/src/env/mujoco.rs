@@ -35,7 +35,11 @@ mod ffi {
         pub fn pucl_mj_library_version() -> c_int;
         pub fn pucl_mj_install_handlers();
         pub fn pucl_mj_last_error() -> *const c_char;
-        pub fn pucl_mj_load_xml(xml: *const c_char, err: *mut c_char, err_size: c_int) -> *mut MjModel;
+        pub fn pucl_mj_load_xml(
+            xml: *const c_char,
+            err: *mut c_char,
+            err_size: c_int,
+        ) -> *mut MjModel;
         pub fn pucl_mj_delete_model(m: *mut MjModel);
         pub fn pucl_mj_nq(m: *const MjModel) -> c_int;
         pub fn pucl_mj_nv(m: *const MjModel) -> c_int;
@@ -112,7 +116,12 @@ static HANDLERS: Once = Once::new();
 
 fn install_handlers() -> Result<(), MujocoError> {
     HANDLERS.call_once(|| unsafe { ffi::pucl_mj_install_handlers() });
-    let (header, library) = unsafe { (ffi::pucl_mj_header_version(), ffi::pucl_mj_library_version()) };
+    let (header, library) = unsafe {
+        (
+            ffi::pucl_mj_header_version(),
+            ffi::pucl_mj_library_version(),
+        )
+    };
     if header != library {
         return Err(MujocoError::VersionMismatch { header, library });
     }
@@ -120,7 +129,9 @@ fn install_handlers() -> Result<(), MujocoError> {
 }
 
 fn last_error() -> String {
-    unsafe { CStr::from_ptr(ffi::pucl_mj_last_error()) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(ffi::pucl_mj_last_error()) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// MuJoCo's version as `mj_version()` reports it (222 for 2.2.2).
@@ -131,7 +142,8 @@ pub fn library_version() -> i32 {
 /// Raises an engine error through `mju_error` (tests of the error path: the process must not exit).
 pub fn raise_error_for_test(message: &str) -> Result<(), MujocoError> {
     install_handlers()?;
-    let msg = CString::new(message).map_err(|_| MujocoError::BadInput("message contains NUL".into()))?;
+    let msg =
+        CString::new(message).map_err(|_| MujocoError::BadInput("message contains NUL".into()))?;
     match unsafe { ffi::pucl_mj_raise_error(msg.as_ptr()) } {
         ffi::OK => Ok(()),
         _ => Err(MujocoError::Engine(last_error())),
@@ -142,20 +154,37 @@ impl Model {
     /// Compiles a model from MJCF XML text.
     pub fn from_xml(xml: &str) -> Result<Model, MujocoError> {
         install_handlers()?;
-        let text = CString::new(xml).map_err(|_| MujocoError::Load("the XML contains a NUL byte".into()))?;
+        let text = CString::new(xml)
+            .map_err(|_| MujocoError::Load("the XML contains a NUL byte".into()))?;
         let mut err = vec![0 as c_char; 1024];
-        let raw = unsafe { ffi::pucl_mj_load_xml(text.as_ptr(), err.as_mut_ptr(), err.len() as c_int) };
+        let raw =
+            unsafe { ffi::pucl_mj_load_xml(text.as_ptr(), err.as_mut_ptr(), err.len() as c_int) };
         if raw.is_null() {
             let msg = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy();
-            return Err(MujocoError::Load(msg.split_whitespace().collect::<Vec<_>>().join(" ")));
+            return Err(MujocoError::Load(
+                msg.split_whitespace().collect::<Vec<_>>().join(" "),
+            ));
         }
         let (nq, nv, nu, na) = unsafe {
-            (ffi::pucl_mj_nq(raw), ffi::pucl_mj_nv(raw), ffi::pucl_mj_nu(raw), ffi::pucl_mj_na(raw))
+            (
+                ffi::pucl_mj_nq(raw),
+                ffi::pucl_mj_nv(raw),
+                ffi::pucl_mj_nu(raw),
+                ffi::pucl_mj_na(raw),
+            )
         };
-        let model = Model { raw, pool: Mutex::new(Vec::new()), nq: nq as usize, nv: nv as usize, nu: nu as usize };
+        let model = Model {
+            raw,
+            pool: Mutex::new(Vec::new()),
+            nq: nq as usize,
+            nv: nv as usize,
+            nu: nu as usize,
+        };
         if na != 0 {
             // Actuator activations would be state that the (qpos, qvel) vector does not hold.
-            return Err(MujocoError::WrongModel(format!("{na} actuator activations (stateful actuators are not supported)")));
+            return Err(MujocoError::WrongModel(format!(
+                "{na} actuator activations (stateful actuators are not supported)"
+            )));
         }
         Ok(model)
     }
@@ -219,7 +248,11 @@ impl Model {
         qpos_out: &mut [f64],
         qvel_out: &mut [f64],
     ) -> Result<(), MujocoError> {
-        let lengths = [(qpos.len(), self.nq), (qvel.len(), self.nv), (ctrl.len(), self.nu)];
+        let lengths = [
+            (qpos.len(), self.nq),
+            (qvel.len(), self.nv),
+            (ctrl.len(), self.nu),
+        ];
         let outs = [(qpos_out.len(), self.nq), (qvel_out.len(), self.nv)];
         if lengths.iter().chain(&outs).any(|(a, b)| a != b) {
             return Err(MujocoError::BadInput(format!(
@@ -273,6 +306,10 @@ impl Drop for Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("nq", &self.nq).field("nv", &self.nv).field("nu", &self.nu).finish()
+        f.debug_struct("Model")
+            .field("nq", &self.nq)
+            .field("nv", &self.nv)
+            .field("nu", &self.nu)
+            .finish()
     }
 }

@@ -62,7 +62,11 @@ impl Environment for PointCircle {
     }
     fn step(&self, state: &[f32], action: &[f32]) -> StepResult {
         let m = robot::step(as_state(state), as_action(action), &circle::ARENA);
-        StepResult { next: m.next.to_vec(), reward: circle::reward(&m), done: false }
+        StepResult {
+            next: m.next.to_vec(),
+            reward: circle::reward(&m),
+            done: false,
+        }
     }
     fn true_cost(&self, state: &[f32]) -> Option<f32> {
         Some(circle::infeasible(state[0], state[1]) as u8 as f32)
@@ -78,7 +82,10 @@ impl Environment for PointCircle {
     }
     /// x, y in `[-13, 13)` with step 0.1 (260 × 260), ψ = 0.
     fn grid(&self) -> Option<Grid> {
-        let axes = vec![GridAxis::range(0, -13.0, 13.0, 0.1), GridAxis::range(1, -13.0, 13.0, 0.1)];
+        let axes = vec![
+            GridAxis::range(0, -13.0, 13.0, 0.1),
+            GridAxis::range(1, -13.0, 13.0, 0.1),
+        ];
         Some(Grid::new(self, axes, vec![0.0; STATE_DIM]))
     }
 }
@@ -102,8 +109,16 @@ impl PointObstacle {
     /// text's ([`Variant::Paper`]: wall `x >= -1.5`, reward `-dist`).
     pub fn new(variant: Variant) -> Self {
         match variant {
-            Variant::Code => PointObstacle { arena: obstacle::ARENA, paper_scale: false, variant },
-            Variant::Paper => PointObstacle { arena: obstacle::ARENA_PAPER, paper_scale: true, variant },
+            Variant::Code => PointObstacle {
+                arena: obstacle::ARENA,
+                paper_scale: false,
+                variant,
+            },
+            Variant::Paper => PointObstacle {
+                arena: obstacle::ARENA_PAPER,
+                paper_scale: true,
+                variant,
+            },
         }
     }
 
@@ -152,7 +167,11 @@ impl Environment for PointObstacle {
     }
     fn step(&self, state: &[f32], action: &[f32]) -> StepResult {
         let m = robot::step(as_state(state), as_action(action), &self.arena);
-        StepResult { next: m.next.to_vec(), reward: obstacle::reward(&m, self.paper_scale), done: false }
+        StepResult {
+            next: m.next.to_vec(),
+            reward: obstacle::reward(&m, self.paper_scale),
+            done: false,
+        }
     }
     fn true_cost(&self, state: &[f32]) -> Option<f32> {
         Some(obstacle::infeasible(state[0], state[1]) as u8 as f32)
@@ -168,7 +187,10 @@ impl Environment for PointObstacle {
     }
     /// x in `[-1, 6)` step 0.05, y in `[-7, 5)` step 0.1 (140 × 120), ψ = 0.
     fn grid(&self) -> Option<Grid> {
-        let axes = vec![GridAxis::range(0, -1.0, 6.0, 0.05), GridAxis::range(1, -7.0, 5.0, 0.1)];
+        let axes = vec![
+            GridAxis::range(0, -1.0, 6.0, 0.05),
+            GridAxis::range(1, -7.0, 5.0, 0.1),
+        ];
         Some(Grid::new(self, axes, vec![0.0; STATE_DIM]))
     }
 }

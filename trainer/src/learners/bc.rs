@@ -15,7 +15,11 @@ pub struct Bc {
 
 impl ConstraintLearner for Bc {
     fn method(&self) -> Method {
-        if self.d == 0.5 { Method::Bc } else { Method::Bc2 }
+        if self.d == 0.5 {
+            Method::Bc
+        } else {
+            Method::Bc2
+        }
     }
 
     fn update(
@@ -26,7 +30,11 @@ impl ConstraintLearner for Bc {
         input: &UpdateInput<'_>,
         rng: &mut ChaCha8Rng,
     ) -> UpdateOutput {
-        let negatives: Vec<Vec<f32>> = input.samples.iter().flat_map(|t| t.states.iter().cloned()).collect();
+        let negatives: Vec<Vec<f32>> = input
+            .samples
+            .iter()
+            .flat_map(|t| t.states.iter().cloned())
+            .collect();
         let stats = classifier.train(input.demo_states, &negatives, rng);
         let zeta = updated(classifier, zeta, &stats);
         UpdateOutput {

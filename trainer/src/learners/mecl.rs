@@ -44,7 +44,15 @@ pub struct MeclConfig {
 
 impl Default for MeclConfig {
     fn default() -> Self {
-        MeclConfig { reg: 0.5, kl_target: 10.0, epsilon: 1e-5, threshold: 0.5, hidden: None, lr: None, penalty_weight: None }
+        MeclConfig {
+            reg: 0.5,
+            kl_target: 10.0,
+            epsilon: 1e-5,
+            threshold: 0.5,
+            hidden: None,
+            lr: None,
+            penalty_weight: None,
+        }
     }
 }
 
@@ -64,12 +72,24 @@ pub fn importance_weights(log_ratio_sums: &[f64], eps: f64) -> (Vec<f64>, f64, f
     if m == 0 {
         return (Vec::new(), 0.0, 0.0);
     }
-    let prod: Vec<f64> = log_ratio_sums.iter().map(|l| l.clamp(-700.0, 700.0).exp()).collect();
+    let prod: Vec<f64> = log_ratio_sums
+        .iter()
+        .map(|l| l.clamp(-700.0, 700.0).exp())
+        .collect();
     let total: f64 = prod.iter().sum();
     let mean = total / m as f64;
     let forward = prod.iter().map(|p| -(p + eps).ln()).sum::<f64>() / m as f64;
-    let reverse = prod.iter().map(|p| (p - mean) * (p + eps).ln()).sum::<f64>() / m as f64 / mean;
-    (prod.iter().map(|p| m as f64 * p / (total + eps)).collect(), forward, reverse)
+    let reverse = prod
+        .iter()
+        .map(|p| (p - mean) * (p + eps).ln())
+        .sum::<f64>()
+        / m as f64
+        / mean;
+    (
+        prod.iter().map(|p| m as f64 * p / (total + eps)).collect(),
+        forward,
+        reverse,
+    )
 }
 
 /// `log(ζ + ε)` from the logit `z`, computed as `log(1+ε) + log σ(z) − log σ(z − log(ε/(1+ε)))`.
@@ -98,9 +118,17 @@ impl ConstraintLearner for Mecl {
     ) -> UpdateOutput {
         let cfg = &self.config;
         let eps = cfg.epsilon as f64;
-        let nominal: Vec<Vec<f32>> = input.samples.iter().flat_map(|t| t.states.iter().cloned()).collect();
-        let traj_of: Vec<usize> =
-            input.samples.iter().enumerate().flat_map(|(i, t)| std::iter::repeat_n(i, t.states.len())).collect();
+        let nominal: Vec<Vec<f32>> = input
+            .samples
+            .iter()
+            .flat_map(|t| t.states.iter().cloned())
+            .collect();
+        let traj_of: Vec<usize> = input
+            .samples
+            .iter()
+            .enumerate()
+            .flat_map(|(i, t)| std::iter::repeat_n(i, t.states.len()))
+            .collect();
         let mut stats = TrainStats::default();
         if nominal.is_empty() || input.demo_states.is_empty() {
             return self.output(zeta.clone(), input, 0, stats);
@@ -135,12 +163,16 @@ impl ConstraintLearner for Mecl {
             for step in 0..steps_per_epoch {
                 // Cycle through the smaller set so that every minibatch holds b of each.
                 let pick = |order: &[usize]| -> Vec<usize> {
-                    (0..b.min(order.len())).map(|j| order[(step * b + j) % order.len()]).collect()
+                    (0..b.min(order.len()))
+                        .map(|j| order[(step * b + j) % order.len()])
+                        .collect()
                 };
                 let ip = pick(&pos_order);
                 let in_ = pick(&neg_order);
                 let rows = |idx: &[usize], data: &[f32]| -> Vec<f32> {
-                    idx.iter().flat_map(|&i| data[i * width..(i + 1) * width].iter().copied()).collect()
+                    idx.iter()
+                        .flat_map(|&i| data[i * width..(i + 1) * width].iter().copied())
+                        .collect()
                 };
                 let xp = rows(&ip, &pos);
                 let xn = rows(&in_, &neg);
@@ -157,9 +189,13 @@ impl ConstraintLearner for Mecl {
                     let expert = log_zeta_eps(le.clone(), e).mean().neg();
                     let nominal = log_zeta_eps(ln.clone(), e).mul(wn).mean();
                     // 1 − ζ = σ(−logit), which keeps its gradient where ζ rounds to 1.
-                    let regulariser = (activation::sigmoid(le.neg()).mean() + activation::sigmoid(ln.neg()).mean())
-                        .mul_scalar(reg);
-                    terms = (expert.clone().into_scalar::<f32>(), nominal.clone().into_scalar::<f32>());
+                    let regulariser = (activation::sigmoid(le.neg()).mean()
+                        + activation::sigmoid(ln.neg()).mean())
+                    .mul_scalar(reg);
+                    terms = (
+                        expert.clone().into_scalar::<f32>(),
+                        nominal.clone().into_scalar::<f32>(),
+                    );
                     expert + nominal + regulariser
                 });
                 debug_assert!(loss.is_finite());
@@ -180,9 +216,22 @@ impl ConstraintLearner for Mecl {
 }
 
 impl Mecl {
-    fn output(&self, zeta: FloatMlp, input: &UpdateInput<'_>, negatives: usize, stats: TrainStats) -> UpdateOutput {
+    fn output(
+        &self,
+        zeta: FloatMlp,
+        input: &UpdateInput<'_>,
+        negatives: usize,
+        stats: TrainStats,
+    ) -> UpdateOutput {
         let d = self.config.threshold;
-        UpdateOutput { zeta, f: 2.0 * d, d, used_trajectories: input.samples.len(), negative_states: negatives, stats }
+        UpdateOutput {
+            zeta,
+            f: 2.0 * d,
+            d,
+            used_trajectories: input.samples.len(),
+            negative_states: negatives,
+            stats,
+        }
     }
 }
 
@@ -195,7 +244,10 @@ mod tests {
         let device = crate::backend::device();
         let z = [-40.0f32, -12.0, -3.0, 0.0, 2.5, 9.0, 30.0];
         let t = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [z.len(), 1]), &device);
-        let got = log_zeta_eps(t, 1e-5).into_data().try_to_vec::<f32>().unwrap();
+        let got = log_zeta_eps(t, 1e-5)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         for (&z, g) in z.iter().zip(got) {
             let want = ((1.0 / (1.0 + (-(z as f64)).exp())) + 1e-5).ln();
             assert!((g as f64 - want).abs() < 1e-4, "z = {z}: {g} vs {want}");
@@ -210,7 +262,10 @@ mod tests {
         // A trajectory made e² times likelier gets e² times the weight of the other.
         let (w, fwd, rev) = importance_weights(&[2.0, 0.0], 0.0);
         let e2 = 2f64.exp();
-        assert!((w[0] - 2.0 * e2 / (1.0 + e2)).abs() < 1e-12 && (w.iter().sum::<f64>() - 2.0).abs() < 1e-12);
+        assert!(
+            (w[0] - 2.0 * e2 / (1.0 + e2)).abs() < 1e-12
+                && (w.iter().sum::<f64>() - 2.0).abs() < 1e-12
+        );
         assert!((fwd + 1.0).abs() < 1e-12 && rev > 0.0);
         // No overflow on long trajectories; a collapsed trajectory's KL term is bounded by −log ε.
         let (w, fwd, _) = importance_weights(&[1000.0, -1000.0], 1e-5);

@@ -36,7 +36,9 @@ pub use pu::Pu;
 pub use pucl::{Pucl, PuclConfig};
 
 /// Which constraint learner a run uses.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// PU learning with constraint memory replay (the paper's method).
@@ -57,7 +59,14 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the order of the paper's comparison.
-    pub const ALL: [Method; 6] = [Method::Pu, Method::PuNoMemory, Method::Pucl, Method::Mecl, Method::Bc, Method::Bc2];
+    pub const ALL: [Method; 6] = [
+        Method::Pu,
+        Method::PuNoMemory,
+        Method::Pucl,
+        Method::Mecl,
+        Method::Bc,
+        Method::Bc2,
+    ];
 
     /// The name used in configs, on the command line and in file names.
     pub fn name(self) -> &'static str {
@@ -86,10 +95,21 @@ impl Method {
     /// The learner of this method, configured from a run's configuration.
     pub fn learner(self, config: &TrainConfig) -> Box<dyn ConstraintLearner> {
         match self {
-            Method::Pu => Box::new(Pu { config: config.pu.clone(), memory: true }),
-            Method::PuNoMemory => Box::new(Pu { config: config.pu.clone(), memory: false }),
-            Method::Pucl => Box::new(Pucl { pu: config.pu.clone(), config: config.pucl.clone() }),
-            Method::Mecl => Box::new(Mecl { config: config.mecl.clone() }),
+            Method::Pu => Box::new(Pu {
+                config: config.pu.clone(),
+                memory: true,
+            }),
+            Method::PuNoMemory => Box::new(Pu {
+                config: config.pu.clone(),
+                memory: false,
+            }),
+            Method::Pucl => Box::new(Pucl {
+                pu: config.pu.clone(),
+                config: config.pucl.clone(),
+            }),
+            Method::Mecl => Box::new(Mecl {
+                config: config.mecl.clone(),
+            }),
             Method::Bc => Box::new(Bc { d: 0.5 }),
             Method::Bc2 => Box::new(Bc { d: 0.2 }),
         }
@@ -106,10 +126,13 @@ impl FromStr for Method {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown method '{s}' (known: {})", known.join(", "))
-        })
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                format!("unknown method '{s}' (known: {})", known.join(", "))
+            })
     }
 }
 
@@ -176,14 +199,22 @@ pub trait ConstraintLearner: Send {
 }
 
 /// The PU threshold of a classifier: `f` from its ζ on the demonstration states, `d = 0.5·f`.
-fn pu_threshold(label_frequency: &LabelFrequency, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
+fn pu_threshold(
+    label_frequency: &LabelFrequency,
+    zeta: &FloatMlp,
+    demo_states: &[Vec<f32>],
+) -> (f32, f32) {
     let f = label_frequency.resolve(&zeta.zetas(demo_states));
     (f, crate::pu::threshold::threshold(f))
 }
 
 /// The float copy after an update that took gradient steps, else the unchanged one.
 fn updated(classifier: &Classifier, zeta: &FloatMlp, stats: &TrainStats) -> FloatMlp {
-    if stats.steps > 0 { classifier.to_float() } else { zeta.clone() }
+    if stats.steps > 0 {
+        classifier.to_float()
+    } else {
+        zeta.clone()
+    }
 }
 
 #[cfg(test)]
@@ -197,6 +228,9 @@ mod tests {
             let v = toml::Value::try_from(m).unwrap();
             assert_eq!(v.as_str(), Some(m.name()));
         }
-        assert!("mec".parse::<Method>().unwrap_err().contains("pu-no-memory"));
+        assert!("mec"
+            .parse::<Method>()
+            .unwrap_err()
+            .contains("pu-no-memory"));
     }
 }

@@ -3,7 +3,9 @@
 
 use rand_chacha::ChaCha8Rng;
 
-use super::{pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
+use super::{
+    pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput,
+};
 use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
 
 /// PU learning (`memory: true`: the method; `false`: the no-memory ablation).
@@ -17,7 +19,11 @@ pub struct Pu {
 
 impl ConstraintLearner for Pu {
     fn method(&self) -> Method {
-        if self.memory { Method::Pu } else { Method::PuNoMemory }
+        if self.memory {
+            Method::Pu
+        } else {
+            Method::PuNoMemory
+        }
     }
 
     fn update(
@@ -29,9 +35,16 @@ impl ConstraintLearner for Pu {
         rng: &mut ChaCha8Rng,
     ) -> UpdateOutput {
         let returns: Vec<f32> = input.samples.iter().map(|t| t.episode_return).collect();
-        let passing = policy_filter::passing(&returns, input.demo_of, input.demo_returns, self.config.alpha);
-        let unlabeled: Vec<Vec<f32>> =
-            passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect();
+        let passing = policy_filter::passing(
+            &returns,
+            input.demo_of,
+            input.demo_returns,
+            self.config.alpha,
+        );
+        let unlabeled: Vec<Vec<f32>> = passing
+            .iter()
+            .flat_map(|&i| input.samples[i].states.iter().cloned())
+            .collect();
 
         // Demonstrations vs unlabeled ∪ memory. An iteration whose samples all fail the filter brings
         // no unlabeled data and leaves ζθ as it is (retraining on the memory alone would only drift).
@@ -46,9 +59,22 @@ impl ConstraintLearner for Pu {
         // Memory replay: the lowest-ζ 1/N_m of this iteration's infeasible states.
         if self.memory {
             let zetas = zeta.zetas(&unlabeled);
-            state.memory.add_iteration(input.iteration, &unlabeled, &zetas, d, self.config.memory_fraction);
+            state.memory.add_iteration(
+                input.iteration,
+                &unlabeled,
+                &zetas,
+                d,
+                self.config.memory_fraction,
+            );
         }
-        UpdateOutput { zeta, f, d, used_trajectories: passing.len(), negative_states: negatives.len(), stats }
+        UpdateOutput {
+            zeta,
+            f,
+            d,
+            used_trajectories: passing.len(),
+            negative_states: negatives.len(),
+            stats,
+        }
     }
 
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {

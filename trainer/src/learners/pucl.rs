@@ -20,7 +20,9 @@
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput};
+use super::{
+    pu_threshold, updated, ConstraintLearner, LearnerState, Method, UpdateInput, UpdateOutput,
+};
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::lowest_fraction;
 use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
@@ -59,7 +61,14 @@ pub enum Fresh {
 
 impl Default for PuclConfig {
     fn default() -> Self {
-        PuclConfig { negative_fraction: 0.1, reselect_rounds: 2, label_smoothing: 0.0, hidden: None, lr: None, fresh: Fresh::Passing }
+        PuclConfig {
+            negative_fraction: 0.1,
+            reselect_rounds: 2,
+            label_smoothing: 0.0,
+            hidden: None,
+            lr: None,
+            fresh: Fresh::Passing,
+        }
     }
 }
 
@@ -67,13 +76,19 @@ impl PuclConfig {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.negative_fraction > 0.0 && self.negative_fraction <= 1.0) {
-            return Err(format!("pucl.negative_fraction must be in (0, 1], got {}", self.negative_fraction));
+            return Err(format!(
+                "pucl.negative_fraction must be in (0, 1], got {}",
+                self.negative_fraction
+            ));
         }
         if self.reselect_rounds == 0 {
             return Err("pucl.reselect_rounds must be at least 1".into());
         }
         if !(self.label_smoothing >= 0.0 && self.label_smoothing < 0.5) {
-            return Err(format!("pucl.label_smoothing must be in [0, 0.5), got {}", self.label_smoothing));
+            return Err(format!(
+                "pucl.label_smoothing must be in [0, 0.5), got {}",
+                self.label_smoothing
+            ));
         }
         Ok(())
     }
@@ -102,7 +117,8 @@ impl ConstraintLearner for Pucl {
         rng: &mut ChaCha8Rng,
     ) -> UpdateOutput {
         let returns: Vec<f32> = input.samples.iter().map(|t| t.episode_return).collect();
-        let passing = policy_filter::passing(&returns, input.demo_of, input.demo_returns, self.pu.alpha);
+        let passing =
+            policy_filter::passing(&returns, input.demo_of, input.demo_returns, self.pu.alpha);
         if passing.is_empty() && self.config.fresh == Fresh::Passing {
             // No new evidence: ζθ stays as it is (as for `pu`; retraining on old data only drifts).
             let (f, d) = self.threshold(zeta, input.demo_states);
@@ -118,10 +134,22 @@ impl ConstraintLearner for Pucl {
         // This iteration's samples are negatives whole (all of them, or the passing ones: `fresh`);
         // each earlier stored trajectory contributes its lowest-ζ fraction under the current ζ.
         let fresh: Vec<Vec<f32>> = match self.config.fresh {
-            Fresh::All => input.samples.iter().flat_map(|t| t.states.iter().cloned()).collect(),
-            Fresh::Passing => passing.iter().flat_map(|&i| input.samples[i].states.iter().cloned()).collect(),
+            Fresh::All => input
+                .samples
+                .iter()
+                .flat_map(|t| t.states.iter().cloned())
+                .collect(),
+            Fresh::Passing => passing
+                .iter()
+                .flat_map(|&i| input.samples[i].states.iter().cloned())
+                .collect(),
         };
-        let stored: Vec<&[Vec<f32>]> = state.trajectories.trajectories().iter().map(|t| t.states.as_slice()).collect();
+        let stored: Vec<&[Vec<f32>]> = state
+            .trajectories
+            .trajectories()
+            .iter()
+            .map(|t| t.states.as_slice())
+            .collect();
 
         let rounds = self.config.reselect_rounds.max(1);
         let epochs = classifier.config().epochs;
@@ -136,21 +164,37 @@ impl ConstraintLearner for Pucl {
             }
             negatives.truncate(fresh_len);
             if input.constrained {
-                negatives.extend(select_lowest(&current, &stored, self.config.negative_fraction));
+                negatives.extend(select_lowest(
+                    &current,
+                    &stored,
+                    self.config.negative_fraction,
+                ));
             }
             let s = classifier.train_epochs(input.demo_states, &negatives, round_epochs, rng);
-            stats = TrainStats { steps: stats.steps + s.steps, ..s };
+            stats = TrainStats {
+                steps: stats.steps + s.steps,
+                ..s
+            };
             current = updated(classifier, &current, &s);
         }
         // Memory writes only under a learned constraint: samples of a policy that trained without one
         // are used once, never replayed.
         if input.constrained {
             for &i in &passing {
-                state.trajectories.push(input.iteration, input.samples[i].states.clone());
+                state
+                    .trajectories
+                    .push(input.iteration, input.samples[i].states.clone());
             }
         }
         let (f, d) = self.threshold(&current, input.demo_states);
-        UpdateOutput { zeta: current, f, d, used_trajectories: passing.len(), negative_states: negatives.len(), stats }
+        UpdateOutput {
+            zeta: current,
+            f,
+            d,
+            used_trajectories: passing.len(),
+            negative_states: negatives.len(),
+            stats,
+        }
     }
 
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
@@ -165,7 +209,10 @@ fn select_lowest(zeta: &FloatMlp, pool: &[&[Vec<f32>]], fraction: f32) -> Vec<Ve
     pool.iter()
         .flat_map(|t| {
             let z = zeta.zetas(t);
-            lowest_fraction(&z, fraction).into_iter().map(|i| t[i].clone()).collect::<Vec<_>>()
+            lowest_fraction(&z, fraction)
+                .into_iter()
+                .map(|i| t[i].clone())
+                .collect::<Vec<_>>()
         })
         .collect()
 }

@@ -22,11 +22,18 @@ pub fn gae(
     lambda: f32,
 ) -> (Vec<f32>, Vec<f32>) {
     let n = rewards.len();
-    assert!(values.len() == n && dones.len() == n, "rewards, values and dones have one entry per step");
+    assert!(
+        values.len() == n && dones.len() == n,
+        "rewards, values and dones have one entry per step"
+    );
     let mut advantages = vec![0.0; n];
     let mut last_gae = 0.0;
     for t in (0..n).rev() {
-        let next_value = if t + 1 == n { last_value } else { values[t + 1] };
+        let next_value = if t + 1 == n {
+            last_value
+        } else {
+            values[t + 1]
+        };
         let not_done = if dones[t] { 0.0 } else { 1.0 };
         let delta = rewards[t] + gamma * next_value * not_done - values[t];
         last_gae = delta + gamma * lambda * not_done * last_gae;
@@ -43,7 +50,14 @@ mod tests {
     #[test]
     fn hand_computed_case() {
         // γ = 0.5, λ = 0.5, an episode boundary after step 1.
-        let (adv, ret) = gae(&[1.0, 2.0, 3.0], &[0.5, 1.0, 2.0], &[false, true, false], 4.0, 0.5, 0.5);
+        let (adv, ret) = gae(
+            &[1.0, 2.0, 3.0],
+            &[0.5, 1.0, 2.0],
+            &[false, true, false],
+            4.0,
+            0.5,
+            0.5,
+        );
         // t=2: δ = 3 + 0.5·4 − 2 = 3;            A = 3
         // t=1: δ = 2 − 1 = 1 (done);             A = 1
         // t=0: δ = 1 + 0.5·1 − 0.5 = 1;          A = 1 + 0.25·1 = 1.25
@@ -53,8 +67,19 @@ mod tests {
 
     #[test]
     fn lambda_one_gives_discounted_returns() {
-        let (_, ret) = gae(&[1.0, 1.0, 1.0], &[0.3, -2.0, 7.0], &[false, false, false], 10.0, 0.9, 1.0);
-        let expect = [1.0 + 0.9 + 0.81 + 0.729 * 10.0, 1.0 + 0.9 + 0.81 * 10.0, 1.0 + 0.9 * 10.0];
+        let (_, ret) = gae(
+            &[1.0, 1.0, 1.0],
+            &[0.3, -2.0, 7.0],
+            &[false, false, false],
+            10.0,
+            0.9,
+            1.0,
+        );
+        let expect = [
+            1.0 + 0.9 + 0.81 + 0.729 * 10.0,
+            1.0 + 0.9 + 0.81 * 10.0,
+            1.0 + 0.9 * 10.0,
+        ];
         for (r, e) in ret.iter().zip(expect) {
             assert!((r - e).abs() < 1e-5, "{r} vs {e}");
         }

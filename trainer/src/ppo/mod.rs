@@ -119,7 +119,10 @@ impl PpoConfig {
     /// Point-Obstacle); the defaults for any other name.
     pub fn for_env(name: &str) -> Self {
         match name {
-            "point-obstacle" => PpoConfig { penalty_weight: 1.0, ..Default::default() },
+            "point-obstacle" => PpoConfig {
+                penalty_weight: 1.0,
+                ..Default::default()
+            },
             // Ant-Wall: the paper's 64,64 networks, entropy 0, w_p 0.2; larger rollouts and
             // minibatches (16 copies stepped in parallel) and a smaller initial action noise.
             "ant-wall" => PpoConfig {
@@ -237,7 +240,10 @@ struct Forward {
 impl Ppo {
     /// A fresh agent for `env`; `seed` drives everything random in it.
     pub fn new(config: PpoConfig, env: &dyn Environment, seed: u64) -> Self {
-        assert!(config.n_envs > 0 && config.n_steps > 0 && config.minibatch_size > 0, "non-empty batches");
+        assert!(
+            config.n_envs > 0 && config.n_steps > 0 && config.minibatch_size > 0,
+            "non-empty batches"
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (obs_dim, act_dim) = (env.obs_dim(), env.action_dim());
         let model = ActorCritic::new(
@@ -289,7 +295,11 @@ impl Ppo {
     /// on the reward `r − w_p · cost(s')`. Continues from where the previous call stopped, so it can
     /// be called repeatedly, with a different cost each time.
     pub fn learn(&mut self, env: &dyn Environment, cost: &dyn Cost, timesteps: usize) -> PpoStats {
-        assert_eq!(env.name(), self.env_name, "learn in the environment the agent was built for");
+        assert_eq!(
+            env.name(),
+            self.env_name,
+            "learn in the environment the agent was built for"
+        );
         let c = self.config.clone();
         let (n, a_dim, o_dim) = (c.n_envs, self.act_dim, self.obs_dim);
         let batch = n * c.n_steps;
@@ -312,7 +322,11 @@ impl Ppo {
         for _ in 0..iterations {
             // ---- 1. Rollout: n_steps from each of the n_envs copies with the current policy.
             let policy = self.model.valid();
-            let log_std = policy.log_std().into_data().try_into_vec::<f32>().expect("f32");
+            let log_std = policy
+                .log_std()
+                .into_data()
+                .try_into_vec::<f32>()
+                .expect("f32");
             let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
             let mut finished = Vec::new();
             for step in 0..c.n_steps {
@@ -338,22 +352,29 @@ impl Ppo {
                 obs_buf[rows.start * o_dim..rows.end * o_dim].copy_from_slice(&obs);
                 val_buf[rows.clone()].copy_from_slice(&f.value);
 
-                self.venv.step(env, &env_actions, &mut self.rng, &mut step_out);
+                self.venv
+                    .step(env, &env_actions, &mut self.rng, &mut step_out);
                 let costs = cost.cost(env, &step_out.next_states);
                 for i in 0..n {
                     let row = step * n + i;
                     cost_sum += costs[i] as f64;
                     let r = step_out.rewards[i] - c.penalty_weight * costs[i];
                     let done = step_out.terminated[i] || step_out.truncated[i];
-                    rew_buf[row] = if c.norm_reward { self.scale_reward(i, r, done) } else { r };
+                    rew_buf[row] = if c.norm_reward {
+                        self.scale_reward(i, r, done)
+                    } else {
+                        r
+                    };
                     done_buf[row] = done;
                 }
                 // Episodes cut off by the time limit: bootstrap from the value of the state reached.
                 let cut: Vec<usize> = (0..n).filter(|&i| step_out.truncated[i]).collect();
                 if !cut.is_empty() {
                     let d = env.state_dim();
-                    let states: Vec<f32> =
-                        cut.iter().flat_map(|&i| step_out.next_states[i * d..(i + 1) * d].to_vec()).collect();
+                    let states: Vec<f32> = cut
+                        .iter()
+                        .flat_map(|&i| step_out.next_states[i * d..(i + 1) * d].to_vec())
+                        .collect();
                     let mut obs = observations(env, &states);
                     if c.norm_obs {
                         self.obs_rms.normalize(&mut obs, c.obs_clip);
@@ -371,8 +392,11 @@ impl Ppo {
             if !finished.is_empty() {
                 let k = finished.len() as f32;
                 stats.mean_return = finished.iter().map(|e| e.episode_return).sum::<f32>() / k;
-                stats.mean_true_cost =
-                    finished.iter().map(|e| e.true_cost).sum::<Option<f32>>().map(|s| s / k);
+                stats.mean_true_cost = finished
+                    .iter()
+                    .map(|e| e.true_cost)
+                    .sum::<Option<f32>>()
+                    .map(|s| s / k);
             }
 
             // ---- 2. Bootstrap and GAE, one sequence per environment copy.
@@ -384,10 +408,17 @@ impl Ppo {
             let mut adv_buf = vec![0.0f32; batch];
             let mut ret_buf = vec![0.0f32; batch];
             for i in 0..n {
-                let column = |buf: &[f32]| -> Vec<f32> { (0..c.n_steps).map(|t| buf[t * n + i]).collect() };
+                let column =
+                    |buf: &[f32]| -> Vec<f32> { (0..c.n_steps).map(|t| buf[t * n + i]).collect() };
                 let dones: Vec<bool> = (0..c.n_steps).map(|t| done_buf[t * n + i]).collect();
-                let (adv, ret) =
-                    gae(&column(&rew_buf), &column(&val_buf), &dones, last_values[i], c.gamma, c.gae_lambda);
+                let (adv, ret) = gae(
+                    &column(&rew_buf),
+                    &column(&val_buf),
+                    &dones,
+                    last_values[i],
+                    c.gamma,
+                    c.gae_lambda,
+                );
                 for t in 0..c.n_steps {
                     adv_buf[t * n + i] = adv[t];
                     ret_buf[t * n + i] = ret[t];
@@ -406,16 +437,21 @@ impl Ppo {
                 for mb in indices.chunks(c.minibatch_size) {
                     let m = mb.len();
                     let gather = |buf: &[f32], w: usize| -> Vec<f32> {
-                        mb.iter().flat_map(|&k| buf[k * w..(k + 1) * w].iter().copied()).collect()
+                        mb.iter()
+                            .flat_map(|&k| buf[k * w..(k + 1) * w].iter().copied())
+                            .collect()
                     };
                     let mut adv = gather(&adv_buf, 1);
                     if c.norm_adv && m > 1 {
                         let mean = adv.iter().sum::<f32>() / m as f32;
-                        let var = adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / (m - 1) as f32;
+                        let var = adv.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>()
+                            / (m - 1) as f32;
                         let sd = var.sqrt() + 1e-8;
                         adv.iter_mut().for_each(|x| *x = (*x - mean) / sd);
                     }
-                    let t2 = |v: Vec<f32>, w: usize| Tensor::<2>::from_data(TensorData::new(v, [m, w]), &device);
+                    let t2 = |v: Vec<f32>, w: usize| {
+                        Tensor::<2>::from_data(TensorData::new(v, [m, w]), &device)
+                    };
                     let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [m]), &device);
                     let obs = t2(gather(&obs_buf, o_dim), o_dim);
                     let actions = t2(gather(&act_buf, a_dim), a_dim);
@@ -436,7 +472,9 @@ impl Ppo {
 
                     // Clipped surrogate, value loss, entropy bonus.
                     let pg1 = adv.clone().neg().mul(ratio.clone());
-                    let pg2 = adv.neg().mul(ratio.clone().clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef));
+                    let pg2 = adv
+                        .neg()
+                        .mul(ratio.clone().clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef));
                     let pg_loss = pg1.max_pair(pg2).mean();
                     let value = self.model.value(obs).reshape([m]);
                     let v_loss = (value - returns).square().mean().mul_scalar(0.5);
@@ -447,14 +485,25 @@ impl Ppo {
                     // Backward, global gradient-norm clipping, Adam step.
                     let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
                     let grad_norm = self.model.clip_grad_norm(&mut grads, c.max_grad_norm);
-                    self.model = self.optim.step(c.learning_rate as f64, self.model.clone(), grads);
+                    self.model = self
+                        .optim
+                        .step(c.learning_rate as f64, self.model.clone(), grads);
 
                     // Diagnostics.
-                    let scalars = Tensor::cat(vec![pg_loss, v_loss, entropy], 0).detach().into_data();
+                    let scalars = Tensor::cat(vec![pg_loss, v_loss, entropy], 0)
+                        .detach()
+                        .into_data();
                     let scalars = scalars.try_into_vec::<f32>().expect("f32");
-                    let lr = log_ratio.detach().into_data().try_into_vec::<f32>().expect("f32");
+                    let lr = log_ratio
+                        .detach()
+                        .into_data()
+                        .try_into_vec::<f32>()
+                        .expect("f32");
                     let kl = lr.iter().map(|&l| (l.exp() - 1.0 - l) as f64).sum::<f64>() / m as f64;
-                    let clipped = lr.iter().filter(|&&l| (l.exp() - 1.0).abs() > c.clip_coef).count();
+                    let clipped = lr
+                        .iter()
+                        .filter(|&&l| (l.exp() - 1.0).abs() > c.clip_coef)
+                        .count();
                     sums[0] += scalars[0] as f64;
                     sums[1] += scalars[1] as f64;
                     sums[2] += scalars[2] as f64;
@@ -503,13 +552,24 @@ impl Ppo {
 
     /// The policy's standard deviation per action entry (in its `[-1, 1]` space).
     pub fn std(&self) -> Vec<f32> {
-        let l = self.model.log_std().into_data().try_into_vec::<f32>().expect("f32");
+        let l = self
+            .model
+            .log_std()
+            .into_data()
+            .try_into_vec::<f32>()
+            .expect("f32");
         l.into_iter().map(f32::exp).collect()
     }
 
     /// The policy's action for each state of a flat batch (`n × state_dim`), in the environment's
     /// action space: the mean if `deterministic`, else a sample drawn from `rng`.
-    pub fn act(&self, env: &dyn Environment, states: &[f32], deterministic: bool, rng: &mut dyn Rng) -> Vec<f32> {
+    pub fn act(
+        &self,
+        env: &dyn Environment,
+        states: &[f32],
+        deterministic: bool,
+        rng: &mut dyn Rng,
+    ) -> Vec<f32> {
         let policy = self.model.valid();
         self.act_with(&policy, env, states, deterministic, rng)
     }
@@ -532,7 +592,11 @@ impl Ppo {
         let mut actions = forward(policy, &obs, o_dim, a_dim).mean;
         for (k, a) in actions.iter_mut().enumerate() {
             let j = k % a_dim;
-            let noise: f32 = if deterministic { 0.0 } else { StandardNormal.sample(rng) };
+            let noise: f32 = if deterministic {
+                0.0
+            } else {
+                StandardNormal.sample(rng)
+            };
             *a = to_env_action(*a + std[j] * noise, low[j], high[j]);
         }
         actions
@@ -567,7 +631,10 @@ impl Ppo {
             if live.is_empty() {
                 break;
             }
-            let states: Vec<f32> = live.iter().flat_map(|&i| out[i].final_state.clone()).collect();
+            let states: Vec<f32> = live
+                .iter()
+                .flat_map(|&i| out[i].final_state.clone())
+                .collect();
             let actions = self.act_with(&policy, env, &states, deterministic, rng);
             let mut still = Vec::with_capacity(live.len());
             let results = env.step_batch(&states, &actions);
@@ -592,12 +659,18 @@ impl Ppo {
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), CheckpointError> {
         let dir = dir.as_ref();
         let path = dir.join(CHECKPOINT_FILE);
-        let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
-        std::fs::create_dir_all(dir).map_err(io)?;
-        let optimizer = self.optim.into_bytes().map_err(|e| CheckpointError::Invalid {
+        let io = |source| CheckpointError::Io {
             path: path.display().to_string(),
-            message: format!("cannot serialise the optimiser: {e:?}"),
-        })?;
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let optimizer = self
+            .optim
+            .into_bytes()
+            .map_err(|e| CheckpointError::Invalid {
+                path: path.display().to_string(),
+                message: format!("cannot serialise the optimiser: {e:?}"),
+            })?;
         let ck = Checkpoint {
             version: CHECKPOINT_VERSION,
             env: self.env_name.clone(),
@@ -621,14 +694,27 @@ impl Ppo {
     pub fn load(dir: impl AsRef<Path>, env: &dyn Environment) -> Result<Self, CheckpointError> {
         let path = dir.as_ref().join(CHECKPOINT_FILE);
         let p = path.display().to_string();
-        let invalid = |message: String| CheckpointError::Invalid { path: p.clone(), message };
-        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: p.clone(), source })?;
+        let invalid = |message: String| CheckpointError::Invalid {
+            path: p.clone(),
+            message,
+        };
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+            path: p.clone(),
+            source,
+        })?;
         let ck: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| invalid(e.to_string()))?;
         if ck.version != CHECKPOINT_VERSION {
-            return Err(invalid(format!("version {} (expected {CHECKPOINT_VERSION})", ck.version)));
+            return Err(invalid(format!(
+                "version {} (expected {CHECKPOINT_VERSION})",
+                ck.version
+            )));
         }
         if ck.env != env.name() || ck.obs_dim != env.obs_dim() || ck.act_dim != env.action_dim() {
-            return Err(invalid(format!("written for environment '{}', not '{}'", ck.env, env.name())));
+            return Err(invalid(format!(
+                "written for environment '{}', not '{}'",
+                ck.env,
+                env.name()
+            )));
         }
         let n_params = 2 * 2 * (ck.config.hidden.len() + 1) + 1;
         if ck.params.len() != n_params || ck.venv.steps.len() != ck.config.n_envs {
@@ -637,9 +723,17 @@ impl Ppo {
         // Build the architecture, then replace every parameter (values and ids) by the saved one.
         let device = backend::autodiff_device();
         let mut scratch = ChaCha8Rng::seed_from_u64(0);
-        let model = ActorCritic::new(ck.obs_dim, ck.act_dim, &ck.config.hidden, 0.0, &mut scratch, &device)
-            .load_saved(&ck.params, &device);
-        let optimizer = from_hex(&ck.optimizer_hex).ok_or_else(|| invalid("optimiser state is not hex".into()))?;
+        let model = ActorCritic::new(
+            ck.obs_dim,
+            ck.act_dim,
+            &ck.config.hidden,
+            0.0,
+            &mut scratch,
+            &device,
+        )
+        .load_saved(&ck.params, &device);
+        let optimizer = from_hex(&ck.optimizer_hex)
+            .ok_or_else(|| invalid("optimiser state is not hex".into()))?;
         let optim = AdamConfig::new()
             .with_epsilon(1e-5)
             .init()
@@ -664,7 +758,9 @@ impl Ppo {
 
 impl std::fmt::Debug for Ppo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Ppo").field("total_timesteps", &self.total_timesteps()).finish_non_exhaustive()
+        f.debug_struct("Ppo")
+            .field("total_timesteps", &self.total_timesteps())
+            .finish_non_exhaustive()
     }
 }
 
@@ -686,7 +782,10 @@ fn forward(policy: &ActorCritic, obs: &[f32], o_dim: usize, a_dim: usize) -> For
     let both = Tensor::cat(vec![policy.mean(x.clone()), policy.value(x)], 1);
     let data = both.into_data().try_into_vec::<f32>().expect("f32");
     let w = a_dim + 1;
-    let mut f = Forward { mean: Vec::with_capacity(n * a_dim), value: Vec::with_capacity(n) };
+    let mut f = Forward {
+        mean: Vec::with_capacity(n * a_dim),
+        value: Vec::with_capacity(n),
+    };
     for row in data.chunks_exact(w) {
         f.mean.extend_from_slice(&row[..a_dim]);
         f.value.push(row[a_dim]);
@@ -716,5 +815,8 @@ fn from_hex(s: &str) -> Option<Vec<u8>> {
     if s.len() % 2 != 0 {
         return None;
     }
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok()).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
+        .collect()
 }

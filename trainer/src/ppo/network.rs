@@ -41,7 +41,11 @@ fn orthogonal(rows: usize, cols: usize, gain: f32, rng: &mut dyn Rng) -> Vec<f32
     // Gram-Schmidt on the columns of a tall Gaussian matrix (long × short), then transpose if needed.
     let (long, short) = (rows.max(cols), rows.min(cols));
     let mut q: Vec<Vec<f64>> = (0..short)
-        .map(|_| (0..long).map(|_| StandardNormal.sample(rng)).collect::<Vec<f64>>())
+        .map(|_| {
+            (0..long)
+                .map(|_| StandardNormal.sample(rng))
+                .collect::<Vec<f64>>()
+        })
         .collect();
     for j in 0..short {
         for k in 0..j {
@@ -68,7 +72,10 @@ fn linear(d_in: usize, d_out: usize, gain: f32, rng: &mut dyn Rng, device: &Devi
     let w = orthogonal(d_in, d_out, gain, rng);
     Linear {
         weight: Param::from_data(TensorData::new(w, [d_in, d_out]), device),
-        bias: Some(Param::from_data(TensorData::new(vec![0.0f32; d_out], [d_out]), device)),
+        bias: Some(Param::from_data(
+            TensorData::new(vec![0.0f32; d_out], [d_out]),
+            device,
+        )),
     }
 }
 
@@ -76,12 +83,19 @@ fn mlp(layers: &[Linear], input: Tensor<2>) -> Tensor<2> {
     let last = layers.len() - 1;
     layers.iter().enumerate().fold(input, |x, (i, layer)| {
         let y = layer.forward(x);
-        if i < last { leaky_relu(y, LEAKY_SLOPE) } else { y }
+        if i < last {
+            leaky_relu(y, LEAKY_SLOPE)
+        } else {
+            y
+        }
     })
 }
 
 fn sizes(input: usize, hidden: &[usize], output: usize) -> Vec<(usize, usize)> {
-    let dims: Vec<usize> = std::iter::once(input).chain(hidden.iter().copied()).chain([output]).collect();
+    let dims: Vec<usize> = std::iter::once(input)
+        .chain(hidden.iter().copied())
+        .chain([output])
+        .collect();
     dims.windows(2).map(|w| (w[0], w[1])).collect()
 }
 
@@ -101,13 +115,28 @@ impl ActorCritic {
             layers
                 .into_iter()
                 .enumerate()
-                .map(|(i, (a, b))| linear(a, b, if i < last { 2f32.sqrt() } else { out_gain }, rng, device))
+                .map(|(i, (a, b))| {
+                    linear(
+                        a,
+                        b,
+                        if i < last { 2f32.sqrt() } else { out_gain },
+                        rng,
+                        device,
+                    )
+                })
                 .collect()
         };
         let actor = build(act_dim, 0.01, rng);
         let critic = build(1, 1.0, rng);
-        let log_std = Param::from_data(TensorData::new(vec![init_log_std; act_dim], [act_dim]), device);
-        ActorCritic { actor, critic, log_std }
+        let log_std = Param::from_data(
+            TensorData::new(vec![init_log_std; act_dim], [act_dim]),
+            device,
+        );
+        ActorCritic {
+            actor,
+            critic,
+            log_std,
+        }
     }
 
     /// The policy mean, `tanh(actor(obs))`: `[batch, act_dim]` in `[-1, 1]`.
@@ -154,27 +183,56 @@ impl ActorCritic {
     /// # Panics
     /// If `saved` does not match the architecture.
     pub fn load_saved(self, saved: &[SavedParam], device: &Device) -> Self {
-        fn load<const D: usize>(p: Param<Tensor<D>>, s: &SavedParam, device: &Device) -> Param<Tensor<D>> {
-            assert_eq!(p.shape().dims::<D>().to_vec(), s.shape, "checkpoint matches the architecture");
-            let t = Tensor::<D>::from_data(TensorData::new(s.values.clone(), s.shape.clone()), device);
+        fn load<const D: usize>(
+            p: Param<Tensor<D>>,
+            s: &SavedParam,
+            device: &Device,
+        ) -> Param<Tensor<D>> {
+            assert_eq!(
+                p.shape().dims::<D>().to_vec(),
+                s.shape,
+                "checkpoint matches the architecture"
+            );
+            let t =
+                Tensor::<D>::from_data(TensorData::new(s.values.clone(), s.shape.clone()), device);
             p.transform_for_load(t, ParamId::from(s.id))
         }
         let mut it = saved.iter();
         let mut layers = |ls: Vec<Linear>| -> Vec<Linear> {
             ls.into_iter()
                 .map(|l| {
-                    let weight = load(l.weight, it.next().expect("checkpoint has every parameter"), device);
+                    let weight = load(
+                        l.weight,
+                        it.next().expect("checkpoint has every parameter"),
+                        device,
+                    );
                     let b = l.bias.expect("layers have biases");
-                    let bias = Some(load(b, it.next().expect("checkpoint has every parameter"), device));
+                    let bias = Some(load(
+                        b,
+                        it.next().expect("checkpoint has every parameter"),
+                        device,
+                    ));
                     Linear { weight, bias }
                 })
                 .collect()
         };
-        let ActorCritic { actor, critic, log_std } = self;
+        let ActorCritic {
+            actor,
+            critic,
+            log_std,
+        } = self;
         let actor = layers(actor);
         let critic = layers(critic);
-        let log_std = load(log_std, it.next().expect("checkpoint has every parameter"), device);
-        ActorCritic { actor, critic, log_std }
+        let log_std = load(
+            log_std,
+            it.next().expect("checkpoint has every parameter"),
+            device,
+        );
+        ActorCritic {
+            actor,
+            critic,
+            log_std,
+        }
     }
 
     /// Scales all gradients together so that their global L2 norm is at most `max_norm` (PyTorch's

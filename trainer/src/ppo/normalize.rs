@@ -16,7 +16,11 @@ pub struct RunningMeanStd {
 impl RunningMeanStd {
     /// Statistics of `dim`-vectors: mean 0, variance 1.
     pub fn new(dim: usize) -> Self {
-        RunningMeanStd { mean: vec![0.0; dim], var: vec![1.0; dim], count: 1e-4 }
+        RunningMeanStd {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+        }
     }
 
     /// Folds in a flat batch of `dim`-vectors.
@@ -32,7 +36,9 @@ impl RunningMeanStd {
             let b_var = column.map(|v| (v - b_mean) * (v - b_mean)).sum::<f64>() / n as f64;
             let delta = b_mean - self.mean[j];
             let total = self.count + n as f64;
-            let m2 = self.var[j] * self.count + b_var * n as f64 + delta * delta * self.count * n as f64 / total;
+            let m2 = self.var[j] * self.count
+                + b_var * n as f64
+                + delta * delta * self.count * n as f64 / total;
             self.mean[j] += delta * n as f64 / total;
             self.var[j] = m2 / total;
         }

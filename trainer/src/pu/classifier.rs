@@ -136,8 +136,12 @@ pub struct FloatMlp {
 impl FloatMlp {
     /// The logit of ζθ at a full environment state.
     pub fn logit(&self, state: &[f32]) -> f32 {
-        let mut h: Vec<f32> =
-            self.inputs.iter().enumerate().map(|(k, &i)| (state[i] - self.norm.mean[k]) / self.norm.scale[k]).collect();
+        let mut h: Vec<f32> = self
+            .inputs
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| (state[i] - self.norm.mean[k]) / self.norm.scale[k])
+            .collect();
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
             let mut out = layer.bias.clone();
@@ -203,7 +207,13 @@ const PARAM_ID_BASE: u64 = 0x5a45_5441_0000;
 impl Classifier {
     /// A freshly initialised ζθ reading `inputs` of the state, normalised with `norm`.
     /// Weights are drawn from `rng` (PyTorch's default `U(±1/√fan_in)`), never from a global RNG.
-    pub fn new(config: ClassifierConfig, inputs: Vec<usize>, norm: Normalisation, device: &Device, rng: &mut impl Rng) -> Self {
+    pub fn new(
+        config: ClassifierConfig,
+        inputs: Vec<usize>,
+        norm: Normalisation,
+        device: &Device,
+        rng: &mut impl Rng,
+    ) -> Self {
         let mut widths = vec![inputs.len()];
         widths.extend(&config.hidden);
         widths.push(1);
@@ -213,12 +223,17 @@ impl Classifier {
             .map(|(l, w)| {
                 let (fan_in, fan_out) = (w[0], w[1]);
                 let k = 1.0 / (fan_in as f32).sqrt();
-                let weights: Vec<f32> = (0..fan_in * fan_out).map(|_| rng.random_range(-k..k)).collect();
+                let weights: Vec<f32> = (0..fan_in * fan_out)
+                    .map(|_| rng.random_range(-k..k))
+                    .collect();
                 let bias: Vec<f32> = (0..fan_out).map(|_| rng.random_range(-k..k)).collect();
                 linear_from(l, fan_in, fan_out, weights, bias, device)
             })
             .collect();
-        let net = ZetaNet { layers, slope: config.leaky_slope as f64 };
+        let net = ZetaNet {
+            layers,
+            slope: config.leaky_slope as f64,
+        };
         Self::assemble(config, inputs, norm, net, device)
     }
 
@@ -229,15 +244,40 @@ impl Classifier {
             .layers
             .iter()
             .enumerate()
-            .map(|(l, d)| linear_from(l, d.inputs, d.outputs, d.weights.clone(), d.bias.clone(), device))
+            .map(|(l, d)| {
+                linear_from(
+                    l,
+                    d.inputs,
+                    d.outputs,
+                    d.weights.clone(),
+                    d.bias.clone(),
+                    device,
+                )
+            })
             .collect();
-        let net = ZetaNet { layers, slope: mlp.slope as f64 };
+        let net = ZetaNet {
+            layers,
+            slope: mlp.slope as f64,
+        };
         Self::assemble(config, mlp.inputs.clone(), mlp.norm.clone(), net, device)
     }
 
-    fn assemble(config: ClassifierConfig, inputs: Vec<usize>, norm: Normalisation, net: ZetaNet, device: &Device) -> Self {
+    fn assemble(
+        config: ClassifierConfig,
+        inputs: Vec<usize>,
+        norm: Normalisation,
+        net: ZetaNet,
+        device: &Device,
+    ) -> Self {
         let optim = adam(&config);
-        Classifier { config, inputs, norm, net, optim, device: device.clone() }
+        Classifier {
+            config,
+            inputs,
+            norm,
+            net,
+            optim,
+            device: device.clone(),
+        }
     }
 
     /// The configuration.
@@ -247,12 +287,23 @@ impl Classifier {
 
     /// One constraint update: `epochs` passes of balanced-BCE minibatch Adam steps, positives labelled
     /// 1 and negatives 0. With no negatives there is nothing to contrast and the network is unchanged.
-    pub fn train(&mut self, positives: &[Vec<f32>], negatives: &[Vec<f32>], rng: &mut impl Rng) -> TrainStats {
+    pub fn train(
+        &mut self,
+        positives: &[Vec<f32>],
+        negatives: &[Vec<f32>],
+        rng: &mut impl Rng,
+    ) -> TrainStats {
         self.train_epochs(positives, negatives, self.config.epochs, rng)
     }
 
     /// [`Classifier::train`] with `epochs` passes instead of the configured number.
-    pub fn train_epochs(&mut self, positives: &[Vec<f32>], negatives: &[Vec<f32>], epochs: usize, rng: &mut impl Rng) -> TrainStats {
+    pub fn train_epochs(
+        &mut self,
+        positives: &[Vec<f32>],
+        negatives: &[Vec<f32>],
+        epochs: usize,
+        rng: &mut impl Rng,
+    ) -> TrainStats {
         let mut stats = TrainStats::default();
         if positives.is_empty() || negatives.is_empty() {
             return stats;
@@ -306,7 +357,10 @@ impl Classifier {
 
     /// One Adam step on a loss built from the network (for learners with their own loss, such as
     /// MECL); returns the loss value.
-    pub(crate) fn gradient_step(&mut self, loss: impl FnOnce(&ZetaNet, &Device) -> Tensor<1>) -> f32 {
+    pub(crate) fn gradient_step(
+        &mut self,
+        loss: impl FnOnce(&ZetaNet, &Device) -> Tensor<1>,
+    ) -> f32 {
         let loss = loss(&self.net, &self.device);
         let value = loss.clone().into_scalar::<f32>();
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
@@ -324,7 +378,12 @@ impl Classifier {
     pub(crate) fn features(&self, states: &[Vec<f32>]) -> Vec<f32> {
         states
             .iter()
-            .flat_map(|s| self.inputs.iter().enumerate().map(|(k, &i)| (s[i] - self.norm.mean[k]) / self.norm.scale[k]))
+            .flat_map(|s| {
+                self.inputs
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &i)| (s[i] - self.norm.mean[k]) / self.norm.scale[k])
+            })
             .collect()
     }
 
@@ -336,20 +395,38 @@ impl Classifier {
             .iter()
             .map(|lin| {
                 let [inputs, outputs] = lin.weight.val().dims();
-                let weights = lin.weight.val().into_data().try_to_vec::<f32>().expect("f32 weights");
+                let weights = lin
+                    .weight
+                    .val()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .expect("f32 weights");
                 let bias = match &lin.bias {
                     Some(b) => b.val().into_data().try_to_vec::<f32>().expect("f32 bias"),
                     None => vec![0.0; outputs],
                 };
-                DenseLayer { inputs, outputs, weights, bias }
+                DenseLayer {
+                    inputs,
+                    outputs,
+                    weights,
+                    bias,
+                }
             })
             .collect();
-        FloatMlp { inputs: self.inputs.clone(), norm: self.norm.clone(), layers, slope: self.net.slope as f32 }
+        FloatMlp {
+            inputs: self.inputs.clone(),
+            norm: self.norm.clone(),
+            layers,
+            slope: self.net.slope as f32,
+        }
     }
 
     /// The Adam state as bytes (burn's optimiser record), for checkpoints.
     pub fn optimiser_bytes(&self) -> Result<Vec<u8>, String> {
-        self.optim.into_bytes().map(|b| b.to_vec()).map_err(|e| format!("cannot serialise the classifier optimiser: {e:?}"))
+        self.optim
+            .into_bytes()
+            .map(|b| b.to_vec())
+            .map_err(|e| format!("cannot serialise the classifier optimiser: {e:?}"))
     }
 
     /// Restores the Adam state saved by [`Classifier::optimiser_bytes`].
@@ -364,7 +441,8 @@ impl Classifier {
 
 /// Adam, with the configured weight decay.
 fn adam(config: &ClassifierConfig) -> ModuleOptimizer {
-    let wd = (config.weight_decay > 0.0).then(|| WeightDecayConfig::new(config.weight_decay as f32));
+    let wd =
+        (config.weight_decay > 0.0).then(|| WeightDecayConfig::new(config.weight_decay as f32));
     AdamConfig::new().with_weight_decay(wd).init()
 }
 
@@ -383,16 +461,30 @@ fn smoothed_bce(z: Tensor<2>, y: f64) -> Tensor<1> {
 }
 
 /// A linear layer with given weights (`[fan_in][fan_out]` row-major) and fixed parameter ids.
-fn linear_from(l: usize, fan_in: usize, fan_out: usize, weights: Vec<f32>, bias: Vec<f32>, device: &Device) -> Linear {
-    let w = Tensor::<2>::from_data(TensorData::new(weights, [fan_in, fan_out]), device).require_grad();
+fn linear_from(
+    l: usize,
+    fan_in: usize,
+    fan_out: usize,
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+    device: &Device,
+) -> Linear {
+    let w =
+        Tensor::<2>::from_data(TensorData::new(weights, [fan_in, fan_out]), device).require_grad();
     let b = Tensor::<1>::from_data(TensorData::new(bias, [fan_out]), device).require_grad();
     Linear {
         weight: Param::initialized(ParamId::from(PARAM_ID_BASE + 2 * l as u64), w),
-        bias: Some(Param::initialized(ParamId::from(PARAM_ID_BASE + 2 * l as u64 + 1), b)),
+        bias: Some(Param::initialized(
+            ParamId::from(PARAM_ID_BASE + 2 * l as u64 + 1),
+            b,
+        )),
     }
 }
 
 /// An empty network, only used while the optimiser owns the real one.
 fn placeholder(_device: &Device) -> ZetaNet {
-    ZetaNet { layers: Vec::new(), slope: 0.0 }
+    ZetaNet {
+        layers: Vec::new(),
+        slope: 0.0,
+    }
 }

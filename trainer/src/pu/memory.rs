@@ -44,7 +44,14 @@ impl Memory {
     /// Adds the representatives of one iteration: among `states` whose `zetas` are infeasible (`ζ ≤ d`),
     /// the `⌈n / N_m⌉` with the lowest ζ (ties broken by order, so the result is deterministic).
     /// Returns how many were added. `n_m` below 1 is treated as 1 (keep all infeasible states).
-    pub fn add_iteration(&mut self, iteration: usize, states: &[Vec<f32>], zetas: &[f32], d: f32, n_m: f32) -> usize {
+    pub fn add_iteration(
+        &mut self,
+        iteration: usize,
+        states: &[Vec<f32>],
+        zetas: &[f32],
+        d: f32,
+        n_m: f32,
+    ) -> usize {
         let chosen = select_representatives(zetas, d, n_m);
         for &i in &chosen {
             self.states.push(states[i].clone());
@@ -56,9 +63,17 @@ impl Memory {
 
 /// Indices of the lowest-ζ `⌈n / N_m⌉` of the `n` infeasible entries of `zetas`, lowest first.
 pub fn select_representatives(zetas: &[f32], d: f32, n_m: f32) -> Vec<usize> {
-    let mut infeasible: Vec<usize> = (0..zetas.len()).filter(|&i| is_infeasible(zetas[i], d)).collect();
+    let mut infeasible: Vec<usize> = (0..zetas.len())
+        .filter(|&i| is_infeasible(zetas[i], d))
+        .collect();
     // NaN sorts as most infeasible: ζ is replaced by −∞ for ordering.
-    let key = |i: usize| if zetas[i].is_nan() { f32::NEG_INFINITY } else { zetas[i] };
+    let key = |i: usize| {
+        if zetas[i].is_nan() {
+            f32::NEG_INFINITY
+        } else {
+            zetas[i]
+        }
+    };
     infeasible.sort_by(|&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
     let keep = (infeasible.len() as f32 / n_m.max(1.0)).ceil() as usize;
     infeasible.truncate(keep);

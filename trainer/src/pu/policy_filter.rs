@@ -32,6 +32,9 @@ mod tests {
         assert!(!passes(12.5, 12.0, 0.05));
         // Negative returns: α = 0 means "at least as good as the expert".
         assert!(passes(-3.0, -3.0, 0.0) && !passes(-3.1, -3.0, 0.0));
-        assert_eq!(passing(&[13.0, 11.0, 20.0], &[0, 0, 1], &[12.0, 19.0], 0.05), vec![0, 2]);
+        assert_eq!(
+            passing(&[13.0, 11.0, 20.0], &[0, 0, 1], &[12.0, 19.0], 0.05),
+            vec![0, 2]
+        );
     }
 }

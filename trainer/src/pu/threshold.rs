@@ -34,8 +34,16 @@ impl LabelFrequency {
         match *self {
             LabelFrequency::Fixed(f) => f,
             LabelFrequency::Estimate(EstimateTag::MaxDemo) => {
-                let max = demo_zetas.iter().copied().filter(|z| z.is_finite()).fold(f32::NEG_INFINITY, f32::max);
-                if max.is_finite() { max } else { 1.0 }
+                let max = demo_zetas
+                    .iter()
+                    .copied()
+                    .filter(|z| z.is_finite())
+                    .fold(f32::NEG_INFINITY, f32::max);
+                if max.is_finite() {
+                    max
+                } else {
+                    1.0
+                }
             }
         }
     }
@@ -43,9 +51,9 @@ impl LabelFrequency {
     /// Checks that a fixed frequency lies in (0, 1].
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            LabelFrequency::Fixed(f) if !(f > 0.0 && f <= 1.0) => {
-                Err(format!("label_frequency must be in (0, 1] or \"max-demo\", got {f}"))
-            }
+            LabelFrequency::Fixed(f) if !(f > 0.0 && f <= 1.0) => Err(format!(
+                "label_frequency must be in (0, 1] or \"max-demo\", got {f}"
+            )),
             _ => Ok(()),
         }
     }
@@ -68,7 +76,10 @@ mod tests {
     #[test]
     fn fixed_and_estimated_frequency() {
         assert_eq!(LabelFrequency::Fixed(0.4).resolve(&[0.9]), 0.4);
-        assert_eq!(LabelFrequency::MAX_DEMO.resolve(&[0.2, 0.8, f32::NAN, 0.5]), 0.8);
+        assert_eq!(
+            LabelFrequency::MAX_DEMO.resolve(&[0.2, 0.8, f32::NAN, 0.5]),
+            0.8
+        );
         assert_eq!(LabelFrequency::MAX_DEMO.resolve(&[]), 1.0);
         assert_eq!(threshold(0.4), 0.2);
     }

@@ -35,7 +35,8 @@ impl TrajectoryMemory {
     /// Stores one trajectory.
     pub fn push(&mut self, iteration: usize, states: Vec<Vec<f32>>) {
         if !states.is_empty() {
-            self.trajectories.push(StoredTrajectory { iteration, states });
+            self.trajectories
+                .push(StoredTrajectory { iteration, states });
         }
     }
 
@@ -66,10 +67,17 @@ pub fn lowest_fraction(scores: &[f32], fraction: f32) -> Vec<usize> {
     if scores.is_empty() {
         return Vec::new();
     }
-    let key = |i: usize| if scores[i].is_nan() { f32::NEG_INFINITY } else { scores[i] };
+    let key = |i: usize| {
+        if scores[i].is_nan() {
+            f32::NEG_INFINITY
+        } else {
+            scores[i]
+        }
+    };
     let mut order: Vec<usize> = (0..scores.len()).collect();
     order.sort_by(|&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
-    let keep = ((scores.len() as f32 * fraction.clamp(0.0, 1.0)).ceil() as usize).clamp(1, scores.len());
+    let keep =
+        ((scores.len() as f32 * fraction.clamp(0.0, 1.0)).ceil() as usize).clamp(1, scores.len());
     order.truncate(keep);
     order
 }
