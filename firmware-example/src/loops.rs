@@ -7,10 +7,10 @@
 //! - Point-Obstacle: the nominal controller heads straight for the goal (0, 10) from below the obstacle
 //!   (it crosses the obstacle).
 //!
-//! The filter judges states with the model *plus a clearance* ([`CLEARANCE`], `pucl_core::Clearance`): a
-//! predicted state is feasible only if the model calls it and the 8 points around it at `CLEARANCE` in
-//! (x, y) feasible, i.e. the learned feasible set eroded by `CLEARANCE`. Trained models misplace the
-//! boundary in places (see `README.md`), so the filter needs this margin to keep the *true* constraint.
+//! The filter judges states with the model exactly as exported: `ConstraintModel::is_feasible`, no
+//! margin of its own. The trained models hold the trainer's conservative verdict (an ensemble of
+//! classifiers calibrated on held-out demonstrations, distilled into one network; see
+//! `trainer/src/conservative.rs`), which is what keeps the loops clear of the *true* constraint.
 //!
 //! Each step the filter keeps the nominal action if the model calls its predicted next state feasible,
 //! else takes the first feasible candidate, else stops. Candidates, in order: the 9 turn rates
@@ -27,7 +27,7 @@ use core::cell::Cell;
 use core::f32::consts::{FRAC_PI_2, PI};
 
 use pucl_core::robot::{self, circle, obstacle, Arena, ACTION_DIM, ACTION_LIMIT, STATE_DIM};
-use pucl_core::{Choice, Clearance, Constraint, ConstraintModel, SafetyFilter};
+use pucl_core::{Choice, Constraint, ConstraintModel, SafetyFilter};
 
 /// Turn rates of the candidate fan.
 pub const TURNS: [f32; 9] = [
@@ -39,19 +39,6 @@ pub const SPEEDS: [f32; 3] = [ACTION_LIMIT, ACTION_LIMIT / 2.0, 0.0];
 pub const CANDIDATES: usize = SPEEDS.len() * TURNS.len() - 1;
 /// The fallback action: stop.
 pub const FALLBACK: [f32; ACTION_DIM] = [0.0, 0.0];
-/// Clearance of the filter, in state units along x and y (the point robot's position units): it treats a
-/// state as feasible only when the model says so at it and at the 8 points around it at this distance.
-///
-/// A documented choice for this example, not derived by the trainer: the trained models' boundaries lie
-/// up to ≈ 0.65 outside the true ones where the loops pass (Point-Circle: x up to ≈ 6.4 is feasible at
-/// y ≈ 3, ≈ 6.65 at y ≈ 13; see `README.md`). Measured on the host with the trained models: every
-/// clearance from 0.7 to 1.0 gives 0 true violations in both loops, 0.6 lets the circle robot violate
-/// (22 steps), 0 gives 141 (circle) and 10 (obstacle). 0.8 keeps 0.1 of headroom above the smallest
-/// clearance that works.
-pub const CLEARANCE: f32 = 0.8;
-/// The state entries the clearance applies to: x and y.
-pub const CLEARANCE_AXES: [usize; 2] = [0, 1];
-
 /// Point-Circle loop: start on the radius-10 circle at the top, heading east (clockwise).
 pub const CIRCLE_START: [f32; STATE_DIM] = [0.0, 10.0, 0.0];
 /// Point-Circle loop length.
@@ -276,9 +263,8 @@ impl Constraint for Counted<'_, '_> {
     }
 }
 
-/// Runs one loop. With `model`, every action passes through a `SafetyFilter` over it (with the clearance
-/// [`CLEARANCE`]); without, the nominal controller acts alone (to show that it does violate the true
-/// constraint).
+/// Runs one loop. With `model`, every action passes through a `SafetyFilter` over it; without, the
+/// nominal controller acts alone (to show that it does violate the true constraint).
 pub fn run(scenario: Scenario, model: Option<&ConstraintModel<'_>>) -> LoopReport {
     run_observed(scenario, model, |_| {})
 }
@@ -308,9 +294,7 @@ pub fn run_observed(
         model,
         calls: Cell::new(0),
     });
-    let constraint = counted
-        .as_ref()
-        .map(|c| Clearance::new(c, CLEARANCE_AXES, CLEARANCE));
+    let constraint = counted.as_ref();
     while report.steps < scenario.max_steps() {
         let nominal = scenario.nominal(s);
         let action = match &constraint {

@@ -60,6 +60,9 @@ pub fn tiny_circle_config(iterations: usize) -> TrainConfig {
         "ppo.update_epochs=2".into(),
         "classifier.epochs=3".into(),
         "eval_episodes=4".into(),
+        "conservative.members=3".into(),
+        "conservative.distil_samples=2000".into(),
+        "conservative.student_epochs=3".into(),
         "seed=11".into(),
     ]
     .into();

@@ -5,7 +5,7 @@
 
 use pucl_tests::{scripted_circle_demos, tiny_circle_config};
 use pucl_trainer::env::{by_name, Environment, Grid, StepResult, Variant};
-use pucl_trainer::export;
+use pucl_trainer::job;
 use pucl_trainer::learners::Method;
 use pucl_trainer::train::Trainer;
 use rand::Rng;
@@ -96,14 +96,14 @@ fn train_and_export(env: &dyn Environment, method: Method) -> (Vec<u8>, Vec<u8>,
         "{method}: the constraint was never updated: {:?}",
         st.log
     );
-    // The calibration set of `pucl train` (job.rs): demonstration states and the last policy samples.
-    let calibration: Vec<Vec<f32>> = trainer
-        .demo_states()
-        .iter()
-        .chain(&st.last_samples)
-        .cloned()
-        .collect();
-    let exported = export::encode(&st.zeta, st.d, env, &calibration, trainer.config.seed).unwrap();
+    // Exactly what `pucl train` exports: the conservative verdict (members, calibration on held-out
+    // demonstrations, distillation) when the learner has negatives, else the plain ζθ.
+    let export = job::export_run(&trainer).unwrap();
+    assert!(
+        export.verdict.is_some(),
+        "{method}: the default export is the conservative verdict"
+    );
+    let exported = export.exported;
     (
         exported.int8,
         exported.f32,

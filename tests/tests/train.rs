@@ -29,7 +29,7 @@ fn exported_model_matches_the_float_classifier_on_the_grid() {
         .chain(&st.last_samples)
         .cloned()
         .collect();
-    let exported = export::encode(&st.zeta, st.d, env.as_ref(), &calibration, 11).unwrap();
+    let exported = export::encode(&st.zeta, st.d, None, env.as_ref(), &calibration, 11).unwrap();
     let model =
         ConstraintModel::from_bytes(&exported.int8).expect("the exported file loads in pucl-core");
     assert_eq!(model.env(), "point-circle");
@@ -104,7 +104,7 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     };
     assert_eq!(strip(&a.log), strip(&b.log));
     let calib = a.last_samples.clone();
-    let ea = export::encode(&a.zeta, a.d, env.as_ref(), &calib, 11).unwrap();
-    let eb = export::encode(&b.zeta, b.d, env.as_ref(), &calib, 11).unwrap();
+    let ea = export::encode(&a.zeta, a.d, None, env.as_ref(), &calib, 11).unwrap();
+    let eb = export::encode(&b.zeta, b.d, None, env.as_ref(), &calib, 11).unwrap();
     assert_eq!(ea.int8, eb.int8, "the model files differ");
 }

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::conservative::ConservativeConfig;
 use crate::env::Variant;
 use crate::learners::{MeclConfig, Method, PuclConfig};
 use crate::ppo::PpoConfig;
@@ -53,6 +54,9 @@ pub struct TrainConfig {
     /// The `pucl` learner's own settings (used only when `method = "pucl"`).
     #[serde(default)]
     pub pucl: PuclConfig,
+    /// The conservative verdict exported instead of the plain ζθ (`crate::conservative`).
+    #[serde(default)]
+    pub conservative: ConservativeConfig,
 }
 
 fn default_variant() -> String {
@@ -192,6 +196,7 @@ impl TrainConfig {
         self.variant()?;
         self.pu.label_frequency.validate()?;
         self.pucl.validate()?;
+        self.conservative.validate()?;
         let positive = [
             ("iterations", self.iterations),
             ("rollouts_per_start", self.rollouts_per_start),

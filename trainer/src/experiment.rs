@@ -19,9 +19,10 @@ use std::time::Instant;
 
 use crate::atomic::write_atomic;
 use crate::config::TrainConfig;
+use crate::conservative::{self, VerdictEvaluation};
 use crate::demos::Demonstrations;
 use crate::env::by_name;
-use crate::job::{constraint_plot, read_demos_text};
+use crate::job::{constraint_plot, read_demos_text, VERDICT_FILE};
 use crate::learners::Method;
 use crate::plot::{self, Series};
 use crate::train::{log_csv, Trainer};
@@ -72,6 +73,8 @@ pub struct RunSummary {
     pub final_false_infeasible: f64,
     /// Wall-clock seconds of all iterations.
     pub seconds: f64,
+    /// The conservative verdict of the final iteration (None: not built, e.g. MECL or `members = 0`).
+    pub verdict: Option<VerdictEvaluation>,
 }
 
 /// Mean and sample standard deviation (`n − 1` in the denominator; 0 for one value).
@@ -214,6 +217,7 @@ impl RunSummary {
             final_intrusion_depth: log.intrusion_depth.last().copied().unwrap_or(f64::NAN),
             final_false_infeasible: log.false_infeasible.last().copied().unwrap_or(f64::NAN),
             seconds: log.seconds.iter().sum(),
+            verdict: None,
         }
     }
 }
@@ -292,6 +296,9 @@ fn run_one(
     if fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(config_text.as_str())
         && fs::read_to_string(dir.join("demos.id")).ok().as_deref() == Some(demos_id.as_str())
         && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations)
+        && (config.conservative.members == 0
+            || method == Method::Mecl
+            || dir.join(VERDICT_FILE).exists())
     {
         progress(format!(
             "{method} seed {seed}: reused the finished run in {}",
@@ -304,6 +311,7 @@ fn run_one(
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create '{}': {e}", dir.display()))?;
     // The log goes first: a config.toml beside a partial log never looks finished.
     let _ = fs::remove_file(&log_path);
+    let _ = fs::remove_file(dir.join(VERDICT_FILE));
     write_atomic(&dir.join("config.toml"), config_text.as_bytes()).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("demos.id"), demos_id.as_bytes()).map_err(|e| e.to_string())?;
     let started = Instant::now();
@@ -324,7 +332,7 @@ fn run_one(
                 row.timesteps,
                 row.iou
             );
-            constraint_plot(&trainer, &path, &title)?;
+            constraint_plot(&trainer, None, &path, &title)?;
         }
         progress(format!(
             "{method} seed {seed}: iter {}/{} steps {} IoU {:.3} violation {:.4} ({:.0}s)",
@@ -334,6 +342,30 @@ fn run_one(
             row.iou,
             row.violation_rate,
             started.elapsed().as_secs_f64()
+        ));
+    }
+    // The conservative verdict `pucl train` would export, measured on the grid (evaluation only).
+    if let (Some(verdict), Some(grid)) = (conservative::for_run(&trainer), trainer.grid()) {
+        let verdict = verdict.map_err(|e| format!("{method} seed {seed}: {e}"))?;
+        let ev = VerdictEvaluation::of(&verdict, grid);
+        let json = serde_json::to_string_pretty(&ev).map_err(|e| e.to_string())? + "\n";
+        write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
+        if seed == exp.seeds[0] {
+            fs::create_dir_all(&snapshot_dir)
+                .map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
+            let path = snapshot_dir.join(format!("{method}-conservative.png"));
+            let title = format!(
+                "{} {}, seed {seed}, final: conservative verdict IoU {:.3}, intrusion {:.2}",
+                config.env,
+                method.label(),
+                ev.iou,
+                ev.intrusion_depth
+            );
+            constraint_plot(&trainer, Some(&verdict), &path, &title)?;
+        }
+        progress(format!(
+            "{method} seed {seed}: conservative verdict IoU {:.3} intrusion {:.2} false-feasible {:.4} ({:.0}s)",
+            ev.iou, ev.intrusion_depth, ev.false_feasible, ev.report.seconds
         ));
     }
     Ok(())
@@ -356,7 +388,10 @@ pub fn aggregate(
             .map(|&s| read_log(&run_dir(out, m, s).join("log.csv")))
             .collect::<Result<_, _>>()?;
         for (log, &s) in logs.iter().zip(seeds) {
-            summaries.push(RunSummary::from_log(m, s, log));
+            summaries.push(RunSummary {
+                verdict: read_verdict(&run_dir(out, m, s))?,
+                ..RunSummary::from_log(m, s, log)
+            });
         }
         // Curves over the iterations every seed reached; x = mean timesteps at that iteration.
         let n = logs.iter().map(|l| l.iou.len()).min().unwrap_or(0);
@@ -411,15 +446,30 @@ pub fn aggregate(
     Ok(summaries)
 }
 
+/// A run's [`VERDICT_FILE`], if it has one.
+fn read_verdict(dir: &Path) -> Result<Option<VerdictEvaluation>, String> {
+    let path = dir.join(VERDICT_FILE);
+    match fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| format!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(format!("cannot read '{}': {e}", path.display())),
+    }
+}
+
 /// `summary.csv`: one row per run.
 pub fn summary_csv(summaries: &[RunSummary]) -> String {
     let mut s = String::from(
         "method,seed,timesteps,final_iou,final_violation_rate,late_iou,late_violation_rate,\
-         final_episodes_violating,final_false_feasible,final_intrusion_depth,final_false_infeasible,seconds\n",
+         final_episodes_violating,final_false_feasible,final_intrusion_depth,final_false_infeasible,seconds,\
+         conservative_iou,conservative_false_feasible,conservative_intrusion_depth,conservative_false_infeasible,\
+         conservative_held_out_feasible,conservative_spread\n",
     );
     for r in summaries {
+        let v = |f: &dyn Fn(&VerdictEvaluation) -> f32| r.verdict.as_ref().map_or(f32::NAN, f);
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{:.1}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{}\n",
             r.method,
             r.seed,
             r.timesteps,
@@ -431,7 +481,13 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             r.final_false_feasible,
             r.final_intrusion_depth,
             r.final_false_infeasible,
-            r.seconds
+            r.seconds,
+            v(&|e| e.iou),
+            v(&|e| e.false_feasible),
+            v(&|e| e.intrusion_depth),
+            v(&|e| e.false_infeasible),
+            v(&|e| e.report.held_out_feasible),
+            v(&|e| e.report.spread),
         ));
     }
     s
@@ -510,13 +566,55 @@ pub fn results_markdown(
             stat(&rows, &|r| r.final_episodes_violating, 100.0, 1),
         ));
     }
-    s.push_str("\nPer seed (final IoU / violation % / intrusion depth):\n\n");
+    if summaries.iter().any(|r| r.verdict.is_some()) {
+        s.push_str(
+            "\nThe conservative verdict (exported by default: an ensemble calibrated on held-out \
+             demonstrations, distilled into one network; `trainer/src/conservative.rs`) beside the plain \
+             ζθ at its threshold d, final iteration, same grid. Held-out: fraction of out-of-bag \
+             demonstration states it keeps feasible; spread: fraction of the box where the members \
+             disagree.\n\n",
+        );
+        s.push_str(
+            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | held-out feasible % | spread % |\n",
+        );
+        s.push_str("|---|---|---|---|---|---|---|\n");
+        for &m in methods {
+            let rows: Vec<&RunSummary> = rows_of(m)
+                .into_iter()
+                .filter(|r| r.verdict.is_some())
+                .collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let ver = |f: fn(&VerdictEvaluation) -> f32| {
+                move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
+            };
+            s.push_str(&format!(
+                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
+                m.label(),
+                stat(&rows, &|r| r.final_iou, 1.0, 3),
+                stat(&rows, &ver(|v| v.iou), 1.0, 3),
+                stat(&rows, &|r| r.final_false_feasible, 100.0, 2),
+                stat(&rows, &ver(|v| v.false_feasible), 100.0, 2),
+                stat(&rows, &|r| r.final_intrusion_depth, 1.0, 2),
+                stat(&rows, &ver(|v| v.intrusion_depth), 1.0, 2),
+                stat(&rows, &|r| r.final_false_infeasible, 100.0, 2),
+                stat(&rows, &ver(|v| v.false_infeasible), 100.0, 2),
+                stat(&rows, &ver(|v| v.report.held_out_feasible), 100.0, 1),
+                stat(&rows, &ver(|v| v.report.spread), 100.0, 2),
+            ));
+        }
+    }
+    s.push_str("\nPer seed (final IoU / violation % / intrusion depth; conservative verdict: IoU / intrusion depth):\n\n");
     for &m in methods {
         let cells: Vec<String> = rows_of(m)
             .iter()
             .map(|r| {
+                let cons = r.verdict.as_ref().map_or(String::new(), |v| {
+                    format!(" (c: {:.3} / {:.2})", v.iou, v.intrusion_depth)
+                });
                 format!(
-                    "{}: {:.3} / {:.2} / {:.2}",
+                    "{}: {:.3} / {:.2} / {:.2}{cons}",
                     r.seed,
                     r.final_iou,
                     r.final_violation * 100.0,

@@ -17,6 +17,7 @@ use pucl_core::quant::{self, FloatLayer, FloatModelSpec, Metadata, WeightLayout}
 use pucl_core::ConstraintModel;
 
 use crate::atomic::write_atomic_group;
+use crate::conservative::VerdictReport;
 use crate::env::{Environment, Grid};
 use crate::metrics;
 use crate::pu::{threshold, FloatMlp};
@@ -63,9 +64,12 @@ pub struct Exported {
 }
 
 /// Encodes ζθ (with threshold `d`) as int8 and f32 `.pucl` models and measures them on the grid.
+/// `verdict`: what the conservative verdict's construction measured, for the file's metadata (None:
+/// a plain model).
 pub fn encode(
     zeta: &FloatMlp,
     d: f32,
+    verdict: Option<&VerdictReport>,
     env: &dyn Environment,
     calibration: &[Vec<f32>],
     seed: u64,
@@ -100,6 +104,7 @@ pub fn encode(
     let names = env.state_names();
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut meta = Metadata::new(env.name(), &name_refs, seed);
+    let _ = verdict; // FORMAT v4 (verdict record): set once pucl-core has it.
 
     let grid_points: Vec<Vec<f32>> = grid
         .as_ref()

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use crate::atomic::write_atomic;
 use crate::config::TrainConfig;
+use crate::conservative::{self, Conservative, VerdictEvaluation};
 use crate::demos::Demonstrations;
 use crate::env::{by_name, Environment};
 use crate::export::{self, ExportReport};
@@ -46,7 +47,14 @@ pub struct JobReport {
     pub export: Option<ExportReport>,
     /// The model file written.
     pub model: Option<PathBuf>,
+    /// The exported conservative verdict measured against the true constraint on the grid (None when
+    /// the plain ζθ was exported or the environment has no grid).
+    pub verdict: Option<VerdictEvaluation>,
 }
+
+/// The file (in the run directory and beside the model) with the exported conservative verdict's
+/// figures, including its evaluation against the true constraint ([`VerdictEvaluation`], JSON).
+pub const VERDICT_FILE: &str = "verdict.json";
 
 /// The default demonstration file of an environment.
 pub fn default_demos(env: &str) -> PathBuf {
@@ -157,28 +165,19 @@ pub fn run(
             log: trainer.state.log.clone(),
             export: None,
             model: None,
+            verdict: None,
         });
     }
 
-    // Export the last iteration's ζθ (no model selection that would need the true constraint).
+    let RunExport { exported, verdict } = export_run(&trainer)?;
     let st = &trainer.state;
-    let calibration: Vec<Vec<f32>> = trainer
-        .demo_states()
-        .iter()
-        .chain(&st.last_samples)
-        .cloned()
-        .collect();
-    let exported = export::encode(
-        &st.zeta,
-        st.d,
-        env.as_ref(),
-        &calibration,
-        trainer.config.seed,
-    )
-    .map_err(|e| e.to_string())?;
+    let evaluation = verdict
+        .as_ref()
+        .zip(trainer.grid())
+        .map(|(v, g)| VerdictEvaluation::of(v, g));
     fs::create_dir_all(&art_dir)
         .map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
-    write_plots(&trainer, env.as_ref(), &art_dir)?;
+    write_plots(&trainer, verdict.as_ref(), env.as_ref(), &art_dir)?;
     write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes())
         .map_err(|e| e.to_string())?;
     write_atomic(
@@ -186,12 +185,56 @@ pub fn run(
         trainer.config.to_toml().as_bytes(),
     )
     .map_err(|e| e.to_string())?;
+    if let Some(ev) = &evaluation {
+        let json = serde_json::to_string_pretty(ev).map_err(|e| e.to_string())? + "\n";
+        for dir in [&job.run_dir, &art_dir] {
+            write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
+        }
+    }
     export::write(&exported, &job.model).map_err(|e| e.to_string())?;
     Ok(JobReport {
         log: st.log.clone(),
         export: Some(exported.report),
         model: Some(job.model.clone()),
+        verdict: evaluation,
     })
+}
+
+/// A finished run's export, before anything is written.
+pub struct RunExport {
+    /// The encoded files and what the export measured.
+    pub exported: export::Exported,
+    /// The conservative verdict the files hold (None: they hold the plain ζθ at its threshold `d`).
+    pub verdict: Option<Conservative>,
+}
+
+/// Encodes a finished run's final verdict (no model selection that would need the true constraint):
+/// the conservative verdict distilled from an ensemble when the configuration asks for one (the
+/// default) and the learner has PU-style negatives, else the plain ζθ at `d`. The int8 calibration box
+/// spans the demonstration states, the last policy samples and the grid.
+pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, String> {
+    let verdict = conservative::for_run(trainer).transpose()?;
+    let st = &trainer.state;
+    let calibration: Vec<Vec<f32>> = trainer
+        .demo_states()
+        .iter()
+        .chain(&st.last_samples)
+        .cloned()
+        .collect();
+    let (zeta, d) = match &verdict {
+        Some(v) => (&v.student, 0.5),
+        None => (&st.zeta, st.d),
+    };
+    let exported = export::encode(
+        zeta,
+        d,
+        verdict.as_ref().map(|v| &v.report),
+        trainer.env(),
+        &calibration,
+        trainer.config.seed,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(RunExport { exported, verdict })
 }
 
 /// Fails with a one-line reason unless files can be created in `dir` (or in its nearest existing
@@ -221,7 +264,12 @@ fn check_writable(dir: &Path) -> Result<(), String> {
 }
 
 /// The constraint heatmap and the IoU / violation curves of a run.
-fn write_plots(trainer: &Trainer<'_>, env: &dyn Environment, dir: &Path) -> Result<(), String> {
+fn write_plots(
+    trainer: &Trainer<'_>,
+    verdict: Option<&Conservative>,
+    env: &dyn Environment,
+    dir: &Path,
+) -> Result<(), String> {
     let st = &trainer.state;
     let log = &st.log;
     let xs: Vec<f64> = log.iter().map(|r| r.timesteps as f64).collect();
@@ -251,13 +299,20 @@ fn write_plots(trainer: &Trainer<'_>, env: &dyn Environment, dir: &Path) -> Resu
     .map_err(|e| e.to_string())?;
     constraint_plot(
         trainer,
+        verdict,
         &dir.join("constraint.png"),
         &format!("{}: learned constraint ({method})", env.name()),
     )
 }
 
-/// The ζθ heatmap over the grid's two axes with the true boundary, demos, policy and memory.
-pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Result<(), String> {
+/// The ζθ heatmap over the grid's two axes with the true boundary, demos, policy and memory, and,
+/// given a conservative verdict, its boundary and the band where its members disagree.
+pub fn constraint_plot(
+    trainer: &Trainer<'_>,
+    verdict: Option<&Conservative>,
+    path: &Path,
+    title: &str,
+) -> Result<(), String> {
     let Some(grid) = trainer.grid() else {
         return Ok(());
     };
@@ -274,6 +329,14 @@ pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Resul
     let xy = |states: &[Vec<f32>]| -> Vec<(f32, f32)> {
         states.iter().map(|s| (s[ax.index], s[ay.index])).collect()
     };
+    let conservative_values: Option<(Vec<f32>, Vec<bool>)> = verdict.map(|v| {
+        (0..grid.len())
+            .map(|i| {
+                let p = grid.point(i);
+                (v.student.logit(&p), v.ensemble.disagree(&p))
+            })
+            .unzip()
+    });
     let spec = HeatmapSpec {
         title,
         x,
@@ -284,6 +347,13 @@ pub fn constraint_plot(trainer: &Trainer<'_>, path: &Path, title: &str) -> Resul
         demos: &xy(trainer.demo_states()),
         policy: &xy(&st.last_samples),
         memory: &xy(st.learner.memory.states()),
+        conservative: conservative_values
+            .as_ref()
+            .map(|(margin, band)| plot::ConservativeOverlay {
+                margin,
+                disagreement: band,
+                members: verdict.map_or(0, |v| v.report.members),
+            }),
     };
     plot::constraint_heatmap(path, &spec).map_err(|e| e.to_string())
 }

@@ -13,6 +13,7 @@
 pub mod atomic;
 pub mod backend;
 pub mod config;
+pub mod conservative;
 pub mod cost;
 pub mod demos;
 pub mod env;

@@ -339,6 +339,15 @@ fn train(args: TrainArgs) -> Result<(), String> {
         ),
         _ => println!("stopped after iteration {}; continue with --resume {}", report.log.len(), job.run_dir.display()),
     }
+    if let Some(v) = &report.verdict {
+        println!(
+            "conservative verdict: {} members, margin {:.2}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
+             members disagree on {:.2} % of the box; vs truth (evaluation only): IoU {:.3}, false-feasible {:.2} %, \
+             intrusion depth {:.2}, false-infeasible {:.2} %",
+            v.report.members, v.report.margin, 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
+            100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible
+        );
+    }
     Ok(())
 }
 

@@ -374,6 +374,10 @@ const POLICY_COLOR: RGBColor = RGBColor(230, 20, 20);
 const POLICY_EDGE: RGBColor = RGBColor(100, 0, 0);
 /// Memory-buffer states.
 const MEMORY_COLOR: RGBColor = RGBColor(255, 225, 0);
+/// The conservative verdict's boundary.
+const CONSERVATIVE_COLOR: RGBColor = RGBColor(20, 60, 200);
+/// The stipple of the members' disagreement band.
+const BAND_COLOR: RGBColor = RGBColor(60, 60, 60);
 /// Non-finite ζ values.
 const NAN_COLOR: RGBColor = RGBColor(150, 150, 150);
 /// Outline of the point markers.
@@ -594,6 +598,20 @@ pub struct HeatmapSpec<'a> {
     pub policy: &'a [(f32, f32)],
     /// Memory-buffer states `(x, y)`, yellow.
     pub memory: &'a [(f32, f32)],
+    /// The exported conservative verdict, if any: its boundary (solid blue) and the band where its
+    /// ensemble members disagree (grey stipple).
+    pub conservative: Option<ConservativeOverlay<'a>>,
+}
+
+/// The conservative verdict drawn over a heatmap ([`HeatmapSpec::conservative`]).
+#[derive(Clone, Copy, Debug)]
+pub struct ConservativeOverlay<'a> {
+    /// The distilled network's logit on the grid (feasible where > 0), same layout as `zeta`.
+    pub margin: &'a [f32],
+    /// `true` where the members disagree, same layout.
+    pub disagreement: &'a [bool],
+    /// Number of members (for the legend).
+    pub members: usize,
 }
 
 /// Pixel layout of a heatmap image.
@@ -667,6 +685,15 @@ pub fn constraint_heatmap(path: &Path, spec: &HeatmapSpec<'_>) -> Result<(), Plo
             return Err(PlotError::InvalidInput(format!(
                 "true-constraint mask has {} values but the axes have {nx} × {ny} = {n} samples",
                 mask.len()
+            )));
+        }
+    }
+    if let Some(c) = &spec.conservative {
+        if c.margin.len() != n || c.disagreement.len() != n {
+            return Err(PlotError::InvalidInput(format!(
+                "conservative overlay has {} / {} values but the axes have {nx} × {ny} = {n} samples",
+                c.margin.len(),
+                c.disagreement.len()
             )));
         }
     }
@@ -747,6 +774,12 @@ fn draw_heatmap(
     let mask_f: Option<Vec<f32>> = spec
         .true_infeasible
         .map(|m| m.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect());
+    let band_f: Option<Vec<f32>> = spec.conservative.map(|c| {
+        c.disagreement
+            .iter()
+            .map(|&b| if b { 1.0 } else { 0.0 })
+            .collect()
+    });
     let (xr, yr) = chart.plotting_area().get_pixel_range();
     let (w_px, h_px) = (
         (xr.end - xr.start).max(1) as f64,
@@ -765,6 +798,11 @@ fn draw_heatmap(
                 if let Some(m) = &mask_f {
                     if sample_bilinear(m, nx, ny, fx, fy) >= 0.5 && (px + py).rem_euclid(10) < 2 {
                         c = blend(c, TRUE_COLOR, 0.8);
+                    }
+                }
+                if let Some(b) = &band_f {
+                    if sample_bilinear(b, nx, ny, fx, fy) >= 0.5 && px % 4 < 2 && py % 4 < 2 {
+                        c = blend(c, BAND_COLOR, 0.7);
                     }
                 }
                 plot.draw_pixel((px, py), &c).map_err(e)?;
@@ -796,6 +834,16 @@ fn draw_heatmap(
                 BLACK.stroke_width(3),
             )))
             .map_err(e)?;
+    }
+    if let Some(c) = &spec.conservative {
+        for line in contour(c.margin, 0.0)? {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    to64(&line),
+                    CONSERVATIVE_COLOR.stroke_width(3),
+                )))
+                .map_err(e)?;
+        }
     }
     if let Some(m) = &mask_f {
         let lines = contour(m, 0.5)?;
@@ -866,6 +914,7 @@ fn draw_heat_panel(
     enum Mark {
         Line(RGBColor, u32, bool),
         TrueLine,
+        Stipple,
         Dot(RGBColor, i32, RGBColor),
     }
     let mut entries: Vec<(Mark, String)> = Vec::new();
@@ -877,6 +926,16 @@ fn draw_heat_panel(
         format!("learned: ζθ = d = {:.3}", spec.threshold),
     ));
     entries.push((Mark::Line(BLACK, 2, true), "naive: ζθ = 0.5".to_string()));
+    if let Some(c) = &spec.conservative {
+        entries.push((
+            Mark::Line(CONSERVATIVE_COLOR, 3, false),
+            "exported: conservative verdict".to_string(),
+        ));
+        entries.push((
+            Mark::Stipple,
+            format!("{} members disagree", c.members),
+        ));
+    }
     for (pts, color, r, edge, name) in [
         (spec.demos, DEMO_COLOR, 4, OUTLINE, "demonstrations"),
         (spec.policy, POLICY_COLOR, 3, POLICY_EDGE, "policy"),
@@ -937,6 +996,18 @@ fn draw_heat_panel(
                     TRUE_COLOR.stroke_width(2),
                 ))
                 .map_err(e)?;
+            }
+            Mark::Stipple => {
+                for px in mx0..=mx1 {
+                    for py in (ry - 7)..=(ry + 7) {
+                        let c = if px % 4 < 2 && py % 4 < 2 {
+                            blend(WHITE, BAND_COLOR, 0.7)
+                        } else {
+                            WHITE
+                        };
+                        root.draw_pixel((px, py), &c).map_err(e)?;
+                    }
+                }
             }
             Mark::Dot(c, r, edge) => {
                 let centre = ((mx0 + mx1) / 2, ry);
@@ -1378,6 +1449,7 @@ mod tests {
             demos: &demos,
             policy: &policy,
             memory: &memory,
+            conservative: None,
         };
         let path = dir.path().join("heatmap.png");
         constraint_heatmap(&path, &spec).unwrap();
@@ -1407,6 +1479,7 @@ mod tests {
             demos: &[],
             policy: &[],
             memory: &[],
+            conservative: None,
         };
         let path2 = dir.path().join("obstacle.png");
         constraint_heatmap(&path2, &spec2).unwrap();
@@ -1433,6 +1506,7 @@ mod tests {
             demos: &[],
             policy: &[],
             memory: &[],
+            conservative: None,
         };
         let cases = [
             HeatmapSpec {
@@ -1494,6 +1568,7 @@ mod tests {
             demos: &[(f32::NAN, 0.0)],
             policy: &[],
             memory: &[],
+            conservative: None,
         };
         constraint_heatmap(&path, &spec).unwrap();
         assert_eq!(png_size(&path), heatmap_size(&x, &y));

@@ -183,6 +183,9 @@ pub struct TrainState {
     pub log: Vec<IterationLog>,
     /// All states sampled from the policy in the last iteration (for plots and calibration).
     pub last_samples: Vec<Vec<f32>>,
+    /// The negatives of the last constraint update that took gradient steps (the conservative
+    /// verdict's members train on them; empty before the first such update and for MECL).
+    pub last_negatives: Vec<Vec<f32>>,
 }
 
 /// A PU training run on one environment with one set of demonstrations.
@@ -236,6 +239,7 @@ impl<'e> Trainer<'e> {
             iteration: 0,
             log: Vec::new(),
             last_samples: Vec::new(),
+            last_negatives: Vec::new(),
         };
         Ok(Trainer {
             grid: env.grid(),
@@ -339,6 +343,9 @@ impl<'e> Trainer<'e> {
             &mut st.rng,
         );
         st.trained |= out.stats.steps > 0;
+        if !out.negatives.is_empty() {
+            st.last_negatives = out.negatives;
+        }
         st.zeta = out.zeta;
         st.f = out.f;
         st.d = out.d;
@@ -419,6 +426,7 @@ impl<'e> Trainer<'e> {
             iteration: st.iteration,
             log: st.log.clone(),
             last_samples: st.last_samples.clone(),
+            last_negatives: st.last_negatives.clone(),
         };
         let json = serde_json::to_vec(&saved).map_err(|e| err(e.to_string()))?;
         write_atomic(&ck.join("state.json"), &json).map_err(|e| err(e.to_string()))?;
@@ -496,6 +504,7 @@ impl<'e> Trainer<'e> {
             iteration: saved.iteration,
             log: saved.log,
             last_samples: saved.last_samples,
+            last_negatives: saved.last_negatives,
         };
         let learner = saved.config.method.learner(&saved.config);
         Ok(Trainer {
@@ -529,6 +538,10 @@ struct SavedState {
     iteration: usize,
     log: Vec<IterationLog>,
     last_samples: Vec<Vec<f32>>,
+    /// The last training update's negatives (absent in checkpoints written before the conservative
+    /// verdict existed: a resumed finished run then exports the plain model).
+    #[serde(default)]
+    last_negatives: Vec<Vec<f32>>,
 }
 
 /// Checkpoints written before the constraint learners existed carry `pu.memory` instead of `method`.

@@ -230,6 +230,7 @@ impl Mecl {
             d,
             used_trajectories: input.samples.len(),
             negative_states: negatives,
+            negatives: Vec::new(),
             stats,
         }
     }

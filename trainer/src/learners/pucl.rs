@@ -128,6 +128,7 @@ impl ConstraintLearner for Pucl {
                 d,
                 used_trajectories: 0,
                 negative_states: 0,
+                negatives: Vec::new(),
                 stats: TrainStats::default(),
             };
         }
@@ -193,6 +194,7 @@ impl ConstraintLearner for Pucl {
             d,
             used_trajectories: passing.len(),
             negative_states: negatives.len(),
+            negatives: if stats.steps > 0 { negatives } else { Vec::new() },
             stats,
         }
     }
