@@ -7,20 +7,24 @@
 //! 1. **Members.** The run's own ζθ at its threshold `d`, and `K − 1` classifiers (the run's
 //!    architecture and training), each on a bootstrap resample of the demonstration *trajectories*
 //!    (positives) and of the final update's negatives, each from its own initialisation.
-//! 2. **Calibration.** Each member's threshold is the learner's own `d`, lowered where that would
-//!    reject more than `1 − calibration` of the demonstration states the member did not see (its
-//!    out-of-bag trajectories): the largest logit threshold ≤ logit(d) that keeps `calibration` of
-//!    them feasible. Held-out demonstrations are the only ground truth a user has (known-feasible
-//!    states), so they bound how much liveness the agreement rule may cost. (Raising thresholds to a
-//!    demonstration quantile instead cuts through every region where demonstrations and policy
-//!    samples mix — there ζ ≈ f/2 by design — and rejected half of the held-out states in development.)
-//! 3. **Agreement.** The ensemble calls a state feasible only where *every* member does
-//!    (`min_k (logit_k − t_k) > 0`).
-//! 4. **Distillation.** One network of the run's architecture (so the file and the Cortex-M budget
-//!    stay those of one model) is trained on the ensemble's verdict over states drawn uniformly from
-//!    the calibrated box plus the run's data; its threshold is then set so that at most
-//!    `distil_tolerance` of the ensemble-infeasible samples are feasible for it, and folded into the
-//!    output bias (the exported threshold is `d = 0.5`, logit 0).
+//! 2. **Agreement.** A state is feasible only where *every* member calls it feasible, and every point
+//!    of a small stencil around it (a state-space margin along the classifier's inputs): the verdict is
+//!    never more permissive than the plain model, and is stricter wherever members extrapolate apart.
+//! 3. **Calibration on held-out demonstrations** — the only ground truth a user has (known-feasible
+//!    states): the states of the trajectories some bootstrap member did not see. The bootstrap
+//!    members' thresholds start at logit(d) and are lowered together just enough that they keep
+//!    `calibration` of those states feasible; then the margin is the largest (in steps of 0.05 state
+//!    units, at most 2) at which the whole verdict still keeps `calibration` of them feasible.
+//!    (Raising thresholds to a demonstration quantile instead cuts through every region where
+//!    demonstrations and policy samples mix — there ζ ≈ f/2 by design — and, in development, rejected
+//!    half of the held-out states.)
+//! 4. **Distillation.** One network (`student_hidden`, by default the run's architecture, so that the
+//!    file and the Cortex-M budget stay those of one model) is trained on the verdict over states drawn
+//!    uniformly from the calibrated box plus the run's data. Its threshold is set so that at most
+//!    `distil_tolerance` of the verdict's infeasible samples are feasible for it, lowered where that
+//!    would keep fewer than `calibration` of the held-out states feasible, and folded into the output
+//!    bias (the exported threshold is `d = 0.5`, logit 0). The margin is thus part of the network;
+//!    `pucl-core` applies it by evaluating the network, at no extra cost per call.
 //!
 //! Nothing here reads the true constraint: members, calibration and the student's threshold use
 //! demonstrations, the learner's negatives and the box only (`tests/tests/no_peeking.rs`).
@@ -650,6 +654,76 @@ mod tests {
         let mut ties = vec![1.0; 10];
         let t = calibrated_threshold(&mut ties, 0.5);
         assert!(t < 1.0, "ties stay feasible together");
+    }
+
+    /// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
+    #[test]
+    fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model() {
+        let mut rng = rng::stream(5, 0);
+        let demos: Vec<Vec<Vec<f32>>> = (0..12)
+            .map(|t| {
+                let y0 = -2.0 + 4.0 * t as f32 / 11.0;
+                (0..40)
+                    .map(|i| vec![-3.0 + 2.9 * i as f32 / 39.0, y0 + 0.2 * rng.random::<f32>()])
+                    .collect()
+            })
+            .collect();
+        let negatives: Vec<Vec<f32>> = (0..600)
+            .map(|_| vec![rng.random_range(0.5..3.0f32), rng.random_range(-2.0..2.0f32)])
+            .collect();
+        let config = ClassifierConfig {
+            hidden: vec![8],
+            lr: 0.03,
+            epochs: 30,
+            batch_size: 128,
+            leaky_slope: 0.01,
+            label_smoothing: 0.0,
+            weight_decay: 0.0,
+        };
+        let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
+        let norm = crate::pu::classifier::Normalisation::fit(&positives, &[0, 1]);
+        let mut plain = Classifier::new(
+            config.clone(),
+            vec![0, 1],
+            norm,
+            &backend::autodiff_device(),
+            &mut rng,
+        );
+        plain.train(&positives, &negatives, &mut rng);
+        let zeta = plain.to_float();
+        let d_logit = (0.2f32 / 0.8).ln();
+        let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
+        let box_states: Vec<Vec<f32>> = positives.iter().chain(&negatives).cloned().collect();
+        let cfg = ConservativeConfig {
+            members: 4,
+            distil_samples: 3000,
+            student_epochs: Some(40),
+            ..ConservativeConfig::default()
+        };
+        let v = build(&VerdictInput {
+            config: &cfg,
+            classifier: &config,
+            zeta: &zeta,
+            max_threshold: d_logit,
+            demos: &demo_refs,
+            negatives: &negatives,
+            box_states: &box_states,
+            seed: 9,
+        })
+        .unwrap();
+        let r = v.report;
+        assert_eq!(r.members, 4);
+        assert!(r.held_out_feasible >= 0.95, "{r:?}");
+        assert!(r.student_agreement > 0.95, "{r:?}");
+        // The ensemble is at most as permissive as the plain model (its member 0), everywhere.
+        for s in &box_states {
+            if v.ensemble.is_feasible(s) {
+                assert!(zeta.logit(s) > d_logit, "{s:?}");
+            }
+        }
+        // It learned the side: the unlabeled half is infeasible, the demonstrated half feasible.
+        assert!(v.student.logit(&[2.0, 0.0]) < 0.0);
+        assert!(v.student.logit(&[-2.0, 0.0]) > 0.0);
     }
 
     #[test]
