@@ -21,9 +21,8 @@
 //! 4. **Distillation.** One network (`student_hidden`, by default the run's architecture, so that the
 //!    file and the Cortex-M budget stay those of one model) is trained on the verdict over states drawn
 //!    uniformly from the calibrated box plus the run's data. Its threshold is set so that at most
-//!    `distil_tolerance` of the verdict's infeasible samples are feasible for it, lowered where that
-//!    would keep fewer than `calibration` of the held-out states feasible, and folded into the output
-//!    bias (the exported threshold is `d = 0.5`, logit 0). The margin is thus part of the network;
+//!    `distil_tolerance` of the verdict's infeasible samples are feasible for it (its own held-out
+//!    figure, reported, can therefore fall below `calibration`), and folded into the output bias (the exported threshold is `d = 0.5`, logit 0). The margin is thus part of the network;
 //!    `pucl-core` applies it by evaluating the network, at no extra cost per call.
 //!
 //! Nothing here reads the true constraint: members, calibration and the student's threshold use
@@ -443,16 +442,14 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, String> {
     student.train(&pos, &neg, &mut rng);
     let mut student = student.to_float();
 
-    // The student's threshold: at most `distil_tolerance` of the ensemble-infeasible samples above it,
-    // lowered where that would keep fewer than `calibration` of the held-out demonstration states
-    // feasible (the student's approximation error then eats into the margin, not into liveness).
+    // The student's threshold: at most `distil_tolerance` of the verdict's infeasible samples above it.
+    // (Lowering it further to keep `calibration` of the held-out states feasible, tried in
+    // development, let the student's approximation error undo the margin where the members agree
+    // on a wall: safety first, the held-out figure is reported instead.)
     let mut neg_logits: Vec<f32> = neg.par_iter().map(|s| student.logit(s)).collect();
     neg_logits.sort_by(|a, b| b.total_cmp(a));
     let allowed = (cfg.distil_tolerance as f64 * neg_logits.len() as f64).floor() as usize;
-    let t_tolerance = neg_logits[allowed.min(neg_logits.len() - 1)];
-    let mut held_logits: Vec<f32> = held.par_iter().map(|s| student.logit(s)).collect();
-    let t_live = calibrated_threshold(&mut held_logits, cfg.calibration);
-    let t_s = t_tolerance.min(t_live);
+    let t_s = neg_logits[allowed.min(neg_logits.len() - 1)];
     let last = student.layers.last_mut().expect("a network has layers");
     last.bias[0] -= t_s;
 

@@ -293,18 +293,25 @@ fn run_one(
         "crc32 {:08x}\n",
         pucl_core::format::crc32(demos.to_csv(env.as_ref()).as_bytes())
     );
-    if fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(config_text.as_str())
+    let finished = fs::read_to_string(dir.join("config.toml")).ok().as_deref()
+        == Some(config_text.as_str())
         && fs::read_to_string(dir.join("demos.id")).ok().as_deref() == Some(demos_id.as_str())
-        && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations)
-        && (config.conservative.members == 0
-            || method == Method::Mecl
-            || dir.join(VERDICT_FILE).exists())
-    {
+        && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations);
+    let wants_verdict = config.conservative.members > 0 && method != Method::Mecl;
+    if finished && (!wants_verdict || dir.join(VERDICT_FILE).exists()) {
         progress(format!(
             "{method} seed {seed}: reused the finished run in {}",
             dir.display()
         ));
         return Ok(());
+    }
+    if finished && dir.join("checkpoint").join("latest").exists() {
+        // Only the verdict is missing (e.g. its construction changed): rebuild it from the final state.
+        let trainer = Trainer::resume(&dir, env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
+        if trainer.finished() {
+            write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+            return Ok(());
+        }
     }
     let mut trainer =
         Trainer::new(config.clone(), env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
@@ -344,30 +351,49 @@ fn run_one(
             started.elapsed().as_secs_f64()
         ));
     }
-    // The conservative verdict `pucl train` would export, measured on the grid (evaluation only).
-    if let (Some(verdict), Some(grid)) = (conservative::for_run(&trainer), trainer.grid()) {
-        let verdict = verdict.map_err(|e| format!("{method} seed {seed}: {e}"))?;
-        let ev = VerdictEvaluation::of(&verdict, grid);
-        let json = serde_json::to_string_pretty(&ev).map_err(|e| e.to_string())? + "\n";
-        write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
-        if seed == exp.seeds[0] {
-            fs::create_dir_all(&snapshot_dir)
-                .map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
-            let path = snapshot_dir.join(format!("{method}-conservative.png"));
-            let title = format!(
-                "{} {}, seed {seed}, final: conservative verdict IoU {:.3}, intrusion {:.2}",
-                config.env,
-                method.label(),
-                ev.iou,
-                ev.intrusion_depth
-            );
-            constraint_plot(&trainer, Some(&verdict), &path, &title)?;
-        }
-        progress(format!(
-            "{method} seed {seed}: conservative verdict IoU {:.3} intrusion {:.2} false-feasible {:.4} ({:.0}s)",
-            ev.iou, ev.intrusion_depth, ev.false_feasible, ev.report.seconds
-        ));
+    // The final state (gitignored), so that the verdict can be rebuilt without training again.
+    trainer
+        .save_checkpoint(&dir)
+        .map_err(|e| format!("{method} seed {seed}: {e}"))?;
+    write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+    Ok(())
+}
+
+/// Builds the conservative verdict `pucl train` would export from a finished run, measures it on the
+/// grid (evaluation only) and writes [`VERDICT_FILE`]; for the first seed also its plot.
+fn write_verdict(
+    exp: &Experiment,
+    trainer: &Trainer<'_>,
+    method: Method,
+    seed: u64,
+    dir: &Path,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<(), String> {
+    let (Some(verdict), Some(grid)) = (conservative::for_run(trainer), trainer.grid()) else {
+        return Ok(());
+    };
+    let verdict = verdict.map_err(|e| format!("{method} seed {seed}: {e}"))?;
+    let ev = VerdictEvaluation::of(&verdict, grid);
+    let json = serde_json::to_string_pretty(&ev).map_err(|e| e.to_string())? + "\n";
+    write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
+    if seed == exp.seeds[0] {
+        let snapshot_dir = exp.out.join("snapshots");
+        fs::create_dir_all(&snapshot_dir)
+            .map_err(|e| format!("cannot create '{}': {e}", snapshot_dir.display()))?;
+        let path = snapshot_dir.join(format!("{method}-conservative.png"));
+        let title = format!(
+            "{} {}, seed {seed}, final: conservative verdict IoU {:.3}, intrusion {:.2}",
+            trainer.config.env,
+            method.label(),
+            ev.iou,
+            ev.intrusion_depth
+        );
+        constraint_plot(trainer, Some(&verdict), &path, &title)?;
     }
+    progress(format!(
+        "{method} seed {seed}: conservative verdict IoU {:.3} intrusion {:.2} false-feasible {:.4} ({:.0}s)",
+        ev.iou, ev.intrusion_depth, ev.false_feasible, ev.report.seconds
+    ));
     Ok(())
 }
 
