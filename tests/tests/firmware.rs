@@ -185,32 +185,37 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
     }
 }
 
-/// The trained models the firmware embeds: with the loops' clearance neither loop violates the true
-/// constraint (without it they do: 141 and 9 steps, see `firmware-example/README.md`).
+/// The trained models the firmware embeds, used bare (the conservative verdict `pucl train` exports; no
+/// margin of the firmware's own). Point-Obstacle: no true violation and the robot reaches the goal.
+/// Point-Circle: the filter keeps the robot circling and cuts the violations of the unfiltered
+/// controller, but does not remove them: its model still calls a strip beyond the right wall feasible
+/// where every ensemble member agrees (issue 12, `docs/results/README.md`); so the QEMU run below embeds
+/// the hand-made circle model, and this test asserts only what holds.
 #[test]
-fn trained_models_keep_the_true_constraint_with_the_clearance() {
+fn trained_models_used_bare() {
     let circle_bytes = read("models/point-circle.pucl");
     let obstacle_bytes = read("models/point-obstacle.pucl");
     let circle = ConstraintModel::from_bytes(&circle_bytes).unwrap();
     let obstacle = ConstraintModel::from_bytes(&obstacle_bytes).unwrap();
-    for (scenario, model) in [(Scenario::Circle, &circle), (Scenario::Obstacle, &obstacle)] {
-        let mut visited = Vec::new();
-        let r = loops::run_observed(scenario, Some(model), |s| visited.push(*s));
-        assert_eq!(r.violations, 0, "{scenario:?}: {r:?}");
-        assert!(r.interventions > 0, "{scenario:?}: {r:?}");
-        for s in &visited {
-            assert!(
-                !scenario.violates(s[0], s[1]),
-                "{scenario:?}: visited {s:?}"
-            );
-        }
-        if scenario == Scenario::Circle {
-            assert!(
-                r.success && r.steps == loops::CIRCLE_STEPS,
-                "the filtered robot keeps circling: {r:?}"
-            );
-        }
-    }
+
+    let mut visited = Vec::new();
+    let r = loops::run_observed(Scenario::Obstacle, Some(&obstacle), |s| visited.push(*s));
+    assert_eq!(r.violations, 0, "{r:?}");
+    assert!(r.success && r.interventions > 0, "{r:?}");
+    assert!(visited.iter().all(|s| !Scenario::Obstacle.violates(s[0], s[1])));
+    let last = visited.last().unwrap();
+    assert!(obstacle::distance_to_goal(last[0], last[1]) <= obstacle::GOAL_RADIUS);
+
+    let r = loops::run(Scenario::Circle, Some(&circle));
+    let nominal = loops::run(Scenario::Circle, None);
+    assert!(
+        r.success && r.steps == loops::CIRCLE_STEPS,
+        "the filtered robot keeps circling: {r:?}"
+    );
+    assert!(
+        r.violations < nominal.violations,
+        "the filter cuts the violations: {r:?} vs {nominal:?}"
+    );
 }
 
 #[test]
@@ -267,8 +272,12 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     );
 
     let script = repo_root().join("firmware-example/run.sh");
+    // The trained Point-Obstacle model (the measured one); the hand-made circle model, because the
+    // trained one, used bare, still lets the circle robot violate (see `trained_models_used_bare`).
     let out = Command::new("bash")
         .arg(&script)
+        .env("PUCL_CIRCLE_MODEL", "core/tests/data/circle-handmade.pucl")
+        .env("PUCL_OBSTACLE_MODEL", "models/point-obstacle.pucl")
         // The firmware's own flags come from firmware-example/.cargo/config.toml and build.rs.
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_ENCODED_RUSTFLAGS")
