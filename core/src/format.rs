@@ -16,7 +16,7 @@ use core::fmt;
 /// The four magic bytes that open every `.pucl` file.
 pub const MAGIC: [u8; 4] = *b"PUCL";
 /// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 3;
+pub const FORMAT_VERSION: u16 = 4;
 /// Bytes before the body: magic, version, body length.
 pub const HEADER_LEN: usize = 10;
 /// Bytes after the body: the CRC-32.
@@ -34,6 +34,8 @@ pub const MAX_INPUTS: usize = MAX_WIDTH;
 pub const MAX_STATE_DIM: usize = 255;
 /// Maximum length in bytes of the environment name and of each state name.
 pub const MAX_NAME_LEN: usize = 64;
+/// Maximum number of ensemble members a verdict record may name (`VerdictInfo::members`).
+pub const MAX_MEMBERS: u16 = 1024;
 /// int8 models: quantised activations (network inputs included) lie in `ACT_MIN ..= ACT_MAX`
 /// (11-bit signed, stored as `i16`).
 pub const ACT_MIN: i32 = -1024;
@@ -378,9 +380,11 @@ mod tests {
         assert_eq!(split_frame(b"PUC"), Err(ModelError::Truncated));
         assert_eq!(split_frame(b"PUX"), Err(ModelError::BadMagic));
         assert_eq!(split_frame(b""), Err(ModelError::Truncated));
-        let mut bad = buf;
-        bad[4] = 4;
-        assert_eq!(split_frame(&bad[..n]), Err(ModelError::UnsupportedVersion));
+        for version in [3, 5] {
+            let mut bad = buf;
+            bad[4] = version;
+            assert_eq!(split_frame(&bad[..n]), Err(ModelError::UnsupportedVersion));
+        }
         let mut bad = buf;
         bad[11] ^= 1;
         assert_eq!(split_frame(&bad[..n]), Err(ModelError::ChecksumMismatch));

@@ -16,5 +16,6 @@ pub use format::{
 };
 pub use model::{Activation, Channel, ConstraintModel, Layer, StateError, StateNames};
 pub use quant::{
-    encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout,
+    encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, VerdictInfo,
+    WeightLayout,
 };

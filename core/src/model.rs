@@ -14,7 +14,7 @@ use crate::format::{
     INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM,
     MAX_WIDTH,
 };
-use crate::quant;
+use crate::quant::{self, VerdictInfo};
 
 /// The activation that follows a layer.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -155,6 +155,7 @@ pub struct ConstraintModel<'a> {
     float_iou: f32,
     quant_iou: f32,
     agreement: f32,
+    verdict: VerdictInfo,
 }
 
 #[inline]
@@ -458,6 +459,17 @@ impl<'a> ConstraintModel<'a> {
         if !valid_ratio(float_iou) || !valid_ratio(quant_iou) || !valid_ratio(agreement) {
             return Err(ModelError::Malformed);
         }
+        // Format v4: the conservative-verdict record. `members` is a u16 varint (a larger value does
+        // not decode).
+        let verdict = VerdictInfo {
+            members: r.take()?,
+            calibration: r.take()?,
+            held_out_feasible: r.take()?,
+            spread: r.take()?,
+        };
+        if !verdict.is_valid() {
+            return Err(ModelError::Malformed);
+        }
         if !r.is_empty() {
             return Err(ModelError::Malformed);
         }
@@ -482,6 +494,7 @@ impl<'a> ConstraintModel<'a> {
             float_iou,
             quant_iou,
             agreement,
+            verdict,
         })
     }
 
@@ -809,6 +822,12 @@ impl<'a> ConstraintModel<'a> {
     /// Fraction of states on which the float and int8 verdicts agreed at export (NaN if unknown).
     pub fn agreement(&self) -> f32 {
         self.agreement
+    }
+
+    /// The conservative-verdict record of the file: how many ensemble members the verdict was distilled
+    /// from, their calibration and what the trainer measured ([`VerdictInfo::PLAIN`] for a plain model).
+    pub fn verdict(&self) -> VerdictInfo {
+        self.verdict
     }
 }
 

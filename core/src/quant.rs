@@ -23,8 +23,8 @@
 
 use crate::format::{
     finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP,
-    INT8_GROUP_LEN, INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH,
-    MAX_STATE_DIM, MAX_WIDTH, TRAILER_LEN,
+    INT8_GROUP_LEN, INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_MEMBERS, MAX_NAME_LEN,
+    MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH, TRAILER_LEN,
 };
 use crate::model::Activation;
 
@@ -314,6 +314,54 @@ impl FloatModelSpec<'_> {
     }
 }
 
+/// How the verdict in a file was made conservative (format v4).
+///
+/// The trainer's conservative verdict is an ensemble of `members` independently trained classifiers, each
+/// with a threshold calibrated on held-out demonstration states, distilled into the one network the file
+/// holds; this record is what the trainer measured. It describes the file and changes no verdict.
+///
+/// Valid records ([`is_valid`](Self::is_valid); the encoder and the loader reject others): `members ≤`
+/// [`MAX_MEMBERS`]; `members = 0` (a plain model) with all three fractions NaN; `calibration` in
+/// `(0, 1]` or NaN; `held_out_feasible` and `spread` in `[0, 1]` or NaN. NaN means unknown (note that a
+/// record holding NaN does not compare equal to itself with `==`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VerdictInfo {
+    /// Ensemble members the exported network was distilled from (0: a plain, single model).
+    pub members: u16,
+    /// Fraction of held-out demonstration states each member was calibrated to keep feasible (NaN: unknown).
+    pub calibration: f32,
+    /// Fraction of held-out demonstration states the distilled verdict calls feasible (NaN: unknown).
+    pub held_out_feasible: f32,
+    /// Fraction of sampled states of the calibrated box where the members disagree (NaN: unknown).
+    pub spread: f32,
+}
+
+impl VerdictInfo {
+    /// A plain model: no ensemble (`members = 0`), every fraction NaN.
+    pub const PLAIN: VerdictInfo = VerdictInfo {
+        members: 0,
+        calibration: f32::NAN,
+        held_out_feasible: f32::NAN,
+        spread: f32::NAN,
+    };
+
+    /// Whether the format admits this record (see [`VerdictInfo`]).
+    pub fn is_valid(&self) -> bool {
+        let ratio = |x: f32| x.is_nan() || (0.0..=1.0).contains(&x);
+        let calibration =
+            self.calibration.is_nan() || (self.calibration > 0.0 && self.calibration <= 1.0);
+        let plain_is_empty = self.members != 0
+            || (self.calibration.is_nan()
+                && self.held_out_feasible.is_nan()
+                && self.spread.is_nan());
+        self.members <= MAX_MEMBERS
+            && plain_is_empty
+            && calibration
+            && ratio(self.held_out_feasible)
+            && ratio(self.spread)
+    }
+}
+
 /// Metadata recorded in a `.pucl` file.
 #[derive(Clone, Copy, Debug)]
 pub struct Metadata<'a> {
@@ -329,10 +377,13 @@ pub struct Metadata<'a> {
     pub quant_iou: f32,
     /// Fraction of states where float and int8 verdicts agree (NaN if unknown).
     pub agreement: f32,
+    /// How the verdict was made conservative ([`VerdictInfo::PLAIN`] for a plain model).
+    pub verdict: VerdictInfo,
 }
 
 impl<'a> Metadata<'a> {
-    /// Metadata with the given names and seed and unknown (NaN) figures.
+    /// Metadata with the given names and seed, unknown (NaN) figures and a plain verdict
+    /// ([`VerdictInfo::PLAIN`]).
     pub const fn new(env: &'a str, state_names: &'a [&'a str], seed: u64) -> Self {
         Metadata {
             env,
@@ -341,6 +392,7 @@ impl<'a> Metadata<'a> {
             float_iou: f32::NAN,
             quant_iou: f32::NAN,
             agreement: f32::NAN,
+            verdict: VerdictInfo::PLAIN,
         }
     }
 
@@ -354,6 +406,7 @@ impl<'a> Metadata<'a> {
             || !ratio(self.float_iou)
             || !ratio(self.quant_iou)
             || !ratio(self.agreement)
+            || !self.verdict.is_valid()
         {
             return Err(ModelError::InvalidSpec);
         }
@@ -371,7 +424,8 @@ pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usiz
             + (l.in_dim * l.out_dim * 4).max(g * (l.in_dim + 1) * 8)
             + (g * INT8_GROUP_LEN).max(4 * l.out_dim);
     }
-    n += 5 + meta.env.len() + 5 + 10 + 12;
+    // env, state name count, seed, three ratios, the verdict record (members varint, three f32).
+    n += 5 + meta.env.len() + 5 + 10 + 12 + 3 + 12;
     n + meta.state_names.iter().map(|s| s.len() + 5).sum::<usize>()
 }
 
@@ -443,7 +497,12 @@ fn put_tail(
     w.put(&meta.seed)?;
     w.put(&meta.float_iou)?;
     w.put(&meta.quant_iou)?;
-    w.put(&meta.agreement)
+    w.put(&meta.agreement)?;
+    let v = &meta.verdict;
+    w.put(&v.members)?;
+    w.put(&v.calibration)?;
+    w.put(&v.held_out_feasible)?;
+    w.put(&v.spread)
 }
 
 /// Writes `spec` as an f32 `.pucl` model into `out`; returns the number of bytes written.

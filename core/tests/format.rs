@@ -4,11 +4,12 @@ mod common;
 
 use common::circle;
 use common::random_mlp::RandomMlp;
+use common::reference::Verdict;
 use proptest::prelude::*;
 use pucl_core::format::{crc32, FORMAT_VERSION, HEADER_LEN, MAGIC};
 use pucl_core::{
     encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
-    FloatModelSpec, Metadata, ModelError, ModelKind, StateError, WeightLayout,
+    FloatModelSpec, Metadata, ModelError, ModelKind, StateError, VerdictInfo, WeightLayout,
 };
 
 fn frame(body: &[u8]) -> Vec<u8> {
@@ -69,12 +70,22 @@ fn golden_bytes_are_stable() {
     }
     // The header of the golden file, spelled out.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
-    assert_eq!(&g[..6], b"PUCL\x03\x00");
+    assert_eq!(&g[..6], b"PUCL\x04\x00");
     assert_eq!(
         u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize,
         g.len() - 14
     );
     assert_eq!(g[10], 0, "kind int8");
+    // The body ends with the plain verdict record (fields 19–22): members 0, three NaNs.
+    assert_eq!(
+        &g[g.len() - 4 - 13..g.len() - 4],
+        &Verdict::PLAIN.bytes()[..],
+        "plain verdict record"
+    );
+    assert_eq!(
+        Verdict::PLAIN.bytes(),
+        [0, 0, 0, 0xC0, 0x7F, 0, 0, 0xC0, 0x7F, 0, 0, 0xC0, 0x7F]
+    );
 }
 
 #[test]
@@ -87,6 +98,12 @@ fn round_trip_of_fields() {
         float_iou: 0.93,
         quant_iou: 0.91,
         agreement: 0.998,
+        verdict: VerdictInfo {
+            members: 5,
+            calibration: 0.95,
+            held_out_feasible: 0.962,
+            spread: 0.031,
+        },
     };
     let spec = circle::spec();
     let mut buf = vec![0u8; encoded_len_bound(&spec, &meta)];
@@ -117,6 +134,7 @@ fn round_trip_of_fields() {
             (m.float_iou(), m.quant_iou(), m.agreement()),
             (0.93, 0.91, 0.998)
         );
+        assert_eq!(m.verdict(), meta.verdict);
         match kind {
             ModelKind::Int8 => {
                 assert_eq!(m.input_range(0), Some((-13.0, 13.0)));
@@ -147,6 +165,51 @@ fn round_trip_of_fields() {
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
     assert!(m.float_iou().is_nan() && m.quant_iou().is_nan() && m.agreement().is_nan());
     assert_eq!(m.state_names().count(), 0);
+    // ... and the verdict record is plain.
+    let v = m.verdict();
+    assert_eq!(v.members, 0);
+    assert!(v.calibration.is_nan() && v.held_out_feasible.is_nan() && v.spread.is_nan());
+    assert_eq!(Metadata::new("", &[], 0).verdict.members, 0);
+    // Boundary values of an ensemble record, and an ensemble with unknown figures.
+    for verdict in [
+        VerdictInfo {
+            members: 1024,
+            calibration: 1.0,
+            held_out_feasible: 0.0,
+            spread: 1.0,
+        },
+        VerdictInfo {
+            members: 1,
+            calibration: f32::MIN_POSITIVE,
+            held_out_feasible: 1.0,
+            spread: 0.0,
+        },
+        VerdictInfo {
+            members: 3,
+            ..VerdictInfo::PLAIN
+        },
+    ] {
+        let meta = Metadata {
+            verdict,
+            ..Metadata::new("", &[], 0)
+        };
+        let n = encode_int8(&spec, circle::calibration(), &meta, &mut buf).unwrap();
+        let v = ConstraintModel::from_bytes(&buf[..n]).unwrap().verdict();
+        assert_eq!(
+            (
+                v.members,
+                v.calibration.to_bits(),
+                v.held_out_feasible.to_bits(),
+                v.spread.to_bits()
+            ),
+            (
+                verdict.members,
+                verdict.calibration.to_bits(),
+                verdict.held_out_feasible.to_bits(),
+                verdict.spread.to_bits()
+            )
+        );
+    }
 }
 
 #[test]
@@ -194,12 +257,15 @@ fn every_truncation_and_extension_is_rejected() {
 #[test]
 fn wrong_version_and_magic() {
     let mut f = circle::encode_int8();
-    f[4] = 2; // format versions 1 and 2 are not read any more
-    assert_eq!(
-        ConstraintModel::from_bytes(&f).err(),
-        Some(ModelError::UnsupportedVersion)
-    );
-    f[4] = 4;
+    for version in [1, 2, 3] {
+        // Format versions 1 to 3 are not read any more.
+        f[4] = version;
+        assert_eq!(
+            ConstraintModel::from_bytes(&f).err(),
+            Some(ModelError::UnsupportedVersion)
+        );
+    }
+    f[4] = 5;
     assert_eq!(
         ConstraintModel::from_bytes(&f).err(),
         Some(ModelError::UnsupportedVersion)
@@ -213,6 +279,97 @@ fn wrong_version_and_magic() {
         ModelError::UnsupportedVersion.to_string(),
         "unsupported .pucl format version"
     );
+}
+
+/// A version-3 file (the body without fields 19–22) is refused with `UnsupportedVersion`, also when it is
+/// correctly framed and checksummed as version 3; behind a version-4 header its body is `Malformed`
+/// (the verdict record is missing), as is a v4 body with part of the record or bytes after it.
+#[test]
+fn version_3_files_are_refused() {
+    for file in sample_files() {
+        let b = body(&file);
+        let v3_body = &b[..b.len() - 13];
+        let mut v3 = frame(v3_body);
+        v3[4..6].copy_from_slice(&3u16.to_le_bytes());
+        let n = v3.len() - 4;
+        let crc = crc32(&v3[..n]);
+        v3[n..].copy_from_slice(&crc.to_le_bytes());
+        assert_eq!(
+            ConstraintModel::from_bytes(&v3).err(),
+            Some(ModelError::UnsupportedVersion)
+        );
+        assert_eq!(
+            ConstraintModel::from_bytes(&frame(v3_body)).err(),
+            Some(ModelError::Malformed)
+        );
+        for cut in 1..13 {
+            assert_eq!(
+                ConstraintModel::from_bytes(&frame(&b[..b.len() - cut])).err(),
+                Some(ModelError::Malformed),
+                "record cut by {cut} bytes"
+            );
+        }
+    }
+    // The shipped v3 golden file's successor: header version 4, 13 bytes longer than in v3.
+    let g = std::fs::read(circle::INT8_PATH).unwrap();
+    assert_eq!(g.len(), 188 + 13);
+}
+
+/// `body` with its verdict record (the last 13 bytes of a plain file) replaced by `record`.
+fn with_record(file: &[u8], record: &[u8]) -> Vec<u8> {
+    let b = body(file);
+    let mut v = b[..b.len() - 13].to_vec();
+    v.extend_from_slice(record);
+    frame(&v)
+}
+
+#[test]
+fn verdict_records_are_validated_on_load() {
+    let file = circle::encode_int8();
+    assert_eq!(
+        ConstraintModel::from_bytes(&with_record(&file, &Verdict::PLAIN.bytes())).map(|_| ()),
+        Ok(())
+    );
+    let ens = |members: u64, c: f32, h: f32, s: f32| Verdict {
+        members,
+        calibration: c,
+        held_out_feasible: h,
+        spread: s,
+    };
+    let nan = f32::NAN;
+    for (v, ok) in [
+        (ens(5, 0.95, 0.962, 0.031), true),
+        (ens(1024, 1.0, 1.0, 0.0), true),
+        (ens(1, nan, nan, nan), true),
+        (ens(1025, 0.95, 0.96, 0.03), false),
+        (ens(65535, nan, nan, nan), false),
+        (ens(65536, nan, nan, nan), false), // not a u16: does not decode
+        (ens(1 << 35, nan, nan, nan), false),
+        (ens(0, 0.95, nan, nan), false),
+        (ens(0, nan, 0.5, nan), false),
+        (ens(0, nan, nan, 0.0), false),
+        (ens(3, 0.0, 0.5, 0.5), false),
+        (ens(3, -0.0, 0.5, 0.5), false),
+        (ens(3, 1.0 + f32::EPSILON, 0.5, 0.5), false),
+        (ens(3, 0.9, -1e-45, 0.5), false),
+        (ens(3, 0.9, 0.5, 1.5), false),
+        (ens(3, f32::INFINITY, 0.5, 0.5), false),
+        (ens(3, 0.9, f32::NEG_INFINITY, 0.5), false),
+        (ens(3, 0.9, 0.5, f32::INFINITY), false),
+    ] {
+        assert_eq!(v.valid(), ok, "{v:?}");
+        let crafted = with_record(&file, &v.bytes());
+        let r = ConstraintModel::from_bytes(&crafted);
+        assert_eq!(
+            r.as_ref().err().copied(),
+            (!ok).then_some(ModelError::Malformed),
+            "{v:?}"
+        );
+    }
+    // A non-minimal but decodable varint for `members` is what postcard reads (as for every varint).
+    let mut rec = vec![0x85, 0x00];
+    rec.extend_from_slice(&Verdict::PLAIN.bytes()[1..]);
+    assert!(ConstraintModel::from_bytes(&with_record(&file, &rec)).is_ok());
 }
 
 /// With a valid CRC, every single-byte change of the body either loads (and then evaluates without
@@ -442,6 +599,40 @@ fn encoder_rejects_bad_specs() {
         ),
         Err(ModelError::InvalidSpec)
     );
+    // Invalid verdict records (format v4), for both encoders.
+    let v = |members: u16, calibration: f32, held_out_feasible: f32, spread: f32| VerdictInfo {
+        members,
+        calibration,
+        held_out_feasible,
+        spread,
+    };
+    for verdict in [
+        v(1025, 0.95, 0.96, 0.03),
+        v(u16::MAX, f32::NAN, f32::NAN, f32::NAN),
+        v(0, 0.95, f32::NAN, f32::NAN),
+        v(0, f32::NAN, 0.5, f32::NAN),
+        v(0, f32::NAN, f32::NAN, 0.5),
+        v(5, 0.0, 0.5, 0.5),
+        v(5, 1.01, 0.5, 0.5),
+        v(5, f32::INFINITY, 0.5, 0.5),
+        v(5, 0.9, -0.1, 0.5),
+        v(5, 0.9, f32::INFINITY, 0.5),
+        v(5, 0.9, 0.5, 1.5),
+        v(5, 0.9, 0.5, f32::NEG_INFINITY),
+    ] {
+        assert!(!verdict.is_valid(), "{verdict:?}");
+        let meta = Metadata { verdict, ..meta };
+        assert_eq!(
+            encode_f32(&spec, &meta, &mut buf),
+            Err(ModelError::InvalidSpec),
+            "{verdict:?}"
+        );
+        assert_eq!(
+            encode_int8(&spec, circle::calibration(), &meta, &mut buf),
+            Err(ModelError::InvalidSpec),
+            "{verdict:?}"
+        );
+    }
     // Widest and deepest permitted models encode and load.
     let w64 = vec![0.01f32; 64 * 64];
     let b64 = vec![0.1f32; 64];
@@ -527,6 +718,93 @@ fn encoder_rejects_bad_specs() {
     let m = ConstraintModel::from_bytes(&buf[..n]).unwrap();
     assert_eq!(m.layer_count(), 8);
     exercise(&m);
+}
+
+/// An f32 for the verdict fields: the special values around the limits, or any bit pattern.
+fn verdict_f32() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        3 => Just(f32::NAN),
+        1 => Just(f32::from_bits(0xFFC0_0001)), // another NaN
+        2 => prop::sample::select(vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            1.0 + f32::EPSILON,
+            1.0 - f32::EPSILON / 2.0,
+            f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            -1.0,
+        ]),
+        4 => 0.0f32..=1.0,
+        2 => -0.5f32..1.5,
+        1 => any::<u32>().prop_map(f32::from_bits),
+    ]
+}
+
+/// `members` for the verdict record: plain, ensembles up to the limit, and over it.
+fn verdict_members() -> impl Strategy<Value = u16> {
+    prop_oneof![
+        3 => Just(0u16),
+        4 => 1u16..=1024,
+        1 => prop::sample::select(vec![1u16, 1024, 1025]),
+        1 => 1025u16..=u16::MAX,
+    ]
+}
+
+/// The plain circle files, encoded once.
+static PLAIN_FILES: std::sync::LazyLock<[Vec<u8>; 2]> =
+    std::sync::LazyLock::new(|| [circle::encode_f32(), circle::encode_int8()]);
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1000))]
+
+    /// Valid and invalid verdict records: the encoders accept exactly those FORMAT.md admits (the
+    /// independent predicate of `common/reference.rs`), the loader reads them back bit for bit, and a
+    /// hand-written file (the reference's bytes) loads exactly when the record is valid.
+    #[test]
+    fn verdict_records_round_trip_or_are_rejected(
+        members in verdict_members(),
+        calibration in verdict_f32(),
+        held_out_feasible in verdict_f32(),
+        spread in verdict_f32(),
+        int8 in any::<bool>(),
+    ) {
+        let verdict = VerdictInfo { members, calibration, held_out_feasible, spread };
+        let reference = Verdict {
+            members: u64::from(members),
+            calibration,
+            held_out_feasible,
+            spread,
+        };
+        let valid = reference.valid();
+        prop_assert_eq!(verdict.is_valid(), valid);
+        let meta = Metadata { verdict, ..circle::meta() };
+        let spec = circle::spec();
+        let mut buf = vec![0u8; encoded_len_bound(&spec, &meta)];
+        let encoded = if int8 {
+            encode_int8(&spec, circle::calibration(), &meta, &mut buf)
+        } else {
+            encode_f32(&spec, &meta, &mut buf)
+        };
+        let crafted = with_record(&PLAIN_FILES[usize::from(int8)], &reference.bytes());
+        let loaded = ConstraintModel::from_bytes(&crafted);
+        if valid {
+            let n = encoded.unwrap();
+            prop_assert_eq!(&buf[..n], &crafted[..], "encoder bytes = the reference's bytes");
+            let v = loaded.unwrap().verdict();
+            prop_assert_eq!(
+                (v.members, v.calibration.to_bits(), v.held_out_feasible.to_bits(), v.spread.to_bits()),
+                (members, calibration.to_bits(), held_out_feasible.to_bits(), spread.to_bits())
+            );
+        } else {
+            prop_assert_eq!(encoded, Err(ModelError::InvalidSpec));
+            prop_assert_eq!(loaded.err(), Some(ModelError::Malformed));
+        }
+    }
 }
 
 proptest! {

@@ -6,7 +6,7 @@ mod common;
 
 use common::circle;
 use common::random_mlp::{RandomMlp, Rng};
-use common::reference::{self, random_model, random_state, Model};
+use common::reference::{self, random_invalid_verdict, random_model, random_state, Model, Verdict};
 use pucl_core::format::{crc32, HEADER_LEN};
 use pucl_core::{
     encode_f32, encode_int8, encoded_len_bound, Activation, ConstraintModel, FloatLayer,
@@ -16,14 +16,15 @@ use pucl_core::{
 const FILES: usize = 28_000;
 const STATES_PER_FILE: usize = 16;
 
-/// ≥ 20,000 random valid files: every one loads, the kernel's accumulator equals the reference's, its
-/// verdict equals the format's definition `A·ℓ > λ`, and the neighbours `T ± 1` of the integer threshold
-/// are rejected.
+/// ≥ 20,000 random valid files: every one loads, its metadata (the v4 verdict record included) reads
+/// back as written, the kernel's accumulator equals the reference's, its verdict equals the format's
+/// definition `A·ℓ > λ`, and the neighbours `T ± 1` of the integer threshold and an invalid verdict
+/// record are rejected.
 #[test]
 fn differential_kernel_vs_reference_over_random_valid_files() {
     let mut g = Rng(0x13_13_13);
-    let (mut states, mut feasible, mut contradictions, mut clamped) =
-        (0usize, 0usize, 0usize, 0usize);
+    let (mut states, mut feasible, mut contradictions, mut clamped, mut plain) =
+        (0usize, 0usize, 0usize, 0usize, 0usize);
     for f in 0..FILES {
         let m = random_model(&mut g);
         let file = m.file();
@@ -33,6 +34,27 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
         };
         assert_eq!(model.kind(), ModelKind::Int8);
         assert_eq!(model.threshold_int(), Some(m.threshold_int));
+        // The metadata as written, bit for bit (fields 16–22).
+        let figures = [model.float_iou(), model.quant_iou(), model.agreement()];
+        assert_eq!(figures.map(f32::to_bits), m.figures.map(f32::to_bits));
+        let v = model.verdict();
+        assert_eq!(
+            (
+                u64::from(v.members),
+                [v.calibration, v.held_out_feasible, v.spread].map(f32::to_bits)
+            ),
+            (
+                m.verdict.members,
+                [
+                    m.verdict.calibration,
+                    m.verdict.held_out_feasible,
+                    m.verdict.spread
+                ]
+                .map(f32::to_bits)
+            ),
+            "file {f}: verdict record"
+        );
+        plain += usize::from(v.members == 0);
         let step = model.input_scale().unwrap();
         assert!(
             step.is_finite() && step > 0.0,
@@ -60,6 +82,17 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
             states += 1;
             feasible += usize::from(want);
         }
+        // An invalid verdict record makes the same file malformed.
+        let bad = Model {
+            verdict: random_invalid_verdict(&mut g),
+            ..m.clone()
+        };
+        assert_eq!(
+            ConstraintModel::from_bytes(&bad.file()).err(),
+            Some(ModelError::Malformed),
+            "file {f}: invalid verdict record {:?} accepted",
+            bad.verdict
+        );
         // Exactness: the neighbours of T are other models, and not this file's.
         for t in [
             m.threshold_int.wrapping_sub(1),
@@ -78,8 +111,8 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
         }
     }
     eprintln!(
-        "differential: {FILES} files, {states} states ({feasible} feasible), {clamped} files with a \
-         clamped T, {contradictions} contradicting verdicts"
+        "differential: {FILES} files ({plain} with a plain verdict record), {states} states \
+         ({feasible} feasible), {clamped} files with a clamped T, {contradictions} contradicting verdicts"
     );
     assert_eq!(contradictions, 0);
 }
@@ -107,6 +140,8 @@ fn one_layer(logit_scale: f32, d: f32, t: i32, bias: i32, w: i32) -> Model {
         env: "repro".into(),
         state_names: vec![],
         seed: 0,
+        figures: [f32::NAN; 3],
+        verdict: Verdict::PLAIN,
     }
 }
 

@@ -35,6 +35,131 @@ pub struct Model {
     pub env: String,
     pub state_names: Vec<String>,
     pub seed: u64,
+    /// Fields 16–18: `float_iou`, `quant_iou`, `agreement`.
+    pub figures: [f32; 3],
+    /// Fields 19–22 (format v4): the conservative-verdict record.
+    pub verdict: Verdict,
+}
+
+/// FORMAT.md fields 19–22: how the verdict was made conservative. `members` is written as a varint of
+/// any width (the format's type is u16, so a value ≥ 2^16 must be refused as undecodable).
+#[derive(Clone, Copy, Debug)]
+pub struct Verdict {
+    pub members: u64,
+    pub calibration: f32,
+    pub held_out_feasible: f32,
+    pub spread: f32,
+}
+
+impl Verdict {
+    /// A plain model: no ensemble, nothing measured.
+    pub const PLAIN: Verdict = Verdict {
+        members: 0,
+        calibration: f32::NAN,
+        held_out_feasible: f32::NAN,
+        spread: f32::NAN,
+    };
+
+    /// FORMAT.md's validation of fields 19–22, written from its table: `members ≤ 1024`; `members = 0`
+    /// requires fields 20–22 NaN; `calibration ∈ (0, 1]` or NaN; the two ratios in `[0, 1]` or NaN.
+    pub fn valid(&self) -> bool {
+        let unknown = |x: f32| x.is_nan();
+        let in_unit = |x: f32| unknown(x) || (x >= 0.0 && x <= 1.0);
+        let cal = unknown(self.calibration) || (self.calibration > 0.0 && self.calibration <= 1.0);
+        let plain_ok = self.members > 0
+            || (unknown(self.calibration)
+                && unknown(self.held_out_feasible)
+                && unknown(self.spread));
+        self.members <= 1024
+            && plain_ok
+            && cal
+            && in_unit(self.held_out_feasible)
+            && in_unit(self.spread)
+    }
+
+    /// The body bytes of fields 19–22.
+    pub fn bytes(&self) -> Vec<u8> {
+        let mut b = Vec::new();
+        varint(&mut b, self.members);
+        for x in [self.calibration, self.held_out_feasible, self.spread] {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        b
+    }
+}
+
+/// FORMAT.md fields 16–18: each ratio in `[0, 1]` or NaN.
+pub fn figure_valid(x: f32) -> bool {
+    x.is_nan() || (0.0..=1.0).contains(&x)
+}
+
+/// A random verdict record: valid (plain, or an ensemble with figures in range or unknown) most of the
+/// time, otherwise one of the invalid kinds FORMAT.md names.
+pub fn random_verdict(g: &mut Rng) -> Verdict {
+    let ratio = |g: &mut Rng| match below(g, 5) {
+        0 => f32::NAN,
+        1 => pick(g, &[0.0, 1.0, -0.0]),
+        _ => g.uniform(0.0, 1.0),
+    };
+    let members = match below(g, 3) {
+        0 => 0,
+        1 => pick(g, &[1, 2, 5, 1023, 1024]),
+        _ => 1 + below(g, 1024),
+    };
+    if members == 0 {
+        return Verdict::PLAIN;
+    }
+    let calibration = match below(g, 5) {
+        0 => f32::NAN,
+        1 => 1.0,
+        _ => g.uniform(f32::MIN_POSITIVE, 1.0),
+    };
+    Verdict {
+        members,
+        calibration,
+        held_out_feasible: ratio(g),
+        spread: ratio(g),
+    }
+}
+
+/// A random *invalid* verdict record (one field out of range, or figures on a plain record).
+pub fn random_invalid_verdict(g: &mut Rng) -> Verdict {
+    let bad_unit = |g: &mut Rng| {
+        pick(
+            g,
+            &[
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                -f32::MIN_POSITIVE,
+                -1e-45,
+                1.0 + f32::EPSILON,
+                2.0,
+                -0.5,
+                f32::MAX,
+            ],
+        )
+    };
+    let mut v = random_verdict(g);
+    if v.members == 0 {
+        v.members = 1 + below(g, 1024);
+    }
+    match below(g, 6) {
+        0 => v.members = pick(g, &[1025, 4096, 65535, 65536, 1 << 32, u64::MAX]),
+        1 => {
+            v.members = 0;
+            match below(g, 3) {
+                0 => v.calibration = g.uniform(0.01, 1.0),
+                1 => v.held_out_feasible = g.uniform(0.0, 1.0),
+                _ => v.spread = pick(g, &[0.0, 1.0]),
+            }
+        }
+        2 => v.calibration = pick(g, &[0.0, -0.0, f32::INFINITY, 1.0 + f32::EPSILON, -1.0]),
+        3 => v.held_out_feasible = bad_unit(g),
+        4 => v.spread = bad_unit(g),
+        _ => v.calibration = bad_unit(g),
+    }
+    assert!(!v.valid(), "{v:?}");
+    v
 }
 
 fn varint(out: &mut Vec<u8>, mut v: u64) {
@@ -62,7 +187,7 @@ fn f32s(out: &mut Vec<u8>, v: impl IntoIterator<Item = f32>) {
 /// The header, body and CRC of FORMAT.md "Frame".
 pub fn frame(body: &[u8]) -> Vec<u8> {
     let mut v = b"PUCL".to_vec();
-    v.extend_from_slice(&3u16.to_le_bytes());
+    v.extend_from_slice(&4u16.to_le_bytes());
     v.extend_from_slice(&(body.len() as u32).to_le_bytes());
     v.extend_from_slice(body);
     let crc = pucl_core::format::crc32(&v);
@@ -196,9 +321,10 @@ impl Model {
             bytes(&mut b, n.as_bytes());
         }
         varint(&mut b, self.seed);
-        for _ in 0..3 {
-            b.extend_from_slice(&f32::NAN.to_le_bytes());
+        for x in self.figures {
+            b.extend_from_slice(&x.to_le_bytes());
         }
+        b.extend_from_slice(&self.verdict.bytes());
         frame(&b)
     }
 
@@ -367,6 +493,11 @@ pub fn random_model(g: &mut Rng) -> Model {
         env: "random".into(),
         state_names: vec![],
         seed: g.next_u64(),
+        figures: [0; 3].map(|_| match below(g, 3) {
+            0 => f32::NAN,
+            _ => g.uniform(0.0, 1.0),
+        }),
+        verdict: random_verdict(g),
     };
     m.bound = (1e-6 * (1.0 + lambda(threshold).abs()) * 1.01) as f32 + g.uniform(0.0, 1.0);
     m
