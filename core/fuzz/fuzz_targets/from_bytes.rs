@@ -44,6 +44,8 @@ fn exercise(bytes: &[u8], seed: &[u8]) {
     assert!(!model.is_feasible(&state));
     let _ = model.state_names().count();
     let _ = (model.env(), model.seed(), model.float_iou(), model.layer_shape(0), model.input_range(0));
+    // A loaded verdict record (format v4) is one the format admits.
+    assert!(model.verdict().is_valid(), "{:?}", model.verdict());
 }
 
 fuzz_target!(|data: &[u8]| {
