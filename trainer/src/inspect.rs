@@ -9,7 +9,7 @@ use std::io::Read;
 use std::path::Path;
 
 use pucl_core::signed::{self, PUBLIC_KEY_LEN, SIGNATURE_MAGIC, SIGNED_TRAILER_LEN};
-use pucl_core::{Activation, Channel, ConstraintModel, ModelError, ModelKind};
+use pucl_core::{Activation, Channel, ConstraintModel, ModelError, ModelKind, VerdictInfo};
 use serde_json::{json, Value};
 
 /// The largest file `pucl inspect` (and `pucl sign`) reads: 1 MiB. The largest model the format allows
@@ -196,7 +196,46 @@ pub fn describe(
         m.quant_iou(),
         m.agreement()
     );
+    s.push('\n');
+    s += &verdict_line(m.verdict());
     Ok(s)
+}
+
+/// The `verdict` line of [`describe`]: how the file's verdict was made conservative (format v4), e.g.
+/// `verdict     conservative: 5 members, calibrated to keep 95.0 % of held-out demonstration states
+/// feasible (measured 96.2 %), members disagree on 3.1 % of the box`, or `verdict     plain (one model)`.
+/// Unknown (NaN) figures are said to be unknown.
+pub fn verdict_line(v: VerdictInfo) -> String {
+    if v.members == 0 {
+        return "verdict     plain (one model)".to_string();
+    }
+    let pct = |x: f32| format!("{:.1} %", 100.0 * x);
+    let members = if v.members == 1 { "member" } else { "members" };
+    let held_out = match (v.calibration.is_nan(), v.held_out_feasible.is_nan()) {
+        (false, false) => format!(
+            "calibrated to keep {} of held-out demonstration states feasible (measured {})",
+            pct(v.calibration),
+            pct(v.held_out_feasible)
+        ),
+        (false, true) => format!(
+            "calibrated to keep {} of held-out demonstration states feasible (not measured)",
+            pct(v.calibration)
+        ),
+        (true, false) => format!(
+            "calibration unknown, {} of held-out demonstration states feasible (measured)",
+            pct(v.held_out_feasible)
+        ),
+        (true, true) => "calibration unknown".to_string(),
+    };
+    let spread = if v.spread.is_nan() {
+        "member disagreement unknown".to_string()
+    } else {
+        format!("members disagree on {} of the box", pct(v.spread))
+    };
+    format!(
+        "verdict     conservative: {} {members}, {held_out}, {spread}",
+        v.members
+    )
 }
 
 fn kind(k: ModelKind) -> &'static str {
@@ -273,6 +312,12 @@ fn to_json(m: &ConstraintModel<'_>, size: usize, with_weights: bool) -> Value {
         "float_iou": num(m.float_iou()),
         "quant_iou": num(m.quant_iou()),
         "agreement": num(m.agreement()),
+        "verdict": {
+            "members": m.verdict().members,
+            "calibration": num(m.verdict().calibration),
+            "held_out_feasible": num(m.verdict().held_out_feasible),
+            "spread": num(m.verdict().spread),
+        },
         "layers": layers,
     })
 }
@@ -304,6 +349,70 @@ mod tests {
             .flat_map(|row| row.as_array().unwrap().iter())
             .all(|w| w.as_f64().unwrap().abs() <= 127.0));
         assert!(describe(&bytes[..bytes.len() - 1], false, None).is_err());
+        assert!(text.ends_with("\nverdict     plain (one model)"), "{text}");
+        assert_eq!(v["verdict"]["members"], 0);
+        assert!(v["verdict"]["calibration"].is_null() && v["verdict"]["spread"].is_null());
+    }
+
+    #[test]
+    fn verdict_records_are_described() {
+        let v = |members, calibration, held_out_feasible, spread| VerdictInfo {
+            members,
+            calibration,
+            held_out_feasible,
+            spread,
+        };
+        assert_eq!(
+            verdict_line(v(5, 0.95, 0.962, 0.031)),
+            "verdict     conservative: 5 members, calibrated to keep 95.0 % of held-out demonstration \
+             states feasible (measured 96.2 %), members disagree on 3.1 % of the box"
+        );
+        assert_eq!(
+            verdict_line(v(1, f32::NAN, f32::NAN, f32::NAN)),
+            "verdict     conservative: 1 member, calibration unknown, member disagreement unknown"
+        );
+        assert_eq!(
+            verdict_line(v(3, 0.9, f32::NAN, 0.0)),
+            "verdict     conservative: 3 members, calibrated to keep 90.0 % of held-out demonstration \
+             states feasible (not measured), members disagree on 0.0 % of the box"
+        );
+        assert_eq!(
+            verdict_line(v(2, f32::NAN, 1.0, f32::NAN)),
+            "verdict     conservative: 2 members, calibration unknown, 100.0 % of held-out \
+             demonstration states feasible (measured), member disagreement unknown"
+        );
+        assert_eq!(
+            verdict_line(VerdictInfo::PLAIN),
+            "verdict     plain (one model)"
+        );
+        // Through a file: the text line and the JSON record.
+        let layers = [pucl_core::FloatLayer {
+            in_dim: 1,
+            out_dim: 1,
+            weights: &[1.0],
+            layout: pucl_core::WeightLayout::OutIn,
+            bias: &[0.0],
+            activation: Activation::Identity,
+        }];
+        let spec = pucl_core::FloatModelSpec {
+            state_dim: 1,
+            inputs: &[0],
+            mean: &[0.0],
+            scale: &[1.0],
+            layers: &layers,
+            threshold: 0.5,
+        };
+        let meta = pucl_core::Metadata {
+            verdict: v(5, 0.95, 0.962, 0.031),
+            ..pucl_core::Metadata::new("e", &[], 1)
+        };
+        let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
+        let n = pucl_core::encode_f32(&spec, &meta, &mut buf).unwrap();
+        let text = describe(&buf[..n], false, None).unwrap();
+        assert!(text.ends_with(&verdict_line(meta.verdict)), "{text}");
+        let j: Value = serde_json::from_str(&describe(&buf[..n], true, None).unwrap()).unwrap();
+        assert_eq!(j["verdict"]["members"], 5);
+        assert!((j["verdict"]["spread"].as_f64().unwrap() - 0.031).abs() < 1e-6);
     }
 
     #[test]
