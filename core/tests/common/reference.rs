@@ -64,7 +64,7 @@ impl Verdict {
     /// requires fields 20–22 NaN; `calibration ∈ (0, 1]` or NaN; the two ratios in `[0, 1]` or NaN.
     pub fn valid(&self) -> bool {
         let unknown = |x: f32| x.is_nan();
-        let in_unit = |x: f32| unknown(x) || (x >= 0.0 && x <= 1.0);
+        let in_unit = |x: f32| unknown(x) || (0.0..=1.0).contains(&x);
         let cal = unknown(self.calibration) || (self.calibration > 0.0 && self.calibration <= 1.0);
         let plain_ok = self.members > 0
             || (unknown(self.calibration)
