@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use pucl_core::model::Activation;
-use pucl_core::quant::{self, FloatLayer, FloatModelSpec, Metadata, WeightLayout};
+use pucl_core::quant::{self, FloatLayer, FloatModelSpec, Metadata, VerdictInfo, WeightLayout};
 use pucl_core::ConstraintModel;
 
 use crate::atomic::write_atomic_group;
@@ -104,7 +104,14 @@ pub fn encode(
     let names = env.state_names();
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut meta = Metadata::new(env.name(), &name_refs, seed);
-    let _ = verdict; // FORMAT v4 (verdict record): set once pucl-core has it.
+    if let Some(v) = verdict {
+        meta.verdict = VerdictInfo {
+            members: v.members.min(u16::MAX as usize) as u16,
+            calibration: v.calibration,
+            held_out_feasible: v.held_out_feasible,
+            spread: v.spread,
+        };
+    }
 
     let grid_points: Vec<Vec<f32>> = grid
         .as_ref()
