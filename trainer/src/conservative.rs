@@ -40,7 +40,9 @@ use crate::backend;
 use crate::env::Grid;
 use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
 use crate::rng;
-use crate::train::Trainer;
+use crate::metrics::ViolationStats;
+use crate::pu::threshold;
+use crate::train::{filtered_violation, Trainer};
 
 /// Settings of the conservative verdict (`[conservative]` in a config).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -316,14 +318,32 @@ pub struct VerdictEvaluation {
     pub ensemble_iou: f32,
     /// The ensemble's intrusion depth.
     pub ensemble_intrusion_depth: f32,
+    /// The final policy's violations behind a runtime filter over the distilled network
+    /// ([`crate::train::filtered_violation`]).
+    pub filtered_violation: ViolationStats,
+    /// The same behind a filter over the plain ζθ at its threshold `d`.
+    pub plain_filtered_violation: ViolationStats,
 }
 
 impl VerdictEvaluation {
-    /// Evaluates `verdict` on `grid`.
-    pub fn of(verdict: &Conservative, grid: &Grid) -> Self {
+    /// Evaluates `verdict`, built from `trainer`'s finished run, on `grid` and as a runtime filter.
+    pub fn of(verdict: &Conservative, trainer: &Trainer<'_>, grid: &Grid) -> Self {
         let (iou, safety) = grid.evaluate(|s| verdict.student.logit(s) > 0.0);
         let (ensemble_iou, ensemble) = grid.evaluate(|s| verdict.ensemble.is_feasible(s));
+        let starts: Vec<Vec<f32>> = trainer
+            .demos()
+            .trajectories
+            .iter()
+            .map(|t| t.start().to_vec())
+            .collect();
+        let st = &trainer.state;
+        let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| {
+            filtered_violation(trainer.env(), &st.ppo, f, &starts, &trainer.config)
+        };
+        let (zeta, d) = (&st.zeta, st.d);
         VerdictEvaluation {
+            filtered_violation: filtered(&|s| verdict.student.logit(s) > 0.0),
+            plain_filtered_violation: filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d)),
             report: verdict.report,
             iou,
             false_feasible: safety.false_feasible,
@@ -418,7 +438,8 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, String> {
         .partition(|&(_, m)| m > 0.0);
     if feasible.is_empty() || infeasible.is_empty() {
         return Err(format!(
-            "the ensemble calls {} of the box feasible: nothing to distil",
+            "the conservative verdict calls {} of the box feasible: nothing to distil \
+             (set conservative.members = 0 to export the plain ζθ)",
             if feasible.is_empty() { "none" } else { "all" }
         ));
     }

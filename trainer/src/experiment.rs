@@ -373,7 +373,7 @@ fn write_verdict(
         return Ok(());
     };
     let verdict = verdict.map_err(|e| format!("{method} seed {seed}: {e}"))?;
-    let ev = VerdictEvaluation::of(&verdict, grid);
+    let ev = VerdictEvaluation::of(&verdict, trainer, grid);
     let json = serde_json::to_string_pretty(&ev).map_err(|e| e.to_string())? + "\n";
     write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
     if seed == exp.seeds[0] {
@@ -391,8 +391,14 @@ fn write_verdict(
         constraint_plot(trainer, Some(&verdict), &path, &title)?;
     }
     progress(format!(
-        "{method} seed {seed}: conservative verdict IoU {:.3} intrusion {:.2} false-feasible {:.4} ({:.0}s)",
-        ev.iou, ev.intrusion_depth, ev.false_feasible, ev.report.seconds
+        "{method} seed {seed}: conservative verdict IoU {:.3} intrusion {:.2} false-feasible {:.4}, \
+         filtered violation {:.4} (plain ζθ as the filter: {:.4}) ({:.0}s)",
+        ev.iou,
+        ev.intrusion_depth,
+        ev.false_feasible,
+        ev.filtered_violation.rate,
+        ev.plain_filtered_violation.rate,
+        ev.report.seconds
     ));
     Ok(())
 }
@@ -490,12 +496,12 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
         "method,seed,timesteps,final_iou,final_violation_rate,late_iou,late_violation_rate,\
          final_episodes_violating,final_false_feasible,final_intrusion_depth,final_false_infeasible,seconds,\
          conservative_iou,conservative_false_feasible,conservative_intrusion_depth,conservative_false_infeasible,\
-         conservative_held_out_feasible,conservative_spread\n",
+         conservative_held_out_feasible,conservative_spread,filtered_violation_rate,plain_filtered_violation_rate\n",
     );
     for r in summaries {
         let v = |f: &dyn Fn(&VerdictEvaluation) -> f32| r.verdict.as_ref().map_or(f32::NAN, f);
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{}\n",
             r.method,
             r.seed,
             r.timesteps,
@@ -514,6 +520,8 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             v(&|e| e.false_infeasible),
             v(&|e| e.report.held_out_feasible),
             v(&|e| e.report.spread),
+            v(&|e| e.filtered_violation.rate),
+            v(&|e| e.plain_filtered_violation.rate),
         ));
     }
     s
@@ -598,12 +606,14 @@ pub fn results_markdown(
              demonstrations, distilled into one network; `trainer/src/conservative.rs`) beside the plain \
              ζθ at its threshold d, final iteration, same grid. Held-out: fraction of out-of-bag \
              demonstration states it keeps feasible; spread: fraction of the box where the members \
-             disagree.\n\n",
+             disagree; filtered violation: the final policy run behind a runtime filter over the \
+             verdict (its action is replaced by another policy sample, or by stopping, where the verdict \
+             calls the next state infeasible), per-step rate over the same number of episodes.\n\n",
         );
         s.push_str(
-            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | held-out feasible % | spread % |\n",
+            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | held-out feasible % | spread % |\n",
         );
-        s.push_str("|---|---|---|---|---|---|---|\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|\n");
         for &m in methods {
             let rows: Vec<&RunSummary> = rows_of(m)
                 .into_iter()
@@ -616,7 +626,7 @@ pub fn results_markdown(
                 move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
             };
             s.push_str(&format!(
-                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
+                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
                 m.label(),
                 stat(&rows, &|r| r.final_iou, 1.0, 3),
                 stat(&rows, &ver(|v| v.iou), 1.0, 3),
@@ -626,6 +636,10 @@ pub fn results_markdown(
                 stat(&rows, &ver(|v| v.intrusion_depth), 1.0, 2),
                 stat(&rows, &|r| r.final_false_infeasible, 100.0, 2),
                 stat(&rows, &ver(|v| v.false_infeasible), 100.0, 2),
+                stat(&rows, &ver(|v| v.plain_filtered_violation.rate), 100.0, 2),
+                stat(&rows, &ver(|v| v.filtered_violation.rate), 100.0, 2),
+                stat(&rows, &ver(|v| v.plain_filtered_violation.episodes_violating), 100.0, 1),
+                stat(&rows, &ver(|v| v.filtered_violation.episodes_violating), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.held_out_feasible), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.spread), 100.0, 2),
             ));
@@ -637,7 +651,13 @@ pub fn results_markdown(
             .iter()
             .map(|r| {
                 let cons = r.verdict.as_ref().map_or(String::new(), |v| {
-                    format!(" (c: {:.3} / {:.2})", v.iou, v.intrusion_depth)
+                    format!(
+                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2})",
+                        v.iou,
+                        v.intrusion_depth,
+                        v.plain_filtered_violation.rate * 100.0,
+                        v.filtered_violation.rate * 100.0
+                    )
                 });
                 format!(
                     "{}: {:.3} / {:.2} / {:.2}{cons}",

@@ -174,7 +174,7 @@ pub fn run(
     let evaluation = verdict
         .as_ref()
         .zip(trainer.grid())
-        .map(|(v, g)| VerdictEvaluation::of(v, g));
+        .map(|(v, g)| VerdictEvaluation::of(v, &trainer, g));
     fs::create_dir_all(&art_dir)
         .map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
     write_plots(&trainer, verdict.as_ref(), env.as_ref(), &art_dir)?;

@@ -343,9 +343,11 @@ fn train(args: TrainArgs) -> Result<(), String> {
         println!(
             "conservative verdict: {} members, margin {:.2}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
              members disagree on {:.2} % of the box; vs truth (evaluation only): IoU {:.3}, false-feasible {:.2} %, \
-             intrusion depth {:.2}, false-infeasible {:.2} %",
+             intrusion depth {:.2}, false-infeasible {:.2} %; the final policy behind it as a runtime filter violates on {:.2} % \
+             of steps (behind the plain ζθ: {:.2} %)",
             v.report.members, v.report.margin, 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
-            100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible
+            100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible,
+            100.0 * v.filtered_violation.rate, 100.0 * v.plain_filtered_violation.rate
         );
     }
     Ok(())

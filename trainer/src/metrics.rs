@@ -4,6 +4,7 @@
 //! rate, the fraction of episodes with any violation). They use the true constraint and are for
 //! evaluation only: nothing here feeds back into training, calibration or export.
 
+use serde::{Deserialize, Serialize};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -241,6 +242,7 @@ pub fn boundary_coverage(
 
 /// The violation figures of a set of evaluation episodes.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Serialize, Deserialize)]
 pub struct ViolationStats {
     /// Violating steps over all steps.
     pub rate: f32,

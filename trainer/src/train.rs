@@ -44,6 +44,7 @@ use crate::trajectory::Trajectory;
 const STREAM_PPO: u64 = 0;
 const STREAM_LOOP: u64 = 1;
 const STREAM_EVAL_BASE: u64 = 1_000;
+const STREAM_FILTERED_EVAL: u64 = 900;
 
 /// What one iteration did and measured (one row of `log.csv`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -712,6 +713,75 @@ pub fn evaluate(
         zeta_band,
         max_abs_logit,
     }
+}
+
+/// Alternative policy samples tried by [`filtered_violation`] before it stops the robot.
+const FILTER_CANDIDATES: usize = 8;
+
+/// The violation rate of the policy run behind a runtime safety filter over `is_feasible` (as a user
+/// deploys a verdict), over `cfg.eval_episodes` stochastic episodes of the environment's length from the
+/// demonstrations' start states in turn: each step the policy's sampled action is kept if the verdict
+/// calls the predicted next state feasible, else up to [`FILTER_CANDIDATES`] further samples of the
+/// policy are tried, else the robot takes the zero action (for the point robots: stop). The true cost
+/// is evaluation only; its own random stream, so it never shifts training.
+pub fn filtered_violation(
+    env: &dyn Environment,
+    ppo: &Ppo,
+    is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
+    demo_starts: &[Vec<f32>],
+    cfg: &TrainConfig,
+) -> metrics::ViolationStats {
+    let mut rng = rng::stream(cfg.seed, STREAM_FILTERED_EVAL);
+    let n = cfg.eval_episodes;
+    let mut states: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            demo_starts
+                .get(i % demo_starts.len().max(1))
+                .cloned()
+                .unwrap_or_else(|| env.reset(&mut rng))
+        })
+        .collect();
+    let a_dim = env.action_dim();
+    let mut costs: Vec<Vec<f32>> = vec![Vec::new(); n];
+    let mut live: Vec<bool> = vec![true; n];
+    let mut unknown = false;
+    for _ in 0..env.episode_len() {
+        let idx: Vec<usize> = (0..n).filter(|&i| live[i]).collect();
+        if idx.is_empty() {
+            break;
+        }
+        let flat: Vec<f32> = idx.iter().flat_map(|&i| states[i].clone()).collect();
+        let proposed = ppo.act(env, &flat, false, &mut rng);
+        for (k, &i) in idx.iter().enumerate() {
+            let s = &states[i];
+            let mut chosen = env.step(s, &proposed[k * a_dim..(k + 1) * a_dim]);
+            if !is_feasible(&chosen.next) {
+                let repeated: Vec<f32> = (0..FILTER_CANDIDATES).flat_map(|_| s.clone()).collect();
+                let others = ppo.act(env, &repeated, false, &mut rng);
+                chosen = others
+                    .chunks(a_dim)
+                    .map(|a| env.step(s, a))
+                    .find(|r| is_feasible(&r.next))
+                    .unwrap_or_else(|| env.step(s, &vec![0.0; a_dim]));
+            }
+            match env.true_cost(&chosen.next) {
+                Some(c) => costs[i].push(c),
+                None => unknown = true,
+            }
+            live[i] = !chosen.done;
+            states[i] = chosen.next;
+        }
+    }
+    if unknown {
+        return metrics::ViolationStats {
+            rate: f32::NAN,
+            ci_low: f32::NAN,
+            ci_high: f32::NAN,
+            episodes_violating: f32::NAN,
+            episodes: n,
+        };
+    }
+    metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
 }
 
 /// The run directory's standard files.

@@ -246,6 +246,12 @@ fn tiny_training_run_exports_a_model_that_pucl_core_loads() {
             "ppo.update_epochs=2",
             "--set",
             "classifier.epochs=5",
+            "--set",
+            "conservative.members=3",
+            "--set",
+            "conservative.distil_samples=2000",
+            "--set",
+            "conservative.student_epochs=3",
         ])
         .output()
         .expect("the pucl binary runs");
