@@ -453,15 +453,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, String> {
         epochs: cfg.student_epochs.unwrap_or(input.classifier.epochs),
         ..input.classifier.clone()
     };
-    let mut student = Classifier::new(
-        student_config,
-        input.zeta.inputs.clone(),
-        input.zeta.norm.clone(),
-        &backend::autodiff_device(),
-        &mut rng,
-    );
-    student.train(&pos, &neg, &mut rng);
-    let mut student = student.to_float();
+    let mut student = train_classifier(input, student_config, &pos, &neg, &mut rng);
 
     // The student's threshold: at most `distil_tolerance` of the verdict's infeasible samples above it.
     // (Lowering it further to keep `calibration` of the held-out states feasible, tried in
@@ -548,23 +540,35 @@ fn member(input: &VerdictInput<'_>, k: usize) -> (Member, Vec<usize>) {
         label_smoothing: input.config.member_label_smoothing,
         ..input.classifier.clone()
     };
-    let mut classifier = Classifier::new(
-        config,
-        input.zeta.inputs.clone(),
-        input.zeta.norm.clone(),
-        &backend::autodiff_device(),
-        &mut rng,
-    );
-    classifier.train(&positives, &negatives, &mut rng);
+    let zeta = train_classifier(input, config, &positives, &negatives, &mut rng);
     let held_out = oob.iter().map(|&t| input.demos[t].len()).sum();
     (
         Member {
-            zeta: classifier.to_float(),
+            zeta,
             threshold: input.max_threshold,
             held_out,
         },
         oob,
     )
+}
+
+/// A fresh classifier with the run's inputs and normalisation, trained demonstrations-vs-negatives.
+fn train_classifier(
+    input: &VerdictInput<'_>,
+    config: ClassifierConfig,
+    positives: &[Vec<f32>],
+    negatives: &[Vec<f32>],
+    rng: &mut ChaCha8Rng,
+) -> FloatMlp {
+    let mut c = Classifier::new(
+        config,
+        input.zeta.inputs.clone(),
+        input.zeta.norm.clone(),
+        &backend::autodiff_device(),
+        rng,
+    );
+    c.train(positives, negatives, rng);
+    c.to_float()
 }
 
 /// Calibrates the verdict on the held-out demonstration states (those of trajectories at least one
