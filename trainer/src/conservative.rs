@@ -264,7 +264,7 @@ pub struct VerdictInput<'a> {
 /// Builds the verdict of a finished run (its final ζθ, demonstrations and last negatives), or `None`
 /// when the run's configuration turns it off (`members = 0`) or its learner keeps no PU-style
 /// negatives (MECL): then the plain ζθ is exported.
-pub fn for_run(trainer: &Trainer<'_>) -> Option<Result<Conservative, String>> {
+pub fn for_run(trainer: &Trainer<'_>) -> Option<Result<Conservative, VerdictError>> {
     let cfg = &trainer.config;
     let st = &trainer.state;
     if cfg.conservative.members == 0 || st.last_negatives.is_empty() {
@@ -355,22 +355,46 @@ impl VerdictEvaluation {
     }
 }
 
+/// Why a conservative verdict could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum VerdictError {
+    /// Fewer than 2 members configured.
+    #[error("the conservative verdict needs at least 2 members")]
+    TooFewMembers,
+    /// The learner's last update had no negatives.
+    #[error("the conservative verdict needs negatives: the learner never trained")]
+    NoNegatives,
+    /// Bootstrap and held-out calibration need at least 2 demonstration trajectories.
+    #[error("the conservative verdict needs at least 2 demonstration trajectories")]
+    TooFewDemonstrations,
+    /// The verdict calls no sampled state feasible: no model can be safe and live here.
+    #[error(
+        "the conservative verdict calls none of the box feasible \
+         (set conservative.members = 0 to export the plain ζθ)"
+    )]
+    NothingFeasible,
+    /// The verdict calls every sampled state feasible, as does the plain ζθ it includes (e.g. a
+    /// barely trained run): there is no boundary to distil.
+    #[error("the conservative verdict calls all of the box feasible: there is no boundary to distil")]
+    EverythingFeasible,
+}
+
 /// Random streams of the verdict (apart from the training loop's).
 const STREAM_MEMBER_BASE: u64 = 2_000_000;
 const STREAM_DISTIL: u64 = 3_000_000;
 
 /// Builds the conservative verdict. Fails (one line) where there is nothing to contrast or the
 /// ensemble's verdict is one-sided on the box.
-pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, String> {
+pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     let cfg = input.config;
     if cfg.members < 2 {
-        return Err("the conservative verdict needs at least 2 members".into());
+        return Err(VerdictError::TooFewMembers);
     }
     if input.negatives.is_empty() {
-        return Err("the conservative verdict needs negatives: the learner never trained".into());
+        return Err(VerdictError::NoNegatives);
     }
     if input.demos.len() < 2 {
-        return Err("the conservative verdict needs at least 2 demonstration trajectories".into());
+        return Err(VerdictError::TooFewDemonstrations);
     }
     let started = Instant::now();
     // Member 0 is the run's own ζθ at its threshold d (it saw every demonstration, so nothing is held
@@ -437,11 +461,11 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, String> {
         .zip(margins.iter().copied())
         .partition(|&(_, m)| m > 0.0);
     if feasible.is_empty() || infeasible.is_empty() {
-        return Err(format!(
-            "the conservative verdict calls {} of the box feasible: nothing to distil \
-             (set conservative.members = 0 to export the plain ζθ)",
-            if feasible.is_empty() { "none" } else { "all" }
-        ));
+        return Err(if feasible.is_empty() {
+            VerdictError::NothingFeasible
+        } else {
+            VerdictError::EverythingFeasible
+        });
     }
     let pos: Vec<Vec<f32>> = feasible.iter().map(|(s, _)| (*s).clone()).collect();
     let neg: Vec<Vec<f32>> = infeasible.iter().map(|(s, _)| (*s).clone()).collect();

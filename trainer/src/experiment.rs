@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use crate::atomic::write_atomic;
 use crate::config::TrainConfig;
-use crate::conservative::{self, VerdictEvaluation};
+use crate::conservative::{self, VerdictError, VerdictEvaluation};
 use crate::demos::Demonstrations;
 use crate::env::by_name;
 use crate::job::{constraint_plot, read_demos_text, VERDICT_FILE};
@@ -372,7 +372,15 @@ fn write_verdict(
     let (Some(verdict), Some(grid)) = (conservative::for_run(trainer), trainer.grid()) else {
         return Ok(());
     };
-    let verdict = verdict.map_err(|e| format!("{method} seed {seed}: {e}"))?;
+    let verdict = match verdict {
+        Ok(v) => v,
+        Err(e @ VerdictError::EverythingFeasible) => {
+            // `pucl train` exports the plain ζθ then; there is no verdict to record.
+            progress(format!("{method} seed {seed}: {e}"));
+            return Ok(());
+        }
+        Err(e) => return Err(format!("{method} seed {seed}: {e}")),
+    };
     let ev = VerdictEvaluation::of(&verdict, trainer, grid);
     let json = serde_json::to_string_pretty(&ev).map_err(|e| e.to_string())? + "\n";
     write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use crate::atomic::write_atomic;
 use crate::config::TrainConfig;
-use crate::conservative::{self, Conservative, VerdictEvaluation};
+use crate::conservative::{self, Conservative, VerdictError, VerdictEvaluation};
 use crate::demos::Demonstrations;
 use crate::env::{by_name, Environment};
 use crate::export::{self, ExportReport};
@@ -213,7 +213,14 @@ pub struct RunExport {
 /// default) and the learner has PU-style negatives, else the plain ζθ at `d`. The int8 calibration box
 /// spans the demonstration states, the last policy samples and the grid.
 pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, String> {
-    let verdict = conservative::for_run(trainer).transpose()?;
+    let verdict = match conservative::for_run(trainer) {
+        // The plain ζθ (member 0) calls the whole box feasible too: exporting it loses nothing.
+        Some(Err(e @ VerdictError::EverythingFeasible)) => {
+            eprintln!("warning: {e}; exporting the plain ζθ");
+            None
+        }
+        other => other.transpose().map_err(|e| e.to_string())?,
+    };
     let st = &trainer.state;
     let calibration: Vec<Vec<f32>> = trainer
         .demo_states()
