@@ -3,7 +3,9 @@
 # (pu, pu-no-memory, pucl, mecl, bc2) × ten seeds (0-9) on Point-Circle and Point-Obstacle, and PU vs
 # MECL × two seeds on Ant-Wall, with the budgets this project's 2-core machine allows (Point-Circle
 # 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5 steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
-# continues where it stopped. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
+# continues where it stopped. Each run also records the conservative verdict `pucl train` would export
+# (verdict.json) and keeps its final checkpoint (gitignored), from which a missing verdict.json is rebuilt
+# without training again. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
 # arguments go to every `pucl experiment` call (e.g. --jobs 4).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
