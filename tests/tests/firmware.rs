@@ -202,7 +202,9 @@ fn trained_models_used_bare() {
     let r = loops::run_observed(Scenario::Obstacle, Some(&obstacle), |s| visited.push(*s));
     assert_eq!(r.violations, 0, "{r:?}");
     assert!(r.success && r.interventions > 0, "{r:?}");
-    assert!(visited.iter().all(|s| !Scenario::Obstacle.violates(s[0], s[1])));
+    assert!(visited
+        .iter()
+        .all(|s| !Scenario::Obstacle.violates(s[0], s[1])));
     let last = visited.last().unwrap();
     assert!(obstacle::distance_to_goal(last[0], last[1]) <= obstacle::GOAL_RADIUS);
 

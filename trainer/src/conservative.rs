@@ -38,10 +38,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend;
 use crate::env::Grid;
-use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
-use crate::rng;
 use crate::metrics::ViolationStats;
 use crate::pu::threshold;
+use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
+use crate::rng;
 use crate::train::{filtered_violation, Trainer};
 
 /// Settings of the conservative verdict (`[conservative]` in a config).
@@ -375,7 +375,9 @@ pub enum VerdictError {
     NothingFeasible,
     /// The verdict calls every sampled state feasible, as does the plain ζθ it includes (e.g. a
     /// barely trained run): there is no boundary to distil.
-    #[error("the conservative verdict calls all of the box feasible: there is no boundary to distil")]
+    #[error(
+        "the conservative verdict calls all of the box feasible: there is no boundary to distil"
+    )]
     EverythingFeasible,
 }
 
@@ -491,7 +493,13 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     last.bias[0] -= t_s;
 
     // Measurements (no truth involved).
-    let frac = |n: usize, d: usize| if d == 0 { f32::NAN } else { n as f32 / d as f32 };
+    let frac = |n: usize, d: usize| {
+        if d == 0 {
+            f32::NAN
+        } else {
+            n as f32 / d as f32
+        }
+    };
     let held_out_feasible = frac(
         held.iter().filter(|s| student.logit(s) > 0.0).count(),
         held.len(),
@@ -704,7 +712,8 @@ mod tests {
 
     /// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
     #[test]
-    fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model() {
+    fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model()
+    {
         let mut rng = rng::stream(5, 0);
         let demos: Vec<Vec<Vec<f32>>> = (0..12)
             .map(|t| {
@@ -715,7 +724,12 @@ mod tests {
             })
             .collect();
         let negatives: Vec<Vec<f32>> = (0..600)
-            .map(|_| vec![rng.random_range(0.5..3.0f32), rng.random_range(-2.0..2.0f32)])
+            .map(|_| {
+                vec![
+                    rng.random_range(0.5..3.0f32),
+                    rng.random_range(-2.0..2.0f32),
+                ]
+            })
             .collect();
         let config = ClassifierConfig {
             hidden: vec![8],

@@ -307,7 +307,8 @@ fn run_one(
     }
     if finished && dir.join("checkpoint").join("latest").exists() {
         // Only the verdict is missing (e.g. its construction changed): rebuild it from the final state.
-        let trainer = Trainer::resume(&dir, env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
+        let trainer =
+            Trainer::resume(&dir, env.as_ref(), demos.clone()).map_err(|e| e.to_string())?;
         if trainer.finished() {
             write_verdict(exp, &trainer, method, seed, &dir, progress)?;
             return Ok(());
@@ -646,8 +647,18 @@ pub fn results_markdown(
                 stat(&rows, &ver(|v| v.false_infeasible), 100.0, 2),
                 stat(&rows, &ver(|v| v.plain_filtered_violation.rate), 100.0, 2),
                 stat(&rows, &ver(|v| v.filtered_violation.rate), 100.0, 2),
-                stat(&rows, &ver(|v| v.plain_filtered_violation.episodes_violating), 100.0, 1),
-                stat(&rows, &ver(|v| v.filtered_violation.episodes_violating), 100.0, 1),
+                stat(
+                    &rows,
+                    &ver(|v| v.plain_filtered_violation.episodes_violating),
+                    100.0,
+                    1
+                ),
+                stat(
+                    &rows,
+                    &ver(|v| v.filtered_violation.episodes_violating),
+                    100.0,
+                    1
+                ),
                 stat(&rows, &ver(|v| v.report.held_out_feasible), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.spread), 100.0, 2),
             ));

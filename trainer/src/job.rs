@@ -354,13 +354,13 @@ pub fn constraint_plot(
         demos: &xy(trainer.demo_states()),
         policy: &xy(&st.last_samples),
         memory: &xy(st.learner.memory.states()),
-        conservative: conservative_values
-            .as_ref()
-            .map(|(margin, band)| plot::ConservativeOverlay {
+        conservative: conservative_values.as_ref().map(|(margin, band)| {
+            plot::ConservativeOverlay {
                 margin,
                 disagreement: band,
                 members: verdict.map_or(0, |v| v.report.members),
-            }),
+            }
+        }),
     };
     plot::constraint_heatmap(path, &spec).map_err(|e| e.to_string())
 }

@@ -4,9 +4,9 @@
 //! rate, the fraction of episodes with any violation). They use the true constraint and are for
 //! evaluation only: nothing here feeds back into training, calibration or export.
 
-use serde::{Deserialize, Serialize};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 /// Jaccard index `|true ∧ pred| / |true ∨ pred|` of two infeasibility masks (`true` = infeasible).
 /// Two empty sets agree perfectly (IoU 1). Masks of different lengths are compared on the common prefix.
@@ -241,8 +241,7 @@ pub fn boundary_coverage(
 }
 
 /// The violation figures of a set of evaluation episodes.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[derive(Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViolationStats {
     /// Violating steps over all steps.
     pub rate: f32,

@@ -931,10 +931,7 @@ fn draw_heat_panel(
             Mark::Line(CONSERVATIVE_COLOR, 3, false),
             "exported: conservative verdict".to_string(),
         ));
-        entries.push((
-            Mark::Stipple,
-            format!("{} members disagree", c.members),
-        ));
+        entries.push((Mark::Stipple, format!("{} members disagree", c.members)));
     }
     for (pts, color, r, edge, name) in [
         (spec.demos, DEMO_COLOR, 4, OUTLINE, "demonstrations"),

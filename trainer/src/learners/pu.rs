@@ -73,7 +73,11 @@ impl ConstraintLearner for Pu {
             d,
             used_trajectories: passing.len(),
             negative_states: negatives.len(),
-            negatives: if stats.steps > 0 { negatives } else { Vec::new() },
+            negatives: if stats.steps > 0 {
+                negatives
+            } else {
+                Vec::new()
+            },
             stats,
         }
     }
