@@ -121,7 +121,13 @@ fn load<'a>(name: &str, path: &str, signed: &'a [u8]) -> (Option<ConstraintModel
     let v = match verified {
         Ok(v) => v,
         Err(e) => {
-            outln!("FAIL: model {} ({}, {} bytes signed) does not verify: {}; refusing to run it", name, path, signed.len(), e);
+            outln!(
+                "FAIL: model {} ({}, {} bytes signed) does not verify: {}; refusing to run it",
+                name,
+                path,
+                signed.len(),
+                e
+            );
             return (None, verify_stack);
         }
     };
