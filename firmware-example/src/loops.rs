@@ -30,7 +30,9 @@ use pucl_core::robot::{self, circle, obstacle, Arena, ACTION_DIM, ACTION_LIMIT, 
 use pucl_core::{Choice, Constraint, ConstraintModel, SafetyFilter};
 
 /// Turn rates of the candidate fan.
-pub const TURNS: [f32; 9] = [-0.25, -0.1875, -0.125, -0.0625, 0.0, 0.0625, 0.125, 0.1875, 0.25];
+pub const TURNS: [f32; 9] = [
+    -0.25, -0.1875, -0.125, -0.0625, 0.0, 0.0625, 0.125, 0.1875, 0.25,
+];
 /// Speeds of the candidate fan, in the order they are tried.
 pub const SPEEDS: [f32; 3] = [ACTION_LIMIT, ACTION_LIMIT / 2.0, 0.0];
 /// Number of candidate actions (every speed × turn pair except the fallback "stop").
@@ -52,7 +54,11 @@ pub const BENCH_STATES: [[f32; STATE_DIM]; 16] = {
     let mut s = [[0.0f32; STATE_DIM]; 16];
     let mut k = 0;
     while k < 16 {
-        s[k] = [-1.0 + 7.0 * ((k % 4) as f32 + 0.5) / 4.0, -7.0 + 12.0 * ((k / 4) as f32 + 0.5) / 4.0, 0.0];
+        s[k] = [
+            -1.0 + 7.0 * ((k % 4) as f32 + 0.5) / 4.0,
+            -7.0 + 12.0 * ((k / 4) as f32 + 0.5) / 4.0,
+            0.0,
+        ];
         k += 1;
     }
     s
@@ -151,7 +157,13 @@ pub fn candidates(nominal_turn: f32, escape: i8) -> [[f32; ACTION_DIM]; CANDIDAT
     let mut in_place = turns;
     if escape != 0 {
         let e = f32::from(escape);
-        sort_by_key(&mut in_place, |t| if t * e > 0.0 { -libm::fabsf(t) } else { 1.0 + libm::fabsf(t - nominal_turn) });
+        sort_by_key(&mut in_place, |t| {
+            if t * e > 0.0 {
+                -libm::fabsf(t)
+            } else {
+                1.0 + libm::fabsf(t - nominal_turn)
+            }
+        });
     }
     let mut out = [FALLBACK; CANDIDATES];
     let mut k = 0;
@@ -205,7 +217,12 @@ fn filter_step(
 
 /// Which way to turn in place (+1 left, −1 right) so that a moving candidate becomes feasible after the
 /// fewest full-rate turns (ties and "never": the nominal turn's side).
-fn escape_direction(constraint: &impl Constraint, arena: &Arena, s: [f32; STATE_DIM], nominal_turn: f32) -> i8 {
+fn escape_direction(
+    constraint: &impl Constraint,
+    arena: &Arena,
+    s: [f32; STATE_DIM],
+    nominal_turn: f32,
+) -> i8 {
     let turns_needed = |dir: f32| -> u32 {
         let mut st = s;
         // 13 turns of 0.25 rad cover more than half a revolution.
@@ -273,7 +290,10 @@ pub fn run_observed(
     let mut swept = 0.0f32;
     let mut phi = libm::atan2f(s[1], s[0]);
     let mut escape = 0i8;
-    let counted = model.map(|model| Counted { model, calls: Cell::new(0) });
+    let counted = model.map(|model| Counted {
+        model,
+        calls: Cell::new(0),
+    });
     let constraint = counted.as_ref();
     while report.steps < scenario.max_steps() {
         let nominal = scenario.nominal(s);
