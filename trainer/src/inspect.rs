@@ -386,6 +386,20 @@ mod tests {
             "verdict     plain (one model)"
         );
         // Through a file: the text line and the JSON record.
+        let meta = pucl_core::Metadata {
+            verdict: v(5, 0.95, 0.962, 0.031),
+            ..pucl_core::Metadata::new("e", &[], 1)
+        };
+        let file = identity_file(1, &meta);
+        let text = describe(&file, false, None).unwrap();
+        assert!(text.ends_with(&verdict_line(meta.verdict)), "{text}");
+        let j: Value = serde_json::from_str(&describe(&file, true, None).unwrap()).unwrap();
+        assert_eq!(j["verdict"]["members"], 5);
+        assert!((j["verdict"]["spread"].as_f64().unwrap() - 0.031).abs() < 1e-6);
+    }
+
+    /// An f32 file of the 1 → 1 identity network on state entry 0, with `meta`.
+    fn identity_file(state_dim: usize, meta: &pucl_core::Metadata<'_>) -> Vec<u8> {
         let layers = [pucl_core::FloatLayer {
             in_dim: 1,
             out_dim: 1,
@@ -395,24 +409,17 @@ mod tests {
             activation: Activation::Identity,
         }];
         let spec = pucl_core::FloatModelSpec {
-            state_dim: 1,
+            state_dim,
             inputs: &[0],
             mean: &[0.0],
             scale: &[1.0],
             layers: &layers,
             threshold: 0.5,
         };
-        let meta = pucl_core::Metadata {
-            verdict: v(5, 0.95, 0.962, 0.031),
-            ..pucl_core::Metadata::new("e", &[], 1)
-        };
-        let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
-        let n = pucl_core::encode_f32(&spec, &meta, &mut buf).unwrap();
-        let text = describe(&buf[..n], false, None).unwrap();
-        assert!(text.ends_with(&verdict_line(meta.verdict)), "{text}");
-        let j: Value = serde_json::from_str(&describe(&buf[..n], true, None).unwrap()).unwrap();
-        assert_eq!(j["verdict"]["members"], 5);
-        assert!((j["verdict"]["spread"].as_f64().unwrap() - 0.031).abs() < 1e-6);
+        let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, meta)];
+        let n = pucl_core::encode_f32(&spec, meta, &mut buf).unwrap();
+        buf.truncate(n);
+        buf
     }
 
     #[test]
@@ -422,27 +429,10 @@ mod tests {
         assert_eq!(escape("ψ θ, x_dot"), "ψ θ, x_dot");
         // A model whose environment and state names hold escape sequences.
         let names = ["x\u{1b}]0;owned\u{7}", "y", "\u{202e}psi"];
-        let spec_layers = [pucl_core::FloatLayer {
-            in_dim: 1,
-            out_dim: 1,
-            weights: &[1.0],
-            layout: pucl_core::WeightLayout::OutIn,
-            bias: &[0.0],
-            activation: Activation::Identity,
-        }];
-        let spec = pucl_core::FloatModelSpec {
-            state_dim: 3,
-            inputs: &[0],
-            mean: &[0.0],
-            scale: &[1.0],
-            layers: &spec_layers,
-            threshold: 0.5,
-        };
         let meta = pucl_core::Metadata::new("env\u{1b}[31m", &names, 1);
-        let mut buf = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
-        let n = pucl_core::encode_f32(&spec, &meta, &mut buf).unwrap();
+        let file = identity_file(3, &meta);
         for json in [false, true] {
-            let text = describe(&buf[..n], json, None).unwrap();
+            let text = describe(&file, json, None).unwrap();
             assert!(
                 !text
                     .chars()
@@ -450,7 +440,7 @@ mod tests {
                 "{text}"
             );
         }
-        let text = describe(&buf[..n], false, None).unwrap();
+        let text = describe(&file, false, None).unwrap();
         assert!(
             text.contains("env\\u{1b}[31m") && text.contains("\\u{202e}psi"),
             "{text}"
