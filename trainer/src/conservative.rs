@@ -385,8 +385,8 @@ pub enum VerdictError {
 const STREAM_MEMBER_BASE: u64 = 2_000_000;
 const STREAM_DISTIL: u64 = 3_000_000;
 
-/// Builds the conservative verdict. Fails (one line) where there is nothing to contrast or the
-/// ensemble's verdict is one-sided on the box.
+/// Builds the conservative verdict. Fails where there is nothing to contrast or the verdict is
+/// one-sided on the box ([`VerdictError`]).
 pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     let cfg = input.config;
     if cfg.members < 2 {
@@ -537,8 +537,9 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     })
 }
 
-/// Member `k`: bootstrap, train, calibrate on its out-of-bag demonstrations. Returns the member and
-/// the indices of its out-of-bag trajectories.
+/// Bootstrap member `k`: resampled demonstration trajectories and negatives, its own initialisation,
+/// trained; its threshold starts at logit(d) ([`calibrate`] lowers it). Returns the member and the
+/// indices of its out-of-bag trajectories.
 fn member(input: &VerdictInput<'_>, k: usize) -> (Member, Vec<usize>) {
     let mut rng: ChaCha8Rng = rng::stream(input.seed, STREAM_MEMBER_BASE + k as u64);
     let n = input.demos.len();
