@@ -84,7 +84,7 @@ pub struct LoopReport {
     pub fallbacks: u32,
     /// Steps that ended in a truly infeasible state.
     pub violations: u32,
-    /// Constraint-model evaluations (`is_feasible` calls on the model, clearance probes included).
+    /// Constraint-model evaluations (`is_feasible` calls on the model).
     pub model_calls: u32,
     /// Circle: clockwise laps around the origin; Obstacle: distance left to the goal.
     pub progress: f32,
