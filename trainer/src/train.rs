@@ -18,7 +18,7 @@
 //! [`Trainer::resume`] continues bit-identically.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
@@ -782,13 +782,4 @@ pub fn filtered_violation(
         };
     }
     metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
-}
-
-/// The run directory's standard files.
-pub fn run_files(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    (
-        dir.join("config.toml"),
-        dir.join("demos.csv"),
-        dir.join("log.csv"),
-    )
 }

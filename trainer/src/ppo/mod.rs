@@ -276,11 +276,6 @@ impl Ppo {
         &self.config
     }
 
-    /// Changes the penalty weight `w_p` for later calls of [`learn`](Self::learn).
-    pub fn set_penalty_weight(&mut self, w_p: f32) {
-        self.config.penalty_weight = w_p;
-    }
-
     /// Environment steps taken in training so far.
     pub fn total_timesteps(&self) -> usize {
         self.total_steps
