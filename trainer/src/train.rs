@@ -344,7 +344,7 @@ impl<'e> Trainer<'e> {
             &mut st.rng,
         );
         st.trained |= out.stats.steps > 0;
-        if !out.negatives.is_empty() {
+        if out.stats.steps > 0 && !out.negatives.is_empty() {
             st.last_negatives = out.negatives;
         }
         st.zeta = out.zeta;

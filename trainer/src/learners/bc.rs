@@ -43,11 +43,7 @@ impl ConstraintLearner for Bc {
             d: self.d,
             used_trajectories: input.samples.len(),
             negative_states: negatives.len(),
-            negatives: if stats.steps > 0 {
-                negatives
-            } else {
-                Vec::new()
-            },
+            negatives,
             stats,
         }
     }

@@ -175,9 +175,9 @@ pub struct UpdateOutput {
     pub used_trajectories: usize,
     /// States used as negatives this iteration (memory included).
     pub negative_states: usize,
-    /// The negatives themselves when the update trained a PU-style classifier on them (empty when no
-    /// gradient step was taken, and for MECL, whose loss is not demonstrations vs negatives): the
-    /// conservative verdict's members train on them (`crate::conservative`).
+    /// The negatives a PU-style update trained on (empty for MECL, whose loss is not demonstrations
+    /// vs negatives); the loop keeps those of the last update that took gradient steps for the
+    /// conservative verdict's members (`crate::conservative`).
     pub negatives: Vec<Vec<f32>>,
     /// Losses and step count of the update.
     pub stats: TrainStats,

@@ -73,11 +73,7 @@ impl ConstraintLearner for Pu {
             d,
             used_trajectories: passing.len(),
             negative_states: negatives.len(),
-            negatives: if stats.steps > 0 {
-                negatives
-            } else {
-                Vec::new()
-            },
+            negatives,
             stats,
         }
     }

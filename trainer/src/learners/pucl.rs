@@ -194,11 +194,7 @@ impl ConstraintLearner for Pucl {
             d,
             used_trajectories: passing.len(),
             negative_states: negatives.len(),
-            negatives: if stats.steps > 0 {
-                negatives
-            } else {
-                Vec::new()
-            },
+            negatives,
             stats,
         }
     }
