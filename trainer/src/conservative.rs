@@ -6,7 +6,11 @@
 //!
 //! 1. **Members.** The run's own ζθ at its threshold `d`, and `K − 1` classifiers (the run's
 //!    architecture and training), each on a bootstrap resample of the demonstration *trajectories*
-//!    (positives) and of the final update's negatives, each from its own initialisation.
+//!    (positives) and of the final update's negatives, each from its own initialisation. With
+//!    `background > 0` a bootstrap member's unlabeled set also holds states drawn uniformly from the
+//!    box: PU's unlabeled set stands for wherever a policy could go, and uniform states are the
+//!    unlabeled set of a policy that went everywhere, so a member calls feasible only where
+//!    demonstrations are dense, not wherever its boundary happens to extrapolate.
 //! 2. **Agreement.** A state is feasible only where *every* member calls it feasible, and every point
 //!    of a small stencil around it (a state-space margin along the classifier's inputs): the verdict is
 //!    never more permissive than the plain model, and is stricter wherever members extrapolate apart.
@@ -61,6 +65,14 @@ pub struct ConservativeConfig {
     /// initialisations still put it in the same place; bounded logits let them differ where the data
     /// does not pin the boundary down, which is what the agreement rule needs.
     pub member_label_smoothing: f32,
+    /// Uniform states of the box added to each bootstrap member's unlabeled (negative) set, as a
+    /// multiple of its negatives (0: none). PU's unlabeled set stands for "anywhere a policy could
+    /// go"; the learner's negatives cover only where its policies went, so a member extrapolates
+    /// confidently across the gaps between demonstrations and negatives. A uniform sample of the box
+    /// is the unlabeled set of a policy that went everywhere: where demonstrations are dense a member
+    /// still calls states feasible, where none went it does not, and the held-out calibration then
+    /// decides how far beyond the demonstrations the verdict reaches.
+    pub background: f32,
     /// Hidden widths of the distilled network (default: the run's classifier's). The ensemble's
     /// agreement region is a more detailed shape than one member's boundary.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -78,6 +90,7 @@ impl Default for ConservativeConfig {
             distil_samples: 20_000,
             distil_tolerance: 0.001,
             member_label_smoothing: 0.0,
+            background: 0.0,
             student_hidden: None,
             student_epochs: None,
         }
@@ -109,6 +122,12 @@ impl ConservativeConfig {
             return Err(format!(
                 "conservative.member_label_smoothing must be in [0, 0.5), got {}",
                 self.member_label_smoothing
+            ));
+        }
+        if !(self.background >= 0.0 && self.background <= 100.0) {
+            return Err(format!(
+                "conservative.background must be in [0, 100], got {}",
+                self.background
             ));
         }
         if self.members > 0 && self.distil_samples == 0 {
@@ -399,6 +418,14 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         return Err(VerdictError::TooFewDemonstrations);
     }
     let started = Instant::now();
+    let (lo, hi) = bounds(input.box_states, &input.zeta.inputs);
+    let dim = input.box_states.first().map_or(0, Vec::len);
+    let sampler = BoxSampler {
+        lo: &lo,
+        hi: &hi,
+        inputs: &input.zeta.inputs,
+        dim,
+    };
     // Member 0 is the run's own ζθ at its threshold d (it saw every demonstration, so nothing is held
     // out for it): the verdict is never more permissive than the plain model.
     let own = Member {
@@ -410,7 +437,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         .chain(
             (1..cfg.members)
                 .into_par_iter()
-                .map(|k| member(input, k))
+                .map(|k| member(input, &sampler, k))
                 .collect::<Vec<_>>(),
         )
         .collect();
@@ -435,21 +462,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     calibrate(&mut ensemble, &held, cfg.calibration);
     // Distillation samples: uniform in the box, plus the run's data where the boundary matters.
     let mut rng = rng::stream(input.seed, STREAM_DISTIL);
-    let (lo, hi) = bounds(input.box_states, &input.zeta.inputs);
-    let dim = input.box_states.first().map_or(0, Vec::len);
-    let uniform: Vec<Vec<f32>> = (0..cfg.distil_samples)
-        .map(|_| {
-            let mut s = vec![0.0f32; dim];
-            for (k, &i) in input.zeta.inputs.iter().enumerate() {
-                s[i] = if hi[k] > lo[k] {
-                    rng.random_range(lo[k]..hi[k])
-                } else {
-                    lo[k]
-                };
-            }
-            s
-        })
-        .collect();
+    let uniform = sampler.draw(cfg.distil_samples, &mut rng);
     let uniform_margin: Vec<f32> = uniform.par_iter().map(|s| ensemble.score(s)).collect();
     let samples: Vec<&Vec<f32>> = uniform
         .iter()
@@ -540,7 +553,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
 /// Bootstrap member `k`: resampled demonstration trajectories and negatives, its own initialisation,
 /// trained; its threshold starts at logit(d) ([`calibrate`] lowers it). Returns the member and the
 /// indices of its out-of-bag trajectories.
-fn member(input: &VerdictInput<'_>, k: usize) -> (Member, Vec<usize>) {
+fn member(input: &VerdictInput<'_>, sampler: &BoxSampler<'_>, k: usize) -> (Member, Vec<usize>) {
     let mut rng: ChaCha8Rng = rng::stream(input.seed, STREAM_MEMBER_BASE + k as u64);
     let n = input.demos.len();
     let mut drawn = vec![false; n];
@@ -560,7 +573,7 @@ fn member(input: &VerdictInput<'_>, k: usize) -> (Member, Vec<usize>) {
             .flat_map(|i| input.demos[i].iter().cloned())
             .collect();
     }
-    let negatives: Vec<Vec<f32>> = (0..input.negatives.len())
+    let mut negatives: Vec<Vec<f32>> = (0..input.negatives.len())
         .map(|_| {
             input
                 .negatives
@@ -569,6 +582,8 @@ fn member(input: &VerdictInput<'_>, k: usize) -> (Member, Vec<usize>) {
                 .clone()
         })
         .collect();
+    let background = (input.config.background as f64 * input.negatives.len() as f64).round();
+    negatives.extend(sampler.draw(background as usize, &mut rng));
     let config = ClassifierConfig {
         label_smoothing: input.config.member_label_smoothing,
         ..input.classifier.clone()
@@ -670,6 +685,33 @@ pub fn calibrated_threshold(held_out: &mut [f32], level: f32) -> f32 {
         Some(&next) if next < kept => 0.5 * (kept + next),
         Some(_) => kept - 1e-3 * (1.0 + kept.abs()),
         None => kept - 1.0,
+    }
+}
+
+/// Uniform states of the box along the classifier's inputs (the other entries 0).
+struct BoxSampler<'a> {
+    lo: &'a [f32],
+    hi: &'a [f32],
+    inputs: &'a [usize],
+    dim: usize,
+}
+
+impl BoxSampler<'_> {
+    /// `n` states drawn uniformly from the box.
+    fn draw(&self, n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f32>> {
+        (0..n)
+            .map(|_| {
+                let mut s = vec![0.0f32; self.dim];
+                for (k, &i) in self.inputs.iter().enumerate() {
+                    s[i] = if self.hi[k] > self.lo[k] {
+                        rng.random_range(self.lo[k]..self.hi[k])
+                    } else {
+                        self.lo[k]
+                    };
+                }
+                s
+            })
+            .collect()
     }
 }
 
@@ -787,6 +829,80 @@ mod tests {
         assert!(v.student.logit(&[-2.0, 0.0]) > 0.0);
     }
 
+    /// Demonstrations and negatives fill y ∈ [−2, 2]; the box reaches y = 6, where no data fell. Without
+    /// background every member extrapolates the wall and calls (−2, 5) feasible; with it, the members
+    /// call it infeasible while the demonstrated (−2, 0) stays feasible.
+    #[test]
+    fn background_makes_the_verdict_infeasible_where_no_data_fell() {
+        let mut rng = rng::stream(6, 0);
+        let demos: Vec<Vec<Vec<f32>>> = (0..12)
+            .map(|t| {
+                let y0 = -2.0 + 4.0 * t as f32 / 11.0;
+                (0..40)
+                    .map(|i| vec![-3.0 + 2.9 * i as f32 / 39.0, y0 + 0.2 * rng.random::<f32>()])
+                    .collect()
+            })
+            .collect();
+        let negatives: Vec<Vec<f32>> = (0..600)
+            .map(|_| {
+                vec![
+                    rng.random_range(0.5..3.0f32),
+                    rng.random_range(-2.0..2.0f32),
+                ]
+            })
+            .collect();
+        let config = ClassifierConfig {
+            hidden: vec![8],
+            lr: 0.03,
+            epochs: 30,
+            batch_size: 128,
+            leaky_slope: 0.01,
+            label_smoothing: 0.0,
+            weight_decay: 0.0,
+        };
+        let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
+        let norm = crate::pu::classifier::Normalisation::fit(&positives, &[0, 1]);
+        let mut plain = Classifier::new(
+            config.clone(),
+            vec![0, 1],
+            norm,
+            &backend::autodiff_device(),
+            &mut rng,
+        );
+        plain.train(&positives, &negatives, &mut rng);
+        let zeta = plain.to_float();
+        let d_logit = (0.2f32 / 0.8).ln();
+        let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
+        let box_states = vec![vec![-3.0, -2.0], vec![3.0, 6.0]];
+        let verdict = |background: f32| {
+            let cfg = ConservativeConfig {
+                members: 4,
+                background,
+                distil_samples: 3000,
+                student_epochs: Some(40),
+                ..ConservativeConfig::default()
+            };
+            build(&VerdictInput {
+                config: &cfg,
+                classifier: &config,
+                zeta: &zeta,
+                max_threshold: d_logit,
+                demos: &demo_refs,
+                negatives: &negatives,
+                box_states: &box_states,
+                seed: 9,
+            })
+            .unwrap()
+        };
+        let (unseen, seen) = ([-2.0f32, 5.0], [-2.0f32, 0.0]);
+        let without = verdict(0.0);
+        assert!(without.ensemble.is_feasible(&unseen) && without.ensemble.is_feasible(&seen));
+        let with = verdict(2.0);
+        assert!(!with.ensemble.is_feasible(&unseen), "{:?}", with.report);
+        assert!(with.ensemble.is_feasible(&seen), "{:?}", with.report);
+        assert!(with.report.held_out_feasible >= 0.9, "{:?}", with.report);
+    }
+
     #[test]
     fn config_ranges() {
         assert!(ConservativeConfig::default().validate().is_ok());
@@ -799,6 +915,8 @@ mod tests {
         assert!(bad(&|c| c.calibration = 0.0));
         assert!(bad(&|c| c.calibration = 1.5));
         assert!(bad(&|c| c.distil_tolerance = 0.5));
+        assert!(bad(&|c| c.background = -1.0));
+        assert!(bad(&|c| c.background = f32::NAN));
         assert!(!bad(&|c| c.members = 0));
     }
 }
