@@ -1,11 +1,10 @@
 //! PPO-penalty: learning on small tasks, the penalty, determinism and exact resumption.
 
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use pucl_trainer::cost::{Cost, NoCost, TrueCost};
 use pucl_trainer::env::{Environment, PointCircle, StepResult};
-use pucl_trainer::ppo::ActorCritic;
+use pucl_trainer::ppo::{clip_grad_norm, ActorCritic};
 use pucl_trainer::{backend, Ppo, PpoConfig};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -244,13 +243,44 @@ fn gradient_clipping_is_global() {
         model.mean(obs.clone()).sum().mul_scalar(100.0)
             + model.value(obs.clone()).sum().mul_scalar(100.0)
     };
-    let mut grads = GradientsParams::from_grads(loss().backward(), &model);
-    let before = model.clip_grad_norm(&mut grads, 1.0);
+    let sizes = model.param_sizes();
+    let flat = model.flat_grads(&mut loss().backward());
+    assert_eq!(flat.dims(), [sizes.iter().sum::<usize>()]);
+    let (clipped, before) = clip_grad_norm(flat, &sizes, 1.0);
     assert!(before > 10.0, "{before}");
-    let after = model.clip_grad_norm(&mut grads, f32::INFINITY);
+    let (_, after) = clip_grad_norm(clipped, &sizes, f32::INFINITY);
     assert!(
         (after - 1.0).abs() < 1e-3,
         "global norm after clipping: {after}"
     );
     let _ = model.valid();
+}
+
+#[test]
+fn the_flat_parameter_round_trip_keeps_values_and_gradients() {
+    // The update steps Adam on one flat vector and rebuilds the networks from it: every parameter
+    // must come back as a leaf of the autodiff graph, with the same values and gradients.
+    let device = backend::autodiff_device();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let model = ActorCritic::new(4, 2, &[16, 16], 0.0, &mut rng, &device);
+    let obs = Tensor::<2>::from_data(
+        TensorData::new((0..32).map(|i| i as f32 / 10.0 - 1.6).collect(), [8, 4]),
+        &device,
+    );
+    let loss = |m: &ActorCritic| {
+        m.mean(obs.clone()).square().sum() + m.value(obs.clone()).sum() + m.log_std().sum()
+    };
+    let values = |t: Tensor<1>| t.into_data().try_into_vec::<f32>().unwrap();
+    let rebuilt = ActorCritic::new(4, 2, &[16, 16], 0.0, &mut rng, &device)
+        .with_flat_params(model.flat_params());
+    assert_eq!(values(model.flat_params()), values(rebuilt.flat_params()));
+    let g = values(model.flat_grads(&mut loss(&model).backward()));
+    let g2 = values(rebuilt.flat_grads(&mut loss(&rebuilt).backward()));
+    assert_eq!(g, g2);
+    // Every parameter tensor gets a gradient (none is silently zero).
+    let mut offset = 0;
+    for n in model.param_sizes() {
+        assert!(g[offset..offset + n].iter().any(|&x| x != 0.0));
+        offset += n;
+    }
 }

@@ -18,7 +18,7 @@ mod network;
 mod normalize;
 
 pub use gae::gae;
-pub use network::{ActorCritic, SavedParam, LEAKY_SLOPE};
+pub use network::{clip_grad_norm, ActorCritic, SavedParam, LEAKY_SLOPE};
 pub use normalize::RunningMeanStd;
 
 use crate::backend;
@@ -27,8 +27,8 @@ use crate::env::{Environment, VecEnv, VecEnvState, VecStep};
 use crate::rng::RngState;
 use crate::trajectory::Trajectory;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Tensor, TensorData};
+use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, Optimizer as _};
+use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -38,7 +38,7 @@ use std::time::Instant;
 
 const LN_2PI: f32 = 1.837_877_1;
 const CHECKPOINT_FILE: &str = "ppo.json";
-const CHECKPOINT_VERSION: u32 = 1;
+const CHECKPOINT_VERSION: u32 = 2;
 
 /// PPO hyperparameters. Defaults: the paper's table (16,16 networks, lr 3e-4, entropy 0.01) and
 /// CleanRL's PPO defaults elsewhere.
@@ -185,13 +185,21 @@ struct Checkpoint {
     obs_dim: usize,
     act_dim: usize,
     params: Vec<SavedParam>,
-    optimizer_hex: String,
+    adam: Option<SavedAdam>,
     rng: RngState,
     obs_rms: RunningMeanStd,
     ret_rms: RunningMeanStd,
     discounted: Vec<f32>,
     venv: VecEnvState,
     total_steps: usize,
+}
+
+/// Adam's state over the flat parameter vector ([`ActorCritic::flat_params`]).
+#[derive(Serialize, Deserialize)]
+struct SavedAdam {
+    time: usize,
+    moment_1: Vec<f32>,
+    moment_2: Vec<f32>,
 }
 
 /// Errors of [`Ppo::save`] and [`Ppo::load`].
@@ -222,7 +230,10 @@ pub struct Ppo {
     obs_dim: usize,
     act_dim: usize,
     model: ActorCritic,
-    optim: ModuleOptimizer,
+    /// burn's Adam, stepped on all parameters at once as one flat vector (one tensor instead of
+    /// one per parameter: the same arithmetic per element in a tenth of the operations).
+    adam: Adam,
+    adam_state: Option<AdamState<1>>,
     rng: ChaCha8Rng,
     obs_rms: RunningMeanStd,
     ret_rms: RunningMeanStd,
@@ -260,7 +271,8 @@ impl Ppo {
             obs_dim,
             act_dim,
             model,
-            optim: AdamConfig::new().with_epsilon(1e-5).init(),
+            adam: adam(),
+            adam_state: None,
             rng,
             obs_rms: RunningMeanStd::new(obs_dim),
             ret_rms: RunningMeanStd::new(1),
@@ -422,6 +434,7 @@ impl Ppo {
 
             // ---- 3. Update: epochs of shuffled minibatches.
             let device = backend::autodiff_device();
+            let param_sizes = self.model.param_sizes();
             let mut indices: Vec<usize> = (0..batch).collect();
             let mut sums = [0.0f64; 6];
             let mut count = 0usize;
@@ -477,12 +490,20 @@ impl Ppo {
                     let loss = pg_loss.clone() - entropy.clone().mul_scalar(c.ent_coef)
                         + v_loss.clone().mul_scalar(c.vf_coef);
 
-                    // Backward, global gradient-norm clipping, Adam step.
-                    let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-                    let grad_norm = self.model.clip_grad_norm(&mut grads, c.max_grad_norm);
-                    self.model = self
-                        .optim
-                        .step(c.learning_rate as f64, self.model.clone(), grads);
+                    // Backward, global gradient-norm clipping, Adam step (all parameters as one
+                    // flat vector).
+                    let mut grads = loss.backward();
+                    let flat_grad = self.model.flat_grads(&mut grads);
+                    let (flat_grad, grad_norm) =
+                        clip_grad_norm(flat_grad, &param_sizes, c.max_grad_norm);
+                    let (params, state) = self.adam.step(
+                        c.learning_rate as f64,
+                        self.model.flat_params(),
+                        flat_grad,
+                        self.adam_state.take(),
+                    );
+                    self.adam_state = state;
+                    self.model = self.model.clone().with_flat_params(params);
 
                     // Diagnostics.
                     let scalars = Tensor::cat(vec![pg_loss, v_loss, entropy], 0)
@@ -659,13 +680,12 @@ impl Ppo {
             source,
         };
         std::fs::create_dir_all(dir).map_err(io)?;
-        let optimizer = self
-            .optim
-            .into_bytes()
-            .map_err(|e| CheckpointError::Invalid {
-                path: path.display().to_string(),
-                message: format!("cannot serialise the optimiser: {e:?}"),
-            })?;
+        let values = |t: &Tensor<1>| t.to_data().try_into_vec::<f32>().expect("f32");
+        let adam = self.adam_state.as_ref().map(|s| SavedAdam {
+            time: s.momentum.time,
+            moment_1: values(&s.momentum.moment_1),
+            moment_2: values(&s.momentum.moment_2),
+        });
         let ck = Checkpoint {
             version: CHECKPOINT_VERSION,
             env: self.env_name.clone(),
@@ -673,7 +693,7 @@ impl Ppo {
             obs_dim: self.obs_dim,
             act_dim: self.act_dim,
             params: self.model.to_saved(),
-            optimizer_hex: to_hex(&optimizer),
+            adam,
             rng: RngState::of(&self.rng),
             obs_rms: self.obs_rms.clone(),
             ret_rms: self.ret_rms.clone(),
@@ -727,19 +747,32 @@ impl Ppo {
             &device,
         )
         .load_saved(&ck.params, &device);
-        let optimizer = from_hex(&ck.optimizer_hex)
-            .ok_or_else(|| invalid("optimiser state is not hex".into()))?;
-        let optim = AdamConfig::new()
-            .with_epsilon(1e-5)
-            .init()
-            .from_bytes(Bytes::from_bytes_vec(optimizer))
-            .map_err(|e| invalid(format!("optimiser state: {e:?}")))?;
+        let n_values: usize = model.param_sizes().iter().sum();
+        let inner = backend::device();
+        let adam_state = match ck.adam {
+            None => None,
+            Some(a) if a.moment_1.len() == n_values && a.moment_2.len() == n_values => {
+                let t =
+                    |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n_values]), &inner);
+                Some(AdamState::new(AdaptiveMomentumState::new(
+                    a.time,
+                    t(a.moment_1),
+                    t(a.moment_2),
+                )))
+            }
+            Some(_) => {
+                return Err(invalid(
+                    "optimiser state does not match the networks".into(),
+                ))
+            }
+        };
         Ok(Ppo {
             env_name: ck.env,
             obs_dim: ck.obs_dim,
             act_dim: ck.act_dim,
             model,
-            optim,
+            adam: adam(),
+            adam_state,
             rng: ck.rng.restore(),
             obs_rms: ck.obs_rms,
             ret_rms: ck.ret_rms,
@@ -802,16 +835,7 @@ fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
     }
 }
 
-fn to_hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-fn from_hex(s: &str) -> Option<Vec<u8>> {
-    if s.len() % 2 != 0 {
-        return None;
-    }
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
-        .collect()
+/// Adam as CleanRL configures it (ε = 1e-5; β 0.9, 0.999).
+fn adam() -> Adam {
+    AdamConfig::new().with_epsilon(1e-5).build()
 }

@@ -7,9 +7,8 @@
 
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
-use burn::optim::GradientsParams;
 use burn::tensor::activation::{leaky_relu, tanh};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -235,46 +234,144 @@ impl ActorCritic {
         }
     }
 
-    /// Scales all gradients together so that their global L2 norm is at most `max_norm` (PyTorch's
-    /// `clip_grad_norm_`; burn's own `GradientClipping::Norm` clips each tensor separately).
-    /// Returns the norm before clipping.
-    pub fn clip_grad_norm(&self, grads: &mut GradientsParams, max_norm: f32) -> f32 {
-        let mut ids2 = Vec::new();
-        let mut ids1 = vec![self.log_std.id];
+    /// The parameter tensors in [`to_saved`](Self::to_saved)'s order (weight, bias per layer, the
+    /// policy's layers first, then the value's; `log_std` last), with their shapes.
+    fn params(&self) -> Vec<(ParamId, Tensor<1>, Vec<usize>)> {
+        let mut out = Vec::new();
         for l in self.linears() {
-            ids2.push(l.weight.id);
-            ids1.push(l.bias.as_ref().expect("layers have biases").id);
+            let b = l.bias.as_ref().expect("layers have biases");
+            out.push((
+                l.weight.id,
+                l.weight.val().flatten(0, 1),
+                l.weight.shape().to_vec(),
+            ));
+            out.push((b.id, b.val(), b.shape().to_vec()));
         }
-        let mut squares: Vec<Tensor<1>> = Vec::new();
-        for &id in &ids2 {
-            if let Some(g) = grads.get::<2>(id) {
-                squares.push(g.square().sum());
-            }
+        out.push((
+            self.log_std.id,
+            self.log_std.val(),
+            self.log_std.shape().to_vec(),
+        ));
+        out
+    }
+
+    /// The lengths of the parameter tensors in the flat layout of [`flat_params`](Self::flat_params).
+    pub fn param_sizes(&self) -> Vec<usize> {
+        self.params()
+            .into_iter()
+            .map(|(_, _, shape)| shape.iter().product())
+            .collect()
+    }
+
+    /// Every parameter, flattened and concatenated in [`to_saved`](Self::to_saved)'s order, without
+    /// autodiff: the vector the optimiser updates in one piece.
+    pub fn flat_params(&self) -> Tensor<1> {
+        Tensor::cat(
+            self.params()
+                .into_iter()
+                .map(|(_, t, _)| t.inner())
+                .collect(),
+            0,
+        )
+    }
+
+    /// The gradients of one backward pass in the layout of [`flat_params`](Self::flat_params)
+    /// (zeros for a parameter the loss does not reach), without autodiff.
+    pub fn flat_grads(&self, grads: &mut Gradients) -> Tensor<1> {
+        let device = self.log_std.val().device().inner();
+        let or_zeros =
+            |g: Option<Tensor<1>>, n: usize| g.unwrap_or_else(|| Tensor::zeros([n], &device));
+        let mut parts = Vec::new();
+        for l in self.linears() {
+            let w = l.weight.val();
+            let n = w.shape().num_elements();
+            parts.push(or_zeros(w.grad_remove(grads).map(|g| g.reshape([n])), n));
+            let b = l.bias.as_ref().expect("layers have biases").val();
+            let n = b.shape().num_elements();
+            parts.push(or_zeros(b.grad_remove(grads), n));
         }
-        for &id in &ids1 {
-            if let Some(g) = grads.get::<1>(id) {
-                squares.push(g.square().sum());
-            }
+        let s = self.log_std.val();
+        let n = s.shape().num_elements();
+        parts.push(or_zeros(s.grad_remove(grads), n));
+        Tensor::cat(parts, 0)
+    }
+
+    /// These networks with every parameter replaced by its slice of `flat` (the layout of
+    /// [`flat_params`](Self::flat_params)), ids kept, on the autodiff `device`.
+    pub fn with_flat_params(self, flat: Tensor<1>) -> Self {
+        // Each parameter becomes a leaf of the autodiff graph again (reshaped before, not after).
+        let mut offset = 0;
+        let mut next = |n: usize| -> Tensor<1> {
+            let t = flat.clone().slice(offset..offset + n);
+            offset += n;
+            t
+        };
+        let ActorCritic {
+            actor,
+            critic,
+            log_std,
+        } = self;
+        let mut layers = |ls: Vec<Linear>| -> Vec<Linear> {
+            ls.into_iter()
+                .map(|l| {
+                    let [d_in, d_out] = l.weight.shape().dims::<2>();
+                    let w = next(d_in * d_out).reshape([d_in, d_out]);
+                    let b = l.bias.expect("layers have biases");
+                    let bias = next(d_out);
+                    Linear {
+                        weight: Param::initialized(l.weight.id, leaf(w)),
+                        bias: Some(Param::initialized(b.id, leaf(bias))),
+                    }
+                })
+                .collect()
+        };
+        let actor = layers(actor);
+        let critic = layers(critic);
+        let n = log_std.shape().dims::<1>()[0];
+        let log_std = Param::initialized(log_std.id, leaf(next(n)));
+        ActorCritic {
+            actor,
+            critic,
+            log_std,
         }
-        if squares.is_empty() {
-            return 0.0;
-        }
-        let total: f32 = Tensor::cat(squares, 0).sum().into_scalar::<f32>();
-        let norm = total.sqrt();
-        if norm > max_norm && norm.is_finite() {
-            let scale = max_norm / (norm + 1e-6);
-            for &id in &ids2 {
-                if let Some(g) = grads.remove::<2>(id) {
-                    grads.register(id, g.mul_scalar(scale));
-                }
-            }
-            for &id in &ids1 {
-                if let Some(g) = grads.remove::<1>(id) {
-                    grads.register(id, g.mul_scalar(scale));
-                }
-            }
-        }
-        norm
+    }
+}
+
+/// An inner tensor as a parameter of the autodiff graph.
+fn leaf<const D: usize>(t: Tensor<D>) -> Tensor<D> {
+    Tensor::from_inner(t).require_grad()
+}
+
+/// Scales a flat gradient ([`ActorCritic::flat_grads`]) so that its global L2 norm is at most
+/// `max_norm` (PyTorch's `clip_grad_norm_`; burn's own `GradientClipping::Norm` clips each tensor
+/// separately). `sizes` are the parameter tensors' lengths ([`ActorCritic::param_sizes`]).
+/// Returns the clipped gradient and the norm before clipping.
+///
+/// The squared norm is summed per parameter tensor, weights first, then `log_std`, then the biases,
+/// and those partial sums are added: the order of the per-tensor clipping this replaces, so that the
+/// result is bit-identical to it.
+pub fn clip_grad_norm(flat: Tensor<1>, sizes: &[usize], max_norm: f32) -> (Tensor<1>, f32) {
+    let mut starts = Vec::with_capacity(sizes.len());
+    let mut offset = 0;
+    for &n in sizes {
+        starts.push(offset..offset + n);
+        offset += n;
+    }
+    let k = sizes.len();
+    // Layout: [w, b] per layer, then log_std; order of the partial sums: weights, log_std, biases.
+    let order = (0..k - 1)
+        .step_by(2)
+        .chain([k - 1])
+        .chain((1..k - 1).step_by(2));
+    let squared = flat.clone().square();
+    let partial: Vec<Tensor<1>> = order
+        .map(|i| squared.clone().slice(starts[i].clone()).sum())
+        .collect();
+    let norm = Tensor::cat(partial, 0).sum().into_scalar::<f32>().sqrt();
+    if norm > max_norm && norm.is_finite() {
+        (flat.mul_scalar(max_norm / (norm + 1e-6)), norm)
+    } else {
+        (flat, norm)
     }
 }
 
