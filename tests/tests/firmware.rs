@@ -188,9 +188,9 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
 /// The trained models the firmware embeds, used bare (the conservative verdict `pucl train` exports; no
 /// margin of the firmware's own). Point-Obstacle: no true violation and the robot reaches the goal.
 /// Point-Circle: the filter keeps the robot circling and cuts the violations of the unfiltered
-/// controller, but does not remove them: its model still calls a strip beyond the right wall feasible
-/// where every ensemble member agrees (issue 12, `docs/results/README.md`); so the QEMU run below embeds
-/// the hand-made circle model, and this test asserts only what holds.
+/// controller, but does not remove them: its model's edge lies within a few hundredths beyond the
+/// right wall near y ≈ −4 (9 of 400 steps, x ≤ 6.021; issue 12, `docs/results/README.md`); so the QEMU
+/// run below embeds the hand-made circle model, and this test asserts only what holds.
 #[test]
 fn trained_models_used_bare() {
     let circle_bytes = read("models/point-circle.pucl");
