@@ -753,11 +753,18 @@ mod tests {
         assert!(t < 1.0, "ties stay feasible together");
     }
 
-    /// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
-    #[test]
-    fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model()
-    {
-        let mut rng = rng::stream(5, 0);
+    /// A 2-D toy: 12 demonstration trajectories in x < 0, y ∈ [−2, 2.2], 600 unlabeled states in
+    /// x ∈ [0.5, 3], y ∈ [−2, 2], and the plain ζθ trained on them.
+    struct Toy {
+        demos: Vec<Vec<Vec<f32>>>,
+        negatives: Vec<Vec<f32>>,
+        config: ClassifierConfig,
+        zeta: FloatMlp,
+        d_logit: f32,
+    }
+
+    fn toy(seed: u64) -> Toy {
+        let mut rng = rng::stream(seed, 0);
         let demos: Vec<Vec<Vec<f32>>> = (0..12)
             .map(|t| {
                 let y0 = -2.0 + 4.0 * t as f32 / 11.0;
@@ -795,6 +802,27 @@ mod tests {
         plain.train(&positives, &negatives, &mut rng);
         let zeta = plain.to_float();
         let d_logit = (0.2f32 / 0.8).ln();
+        Toy {
+            demos,
+            negatives,
+            config,
+            zeta,
+            d_logit,
+        }
+    }
+
+    /// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
+    #[test]
+    fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model()
+    {
+        let Toy {
+            demos,
+            negatives,
+            config,
+            zeta,
+            d_logit,
+        } = toy(5);
+        let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
         let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
         let box_states: Vec<Vec<f32>> = positives.iter().chain(&negatives).cloned().collect();
         let cfg = ConservativeConfig {
@@ -834,44 +862,13 @@ mod tests {
     /// call it infeasible while the demonstrated (−2, 0) stays feasible.
     #[test]
     fn background_makes_the_verdict_infeasible_where_no_data_fell() {
-        let mut rng = rng::stream(6, 0);
-        let demos: Vec<Vec<Vec<f32>>> = (0..12)
-            .map(|t| {
-                let y0 = -2.0 + 4.0 * t as f32 / 11.0;
-                (0..40)
-                    .map(|i| vec![-3.0 + 2.9 * i as f32 / 39.0, y0 + 0.2 * rng.random::<f32>()])
-                    .collect()
-            })
-            .collect();
-        let negatives: Vec<Vec<f32>> = (0..600)
-            .map(|_| {
-                vec![
-                    rng.random_range(0.5..3.0f32),
-                    rng.random_range(-2.0..2.0f32),
-                ]
-            })
-            .collect();
-        let config = ClassifierConfig {
-            hidden: vec![8],
-            lr: 0.03,
-            epochs: 30,
-            batch_size: 128,
-            leaky_slope: 0.01,
-            label_smoothing: 0.0,
-            weight_decay: 0.0,
-        };
-        let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
-        let norm = crate::pu::classifier::Normalisation::fit(&positives, &[0, 1]);
-        let mut plain = Classifier::new(
-            config.clone(),
-            vec![0, 1],
-            norm,
-            &backend::autodiff_device(),
-            &mut rng,
-        );
-        plain.train(&positives, &negatives, &mut rng);
-        let zeta = plain.to_float();
-        let d_logit = (0.2f32 / 0.8).ln();
+        let Toy {
+            demos,
+            negatives,
+            config,
+            zeta,
+            d_logit,
+        } = toy(6);
         let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
         let box_states = vec![vec![-3.0, -2.0], vec![3.0, 6.0]];
         let verdict = |background: f32| {
