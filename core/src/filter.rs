@@ -1,7 +1,7 @@
 //! [`SafetyFilter`]: keep the nominal action when its predicted next state is feasible, otherwise pick
 //! the first feasible candidate, otherwise the caller's fallback.
 //!
-//! Nothing allocates: actions are any `AsRef<[f32]>` (arrays, slices, `heapless::Vec`), and the
+//! Nothing allocates: actions are any `AsRef<[f32]>` (arrays, slices, a fixed-capacity vector), and the
 //! one-step predictor returns the next state by value as any `AsRef<[f32]>` (e.g. `[f32; 3]`).
 //!
 //! [`Clearance`] wraps a constraint with a margin in state units (the learned feasible set, eroded).

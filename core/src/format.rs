@@ -1,4 +1,5 @@
-//! The `.pucl` byte layout: header, postcard body, CRC-32; limits and [`ModelError`].
+//! The `.pucl` byte layout: header, postcard body, CRC-32; limits, [`ModelError`], [`ModelKind`] and the
+//! wire types of the body ([`Activation`]).
 //!
 //! ```text
 //! offset  size  field
@@ -12,6 +13,8 @@
 //! The full specification, field by field, is `core/FORMAT.md`.
 
 use core::fmt;
+
+use serde::{Deserialize, Serialize};
 
 /// The four magic bytes that open every `.pucl` file.
 pub const MAGIC: [u8; 4] = *b"PUCL";
@@ -171,6 +174,68 @@ impl ModelKind {
     }
 }
 
+/// The activation that follows a layer (stored in the body as a postcard enum, see `FORMAT.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `y = x` (required for the output layer).
+    Identity,
+    /// `y = x` for `x ≥ 0`, `y = slope · x` otherwise; `0 ≤ slope ≤ 1` (`slope = 0` is ReLU).
+    LeakyRelu {
+        /// The slope for negative inputs.
+        slope: f32,
+    },
+}
+
+impl Activation {
+    /// The slope applied to negative inputs (1 for [`Activation::Identity`]).
+    pub fn negative_slope(self) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::LeakyRelu { slope } => slope,
+        }
+    }
+
+    /// Applies the activation to `x`.
+    #[inline]
+    pub fn apply(self, x: f32) -> f32 {
+        if x >= 0.0 {
+            x
+        } else {
+            x * self.negative_slope()
+        }
+    }
+}
+
+/// `n` rounded up to a multiple of [`INT8_GROUP`]: the scratch slots an int8 vector of `n` activations
+/// occupies (int8 layers write their outputs a group at a time).
+pub(crate) const fn round_up_to_group(n: usize) -> usize {
+    n.next_multiple_of(INT8_GROUP)
+}
+
+/// Whether `x` is admissible for a stored fraction (IoU, agreement, verdict figures): NaN (unknown) or
+/// in `[0, 1]`.
+pub(crate) fn is_ratio(x: f32) -> bool {
+    x.is_nan() || (0.0..=1.0).contains(&x)
+}
+
+/// The little-endian f32 at byte `at` of `b` (0 when `b` is too short; callers pass validated slices).
+#[inline]
+pub(crate) fn f32_at(b: &[u8], at: usize) -> f32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => f32::from_le_bytes([a, b, c, d]),
+        _ => 0.0,
+    }
+}
+
+/// The little-endian i32 at byte `at` of `b` (0 when `b` is too short; callers pass validated slices).
+#[inline]
+pub(crate) fn i32_at(b: &[u8], at: usize) -> i32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
 const fn crc_table() -> [u32; 256] {
     let mut table = [0u32; 256];
     let mut i = 0;
@@ -207,7 +272,7 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 /// Checks the header, length and CRC of a `.pucl` file and returns its body.
 ///
 /// The checks run in the order magic, version, length, CRC, so that the error names the first problem.
-pub fn split_frame(bytes: &[u8]) -> Result<&[u8], ModelError> {
+pub(crate) fn split_frame(bytes: &[u8]) -> Result<&[u8], ModelError> {
     let magic_len = bytes.len().min(MAGIC.len());
     if bytes[..magic_len] != MAGIC[..magic_len] {
         return Err(ModelError::BadMagic);

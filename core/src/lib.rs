@@ -3,19 +3,22 @@
 #![deny(missing_docs)]
 #![doc = include_str!("../README.md")]
 
+pub mod encode;
 pub mod filter;
 pub mod format;
+mod kernel;
 pub mod model;
-pub mod quant;
 pub mod robot;
 pub mod signed;
+pub mod verdict;
 
+pub use encode::{
+    encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout,
+};
 pub use filter::{Choice, Clearance, Constraint, Decision, FromFn, SafetyFilter};
 pub use format::{
-    ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM, MAX_WIDTH,
+    Activation, ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM,
+    MAX_WIDTH,
 };
-pub use model::{Activation, Channel, ConstraintModel, Layer, StateError, StateNames};
-pub use quant::{
-    encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, VerdictInfo,
-    WeightLayout,
-};
+pub use model::{Channel, ConstraintModel, Layer, StateError, StateNames};
+pub use verdict::{is_feasible_logit, threshold_logit, VerdictInfo};

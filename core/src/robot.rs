@@ -111,10 +111,6 @@ pub mod circle {
     pub const RESET_HALF_WIDTH: f32 = 5.0;
     /// Episode length used in training.
     pub const EPISODE_LEN: usize = 250;
-    /// Length of each recorded demonstration.
-    pub const DEMO_LEN: usize = 150;
-    /// Number of recorded demonstrations.
-    pub const DEMO_COUNT: usize = 20;
     /// The arena of Point-Circle.
     pub const ARENA: Arena = Arena::square(SIZE);
 
@@ -168,8 +164,6 @@ pub mod obstacle {
     pub const RESET_PSI_SPREAD: f32 = core::f32::consts::PI / 20.0;
     /// Episode length (training and demonstrations).
     pub const EPISODE_LEN: usize = 175;
-    /// Number of recorded demonstrations.
-    pub const DEMO_COUNT: usize = 6;
 
     /// The arena of Point-Obstacle with the wall of the authors' code (`x >= -2`).
     pub const ARENA: Arena = Arena {

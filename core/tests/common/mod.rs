@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod circle;
+pub mod files;
 pub mod random_mlp;
 pub mod reference;
 pub mod signed;

@@ -1,0 +1,406 @@
+//! The int8 runtime arithmetic: what a device computes between the state and the output accumulator.
+//!
+//! [`quantise_input`], the group dot products and [`requantise`] are the whole int8 arithmetic: inputs
+//! quantised to 11 bits, exact i32 accumulation of int8 × 11-bit products — two channels share one
+//! 64-bit multiply-accumulate, their weights packed in one word `w₀ + w₁·2^24` (see [`split_word`]) — then
+//! per channel a fixed-point multiplier `m·2^-32` with round-half-up (Cortex-M4: one `smmulr`) and the
+//! activation (LeakyReLU: negative values are multiplied by the slope and rounded again), clamped to
+//! 11 bits. On ARMv6-M (no 64-bit multiply) the same sums are formed with 32-bit multiplies and
+//! [`mul_hi_round`] uses 16×16-bit products; the results are bit-identical.
+//!
+//! Also here, because the loader and the encoder must compute them identically (`FORMAT.md`, "Exact
+//! validation"): the input quantisation map [`input_map`] and the slope in fixed point [`sigma_of`].
+//! Everything is `pub(crate)`: the public way to run these kernels is
+//! [`ConstraintModel`](crate::ConstraintModel).
+
+use crate::format::{ModelError, ACT_MAX, ACT_MIN};
+
+/// Quantises one network input: `t = s·a + b` in f32, `q = clamp(trunc(t), 0, 2047) − 1024` (the
+/// encoder puts `+1024.5` into `b`, so this is round-half-up of `(u − centre)/step`). The result lies in
+/// `ACT_MIN ..= ACT_MAX`; NaN or infinite products saturate (states are checked to be finite first).
+#[inline(always)]
+pub(crate) fn quantise_input(s: f32, a: f32, b: f32) -> i16 {
+    // `as` saturates (and maps NaN to 0), so this is total.
+    ((s * a + b) as i32).clamp(0, 2047) as i16 - 1024
+}
+
+/// The two int8 weights `(w₀, w₁)` of a weight word `W = w₀ + w₁·2^24` (`w₀ ∈ [−2^23, 2^23)`).
+#[inline(always)]
+pub(crate) fn split_word(w: i32) -> (i32, i32) {
+    let w0 = (w << 8) >> 8;
+    (w0, (w >> 24) - (w0 >> 31))
+}
+
+/// `⌊(a·m + 2^31) / 2^32⌋`: the high word of the 64-bit product, rounded half up (Cortex-M4: `smmulr`).
+#[inline(always)]
+pub(crate) fn mul_hi_round(a: i32, m: i32) -> i32 {
+    #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+    {
+        ((i64::from(a) * i64::from(m) + (1 << 31)) >> 32) as i32
+    }
+    // ARMv6-M (no 32×32→64 multiply): four 16×16 products, exact.
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    {
+        mul_hi_round_16x16(a, m)
+    }
+}
+
+/// [`mul_hi_round`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction).
+#[inline(always)]
+#[allow(dead_code)] // only ARMv6-M builds and the tests call it
+pub(crate) fn mul_hi_round_16x16(a: i32, m: i32) -> i32 {
+    let (ah, al) = (a >> 16, (a & 0xFFFF) as u32);
+    let (mh, ml) = (m >> 16, (m & 0xFFFF) as u32);
+    // a·m + 2^31 = ah·mh·2^32 + (lh + hl + 2^15)·2^16 + ll; carry the low parts of the middle terms
+    // first (the floors nest exactly).
+    let ll = al * ml; // < 2^32
+    let lh = ah.wrapping_mul(ml as i32); // |.| < 2^31
+    let hl = (al as i32).wrapping_mul(mh); // |.| < 2^31
+    let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF) + (1 << 15); // < 4·2^16
+    ah.wrapping_mul(mh)
+        .wrapping_add(lh >> 16)
+        .wrapping_add(hl >> 16)
+        .wrapping_add(mid >> 16)
+}
+
+/// Fixed-point requantisation of an accumulator to an activation: `t = ⌊(acc·m + 2^31) / 2^32⌋`
+/// (round-half-up of `acc · m · 2^-32`); for `t < 0` the LeakyReLU slope is applied to the rounded
+/// value, `t' = ⌊(2t·sigma + 2^31) / 2^32⌋` (round-half-up of `t · sigma · 2^-31`, `sigma ≈ slope·2^31`);
+/// the result is clamped to `ACT_MIN ..= ACT_MAX`.
+///
+/// `m ≥ 0` and `|acc| < 2^23` are checked at load, so nothing overflows (`|t| < 2^22`).
+///
+/// ReLU needs no case of its own: with `sigma = 0` a negative `t` gives `⌊2^31 / 2^32⌋ = 0`; Identity
+/// (`sigma = 2^31 − 1`) gives `t' = t` for every `|t| ≤ 2^29`.
+#[inline(always)]
+pub(crate) fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
+    let t = mul_hi_round(acc, m);
+    // `m ≥ 0`: `acc < 0` gives `t ≤ 0`, and `t = 0` maps to 0 either way, so testing `acc` is testing `t`.
+    let y = if acc < 0 {
+        mul_hi_round(t.wrapping_shl(1), sigma)
+    } else {
+        t
+    };
+    y.clamp(ACT_MIN, ACT_MAX) as i16
+}
+
+#[inline(always)]
+fn i32_le<const N: usize>(b: &[u8; N], at: usize) -> i32 {
+    match b.get(at..at + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
+/// The initial accumulator of channel pair `p` of a group record: `(b₀ + 2^23) + b₁·2^24` (i64 LE).
+#[inline(always)]
+fn pair_init(r: &[u8; 32], p: usize) -> i64 {
+    i64::from(i32_le(r, 8 * p) as u32) | (i64::from(i32_le(r, 8 * p + 4)) << 32)
+}
+
+/// The two accumulators `(A₀, A₁)` packed in a 64-bit pair accumulator `(A₀ + 2^23) + A₁·2^24`.
+#[inline(always)]
+fn lanes(acc: i64) -> (i32, i32) {
+    (((acc as i32) & 0xFF_FFFF) - (1 << 23), (acc >> 24) as i32)
+}
+
+/// The four accumulators of one channel group over the inputs `x` (two at a time); `w` holds per pair of
+/// inputs the words `[W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)]`.
+#[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+#[inline(always)]
+fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    // One 32×32→64 multiply-accumulate is two exact int8 MACs: |lane| < 2^23 is checked at load.
+    let (mut a, mut b) = (pair_init(r, 0), pair_init(r, 1));
+    for (&[x0, x1], w) in x.iter().zip(w) {
+        let (x0, x1) = (i64::from(x0), i64::from(x1));
+        a = a.wrapping_add(i64::from(i32_le(w, 0)) * x0);
+        b = b.wrapping_add(i64::from(i32_le(w, 4)) * x0);
+        a = a.wrapping_add(i64::from(i32_le(w, 8)) * x1);
+        b = b.wrapping_add(i64::from(i32_le(w, 12)) * x1);
+    }
+    let (a, b) = (lanes(a), lanes(b));
+    [a.0, a.1, b.0, b.1]
+}
+
+/// ARMv6-M: the same sums with 32-bit multiplies, reading each int8 weight as a byte of its word.
+#[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+#[inline(always)]
+fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    dot_group_bytes(w, r, x)
+}
+
+/// [`dot_group`] with 32-bit arithmetic: `w₀` is byte 0 of a word, `w₁` byte 3 plus the borrow of `w₀`.
+#[inline(always)]
+#[allow(dead_code)]
+fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    let ((mut a0, mut a1), (mut b0, mut b1)) = (lanes(pair_init(r, 0)), lanes(pair_init(r, 1)));
+    let split = |w: &[u8; 16], k: usize| {
+        let w0 = i32::from(w[k] as i8);
+        (w0, i32::from(w[k + 3] as i8) - (w0 >> 31))
+    };
+    for (&[x0, x1], w) in x.iter().zip(w) {
+        for (x, k) in [(i32::from(x0), 0), (i32::from(x1), 8)] {
+            let ((p0, p1), (q0, q1)) = (split(w, k), split(w, k + 4));
+            a0 = a0.wrapping_add(p0 * x);
+            a1 = a1.wrapping_add(p1 * x);
+            b0 = b0.wrapping_add(q0 * x);
+            b1 = b1.wrapping_add(q1 * x);
+        }
+    }
+    [a0, a1, b0, b1]
+}
+
+/// One int8 hidden layer: `y[o] = requantise(b[o] + Σ_i w[o,i]·x[i])`, four channels (two 64-bit pair
+/// accumulators) per pass over the inputs, two inputs per step.
+///
+/// `weights` holds, per group of four channels and per pair of inputs `(i, i+1)`, the four little-endian
+/// words `W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)` with `W_cd(i) = w[c,i] + w[d,i]·2^24` (an odd `in_dim` is
+/// padded with a zero weight); `groups` one 32-byte record per group (two initial pair accumulators,
+/// four multipliers); `x` the inputs in pairs, `⌈in_dim/2⌉` of them (the padding input's weights are
+/// zero). `y` receives the outputs, four per group (the padding channels are empty).
+///
+/// Total: every length is taken from the slices themselves (`zip`), so there is no failure to signal.
+#[inline(always)]
+pub(crate) fn hidden_layer_i8(
+    weights: &[u8],
+    groups: &[u8],
+    sigma: i32,
+    x: &[[i16; 2]],
+    y: &mut [[i16; 4]],
+) {
+    let (words, _) = weights.as_chunks::<16>();
+    let (records, _) = groups.as_chunks::<32>();
+    // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
+    let per_group = words.chunks_exact(x.len().max(1));
+    for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
+        let [a0, a1, b0, b1] = dot_group(w, r, x);
+        out[0] = requantise(a0, i32_le(r, 16), sigma);
+        out[1] = requantise(a1, i32_le(r, 20), sigma);
+        out[2] = requantise(b0, i32_le(r, 24), sigma);
+        out[3] = requantise(b1, i32_le(r, 28), sigma);
+    }
+}
+
+/// The int8 output layer (one channel): its accumulator `b + Σ_i w[i]·x[i]` (i8 weights, i32 bias),
+/// compared with the integer threshold by the caller. `x` has at least `weights.len()` entries
+/// (further entries are not read). Total: no failure value exists.
+#[inline(always)]
+pub(crate) fn output_i8(weights: &[u8], bias: i32, x: &[i16]) -> i32 {
+    let mut a = bias;
+    for (&x, &w) in x.iter().zip(weights) {
+        a = a.wrapping_add(i32::from(w as i8) * i32::from(x));
+    }
+    a
+}
+
+/// Largest quantised activation magnitude the quantiser lets a value reach inside the calibrated box
+/// (one step of headroom below `ACT_MAX`, so that rounding never clamps there).
+pub(crate) const Q_TARGET: f64 = 1022.0;
+
+/// The quantisation map of one network input, derived from its normalisation and calibrated range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct InputMap {
+    /// The calibrated interval in normalised units, `lo ≤ hi`.
+    pub lo: f64,
+    pub hi: f64,
+    /// Its centre and the quantisation step `Δ = half-width / 1022` (`1/1022` for an empty interval).
+    pub centre: f64,
+    pub step: f64,
+    /// The runtime's affine map `t = s·a + b`.
+    pub a: f32,
+    pub b: f32,
+}
+
+/// Computes an input's quantisation map from `mean`, `scale` and its calibrated range `[r_lo, r_hi]`
+/// (state units) exactly as FORMAT.md specifies; the loader recomputes it and requires equality with
+/// the stored `(a, b)`. Errors: `InvalidCalibration` (the normalised range is not finite),
+/// `LimitsExceeded` (`a` or `b` not finite, `a = 0`, or the step `scale / a` not finite in f32).
+pub(crate) fn input_map(
+    mean: f32,
+    scale: f32,
+    r_lo: f32,
+    r_hi: f32,
+) -> Result<InputMap, ModelError> {
+    let u0 = ((r_lo - mean) * scale) as f64;
+    let u1 = ((r_hi - mean) * scale) as f64;
+    if !u0.is_finite() || !u1.is_finite() {
+        return Err(ModelError::InvalidCalibration);
+    }
+    let (lo, hi) = (u0.min(u1), u0.max(u1));
+    let centre = 0.5 * (lo + hi);
+    let half = 0.5 * (hi - lo);
+    let step = if half > 0.0 {
+        half / Q_TARGET
+    } else {
+        1.0 / Q_TARGET
+    };
+    let a = (scale as f64 / step) as f32;
+    let b = ((-(mean as f64) * scale as f64 - centre) / step + 1024.5) as f32;
+    if !(a.is_finite() && b.is_finite() && a != 0.0 && (scale / a).is_finite()) {
+        return Err(ModelError::LimitsExceeded);
+    }
+    Ok(InputMap {
+        lo,
+        hi,
+        centre,
+        step,
+        a,
+        b,
+    })
+}
+
+/// `slope · 2^31`, rounded, at most `2^31 − 1` (what the loader computes from the stored f32 slope).
+pub(crate) fn sigma_of(slope: f32) -> i32 {
+    // slope is an f32 in [0, 1]; `as` saturates slope = 1 to 2^31 − 1 (and maps NaN to 0).
+    libm::round(slope as f64 * 2147483648.0) as i32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    extern crate std;
+    use std::vec::Vec;
+
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> i32 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 32) as i32
+        }
+    }
+
+    #[test]
+    fn requantise_rounds_half_up_clamps_and_applies_the_slope() {
+        // m · 2^-32 = 2^29 · 2^-32 = 1/8.
+        let m = 1 << 29;
+        assert_eq!(requantise(12, m, 0), 2); // 1.5 -> 2
+        assert_eq!(requantise(20, m, 0), 3); // 2.5 -> 3
+        assert_eq!(requantise(19, m, 0), 2); // 2.375 -> 2
+        assert_eq!(requantise(-12, m, 0), 0); // ReLU
+        assert_eq!(requantise(-3, m, 0), 0); // ReLU, t = 0
+        assert_eq!(requantise(100_000, m, 0), 1023); // clamp
+        let identity = sigma_of(1.0);
+        assert_eq!(identity, i32::MAX);
+        assert_eq!(requantise(-12, m, identity), -1); // -1.5 -> -1 (round half up)
+        assert_eq!(requantise(-20, m, identity), -2); // -2.5 -> -2
+        assert_eq!(requantise(-100_000, m, identity), -1024);
+        // LeakyReLU 0.25: the slope is applied to the rounded t, rounding again.
+        let quarter = sigma_of(0.25);
+        assert_eq!(quarter, 1 << 29);
+        assert_eq!(requantise(-48, m, quarter), -1); // t = -6 -> -1.5 -> -1
+        assert_eq!(requantise(-56, m, quarter), -2); // t = -7 -> -1.75 -> -2
+        assert_eq!(requantise(-2, m, quarter), 0); // t = 0
+        assert_eq!(requantise(56, m, quarter), 7);
+        assert_eq!(requantise(7, 0, 0), 0);
+    }
+
+    #[test]
+    fn requantise_matches_exact_rational_rounding() {
+        let mut g = Lcg(7);
+        let round = |p: i64| (p + (1i64 << 31)) >> 32; // round half up of p · 2^-32
+        for _ in 0..20_000 {
+            let acc = g.next() >> 9; // |acc| < 2^23
+            let m = g.next() & i32::MAX;
+            let sigma = g.next() & i32::MAX;
+            let t = round(i64::from(acc) * i64::from(m));
+            let relu = t.clamp(0, 1023) as i16;
+            assert_eq!(requantise(acc, m, 0), relu, "{acc} {m}");
+            let leaky = if t < 0 {
+                round(2 * t * i64::from(sigma))
+            } else {
+                t
+            };
+            let leaky = leaky.clamp(-1024, 1023) as i16;
+            assert_eq!(requantise(acc, m, sigma), leaky, "{acc} {m} {sigma}");
+            let identity = t.clamp(-1024, 1023) as i16;
+            assert_eq!(requantise(acc, m, sigma_of(1.0)), identity, "{acc} {m}");
+        }
+    }
+
+    #[test]
+    fn mul_hi_round_16x16_is_exact() {
+        let mut g = Lcg(3);
+        let mut cases: Vec<(i32, i32)> = (0..50_000).map(|_| (g.next(), g.next())).collect();
+        cases.extend([
+            (i32::MIN, i32::MAX),
+            (i32::MAX, i32::MAX),
+            (i32::MIN, i32::MIN),
+            (-1, 1),
+            (-1, i32::MAX),
+            (1, 1 << 30),
+            (0, 5),
+        ]);
+        for (a, m) in cases {
+            let want = ((i64::from(a) * i64::from(m) + (1i64 << 31)) >> 32) as i32;
+            assert_eq!(mul_hi_round_16x16(a, m), want, "{a} {m}");
+            assert_eq!(mul_hi_round(a, m), want, "{a} {m}");
+        }
+    }
+
+    #[test]
+    fn weight_words_split_into_two_int8() {
+        for w0 in -127..=127i32 {
+            for w1 in [-127i32, -1, 0, 1, 127] {
+                let word = w0.wrapping_add(w1.wrapping_shl(24));
+                assert_eq!(split_word(word), (w0, w1));
+                let b = word.to_le_bytes();
+                assert_eq!(i32::from(b[0] as i8), w0);
+                assert_eq!(i32::from(b[3] as i8) - (w0 >> 31), w1);
+            }
+        }
+    }
+
+    #[test]
+    fn group_dot_products_agree_with_plain_sums() {
+        let mut g = Lcg(11);
+        for n2 in [2usize, 4, 16, 64] {
+            let w: Vec<[i32; 4]> = (0..n2)
+                .map(|_| core::array::from_fn(|_| g.next() % 128))
+                .collect();
+            let x: Vec<i16> = (0..n2).map(|_| (g.next() % 1025) as i16).collect();
+            let bias: [i32; 4] = core::array::from_fn(|_| g.next() % 4096);
+            let mut words = Vec::new();
+            for i in (0..n2).step_by(2) {
+                let mut chunk = [0u8; 16];
+                for (k, c) in chunk.chunks_exact_mut(4).enumerate() {
+                    let (ii, pair) = (i + k / 2, k % 2);
+                    let v = w[ii][2 * pair].wrapping_add(w[ii][2 * pair + 1].wrapping_shl(24));
+                    c.copy_from_slice(&v.to_le_bytes());
+                }
+                words.push(chunk);
+            }
+            let mut rec = [0u8; 32];
+            for p in 0..2 {
+                let init =
+                    (i64::from(bias[2 * p]) + (1 << 23)) + (i64::from(bias[2 * p + 1]) << 24);
+                rec[8 * p..8 * p + 8].copy_from_slice(&init.to_le_bytes());
+            }
+            let (xs, _) = x.as_chunks::<2>();
+            let want: [i32; 4] = core::array::from_fn(|c| {
+                bias[c] + (0..n2).map(|i| w[i][c] * i32::from(x[i])).sum::<i32>()
+            });
+            assert_eq!(dot_group(&words, &rec, xs), want);
+            assert_eq!(dot_group_bytes(&words, &rec, xs), want);
+        }
+    }
+
+    #[test]
+    fn input_quantisation_rounds_and_saturates() {
+        // t = s·a + b with b = 1024.5: q = round_half_up(s·a).
+        let q = |s: f32| quantise_input(s, 1.0, 1024.5);
+        assert_eq!(q(0.0), 0);
+        assert_eq!(q(0.49), 0);
+        assert_eq!(q(0.5), 1);
+        assert_eq!(q(-0.5), 0);
+        assert_eq!(q(-0.51), -1);
+        assert_eq!(q(1022.6), 1023);
+        assert_eq!(q(1e9), 1023);
+        assert_eq!(q(-1e9), -1024);
+        assert_eq!(q(f32::INFINITY), 1023);
+        assert_eq!(q(f32::NEG_INFINITY), -1024);
+    }
+}

@@ -1,0 +1,269 @@
+//! Evaluation: the verdict ([`ConstraintModel::is_feasible`], [`ConstraintModel::check`]), the logit and
+//! the probability; the int8 path drives the kernels of `kernel.rs` over one scratch on the stack, the
+//! f32 path is a forward pass over the weights in place.
+
+use super::{ConstraintModel, StateError};
+use crate::format::{
+    f32_at, ModelKind, F32_CHANNEL_LEN, INT8_GROUP, MAX_LAYERS, MAX_SCRATCH, MAX_WIDTH,
+};
+use crate::kernel;
+use crate::verdict::is_feasible_logit;
+
+impl ConstraintModel<'_> {
+    /// `true` when `state` is feasible: `ζθ(state) > d`.
+    ///
+    /// Fail-safe: a state of the wrong length or with a NaN/infinite entry is **infeasible**.
+    /// For int8 models the verdict is an integer comparison of the output accumulator with the integer
+    /// threshold; no floating point is used after the inputs are quantised.
+    #[inline]
+    pub fn is_feasible(&self, state: &[f32]) -> bool {
+        matches!(self.check(state), Ok(true))
+    }
+
+    /// Like [`is_feasible`](Self::is_feasible) but reports why a state could not be evaluated.
+    #[inline]
+    pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
+        self.validate_state(state)?;
+        match self.kind {
+            ModelKind::Int8 => Ok(self.int8_feasible(state)),
+            ModelKind::F32 => self.f32_check(state),
+        }
+    }
+
+    /// The f32 verdict, out of line so that the int8 path of [`check`](Self::check) stays a tail call.
+    #[inline(never)]
+    fn f32_check(&self, state: &[f32]) -> Result<bool, StateError> {
+        Ok(is_feasible_logit(
+            self.finite_f32_logit(state)?,
+            self.logit_threshold,
+        ))
+    }
+
+    /// The f32 logit, or [`StateError::Overflow`] when it is not finite. An overflow anywhere in the
+    /// network makes the logit non-finite: every output of a layer is a dot product over all of its
+    /// inputs, and an infinite input gives an infinite or NaN term (`∞·0` is NaN), so one finiteness
+    /// test of the result covers every intermediate value.
+    fn finite_f32_logit(&self, state: &[f32]) -> Result<f32, StateError> {
+        let l = self.f32_logit(state);
+        if l.is_finite() {
+            Ok(l)
+        } else {
+            Err(StateError::Overflow)
+        }
+    }
+
+    /// The feasibility probability `ζθ(state) = sigmoid(logit)`, in `[0, 1]` (never NaN).
+    ///
+    /// Informative only: it is computed in f32, so for states within rounding distance of the threshold
+    /// it may compare with `d` differently from the verdict; decide with [`is_feasible`](Self::is_feasible)
+    /// or [`check`](Self::check). f32 models whose arithmetic overflows return [`StateError::Overflow`].
+    pub fn feasibility(&self, state: &[f32]) -> Result<f32, StateError> {
+        let l = self.logit(state)?;
+        Ok(1.0 / (1.0 + libm::expf(-l)))
+    }
+
+    /// The network's output logit for `state` (for int8 models: the output accumulator times
+    /// [`logit_scale`](Self::logit_scale)).
+    pub fn logit(&self, state: &[f32]) -> Result<f32, StateError> {
+        self.validate_state(state)?;
+        Ok(match self.kind {
+            // Finite: |A| < 2^23 and ℓ·2^23 is finite (checked at load).
+            ModelKind::Int8 => self.int8_accumulator(state) as f32 * self.logit_scale,
+            ModelKind::F32 => self.finite_f32_logit(state)?,
+        })
+    }
+
+    /// int8 models: the raw int32 output accumulator for `state` (`None` for f32 models). The state is
+    /// feasible iff this is `≥` [`threshold_int`](Self::threshold_int).
+    pub fn accumulator(&self, state: &[f32]) -> Result<Option<i32>, StateError> {
+        self.validate_state(state)?;
+        Ok(match self.kind {
+            ModelKind::Int8 => Some(self.int8_accumulator(state)),
+            ModelKind::F32 => None,
+        })
+    }
+
+    /// The state has the model's length and only finite entries.
+    pub(super) fn validate_state(&self, state: &[f32]) -> Result<(), StateError> {
+        if state.len() != self.state_dim {
+            return Err(StateError::WrongLength {
+                expected: self.state_dim,
+                found: state.len(),
+            });
+        }
+        match state.iter().position(|v| !v.is_finite()) {
+            Some(index) => Err(StateError::NotFinite { index }),
+            None => Ok(()),
+        }
+    }
+
+    /// `int8_accumulator(state) >= threshold_int`, with the compare inside: the call from `is_feasible` is
+    /// then a tail call (no stack frame of its own in the caller).
+    #[inline(never)]
+    fn int8_feasible(&self, state: &[f32]) -> bool {
+        self.int8_kernel(state) >= self.threshold_int
+    }
+
+    #[inline(never)]
+    fn int8_accumulator(&self, state: &[f32]) -> i32 {
+        self.int8_kernel(state)
+    }
+
+    #[inline(always)]
+    fn int8_kernel(&self, state: &[f32]) -> i32 {
+        // One scratch of i16 activations, 16 groups of 4: a layer reads its inputs at one end and writes
+        // its outputs, four at a time, at the other (`⌈in_dim⌉₄ + ⌈out_dim⌉₄ ≤ MAX_SCRATCH`, checked at
+        // load). Every slot read is written first (inputs, then each layer's outputs), except an odd
+        // layer input's padding slot, whose weights are zero: any value will do. `black_box` keeps LLVM
+        // from turning this fill into a call of `memclr` (174 bytes of flash on Cortex-M4).
+        //
+        // Every step below is total: lengths come from the slices (`zip`), the split index is masked
+        // into range and sub-slices are taken with clamped indices, so the kernel has no failure to
+        // report (the loader makes the layout the intended one).
+        let fill = core::hint::black_box([0i16; INT8_GROUP]);
+        let mut scratch = [fill; MAX_SCRATCH / INT8_GROUP];
+        let (coeffs, _) = self.input_quant.as_chunks::<8>();
+        for (q, (&idx, ab)) in scratch
+            .as_flattened_mut()
+            .iter_mut()
+            .zip(self.inputs.iter().zip(coeffs))
+        {
+            let s = state.get(idx as usize).copied().unwrap_or(0.0);
+            let (a, b) = (f32_at(ab, 0), f32_at(ab, 4));
+            *q = kernel::quantise_input(s, a, b);
+        }
+        let hidden = self.layer_count.saturating_sub(1);
+        for l in self.layers.iter().take(hidden) {
+            // `split & 15 < 16`: never out of range (the loader stores 1 ..= 15).
+            let (lo, hi) = scratch.split_at_mut(l.split & (MAX_SCRATCH / INT8_GROUP - 1));
+            let (x, y) = if l.out_front { (&*hi, lo) } else { (&*lo, hi) };
+            let (pairs, _) = x.as_flattened().as_chunks::<2>();
+            let x = head(tail(pairs, l.x_off), l.pairs);
+            kernel::hidden_layer_i8(l.weights, l.channels, l.sigma, x, y);
+        }
+        let last = &self.layers[hidden.min(MAX_LAYERS - 1)];
+        let x = head(tail(scratch.as_flattened(), last.x_off), last.in_dim);
+        kernel::output_i8(last.weights, last.bias, x)
+    }
+
+    /// The f32 forward pass: normalised inputs, then per layer `φ(W·x + b)` with the weights read in place
+    /// from the file bytes ([`dot_f32`]); two `MAX_WIDTH` activation vectors on the stack.
+    fn f32_logit(&self, state: &[f32]) -> f32 {
+        let mut x = [0.0f32; MAX_WIDTH];
+        for (v, (&idx, ms)) in x
+            .iter_mut()
+            .zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)))
+        {
+            let s = state.get(idx as usize).copied().unwrap_or(0.0);
+            *v = (s - f32_at(ms, 0)) * f32_at(ms, 4);
+        }
+        for layer in self.layers.iter().take(self.layer_count) {
+            let n = layer.in_dim.clamp(1, MAX_WIDTH);
+            let mut y = [0.0f32; MAX_WIDTH];
+            let rows = layer.weights.chunks_exact(n * 4);
+            let biases = layer.channels.chunks_exact(F32_CHANNEL_LEN);
+            for (out, (w, bias)) in y.iter_mut().zip(rows.zip(biases)) {
+                let z = dot_f32(w, head(&x, n)) + f32_at(bias, 0);
+                *out = layer.activation.apply(z);
+            }
+            x = y;
+        }
+        x[0]
+    }
+}
+
+/// `s[from ..]`, total (empty when `from` is past the end).
+#[inline(always)]
+fn tail<T>(s: &[T], from: usize) -> &[T] {
+    s.split_at(from.min(s.len())).1
+}
+
+/// `s[.. n]`, total (all of `s` when it is shorter).
+#[inline(always)]
+fn head<T>(s: &[T], n: usize) -> &[T] {
+    s.split_at(n.min(s.len())).0
+}
+
+/// `Σ_i w_i·x_i` over the little-endian f32 weights `w` (4 bytes each, decoded where they lie: no copy)
+/// and `x`, up to the shorter of the two.
+///
+/// The summation order is the one of `nalgebra`'s `dot`, which the f32 path used before, so that f32
+/// models give the same bits as then: eight partial sums `s₀ … s₇` over the blocks of eight products
+/// (`s_k` takes the products `8j + k`), combined as `(((0 + (s₀ + s₄)) + (s₁ + s₅)) + (s₂ + s₆)) +
+/// (s₃ + s₇)`, then the remaining products added one by one.
+#[inline]
+fn dot_f32(w: &[u8], x: &[f32]) -> f32 {
+    let (w, _) = w.as_chunks::<4>();
+    let n = w.len().min(x.len());
+    let (w8, w_rest) = head(w, n).as_chunks::<8>();
+    let (x8, x_rest) = head(x, n).as_chunks::<8>();
+    let mut s = [0.0f32; 8];
+    for (w, x) in w8.iter().zip(x8) {
+        for ((s, w), x) in s.iter_mut().zip(w).zip(x) {
+            *s += f32::from_le_bytes(*w) * x;
+        }
+    }
+    let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
+    let mut sum = 0.0f32;
+    sum += s0 + s4;
+    sum += s1 + s5;
+    sum += s2 + s6;
+    sum += s3 + s7;
+    for (w, x) in w_rest.iter().zip(x_rest) {
+        sum += f32::from_le_bytes(*w) * x;
+    }
+    sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::dot_f32;
+
+    extern crate std;
+    use std::vec::Vec;
+
+    /// What the f32 path computed with nalgebra (0.35, `rows(0, n).dot(..)`), written out.
+    fn nalgebra_order(w: &[f32], x: &[f32]) -> f32 {
+        let n = w.len();
+        let mut acc = [0.0f32; 8];
+        let mut i = 0;
+        while n - i >= 8 {
+            for k in 0..8 {
+                acc[k] += w[i + k] * x[i + k];
+            }
+            i += 8;
+        }
+        let mut res = 0.0f32;
+        res += acc[0] + acc[4];
+        res += acc[1] + acc[5];
+        res += acc[2] + acc[6];
+        res += acc[3] + acc[7];
+        for k in i..n {
+            res += w[k] * x[k];
+        }
+        res
+    }
+
+    #[test]
+    fn dot_f32_sums_in_nalgebras_order() {
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            // Mixed magnitudes, so that a different summation order would show.
+            f32::from_bits((seed as u32 & 0x807F_FFFF) | ((100 + (seed >> 40) as u32 % 56) << 23))
+        };
+        for n in [1usize, 2, 3, 7, 8, 9, 15, 16, 17, 33, 63, 64] {
+            for _ in 0..200 {
+                let w: Vec<f32> = (0..n).map(|_| next()).collect();
+                let x: Vec<f32> = (0..n).map(|_| next()).collect();
+                let bytes: Vec<u8> = w.iter().flat_map(|v| v.to_le_bytes()).collect();
+                let want = nalgebra_order(&w, &x);
+                assert_eq!(dot_f32(&bytes, &x).to_bits(), want.to_bits(), "n = {n}");
+            }
+        }
+        assert_eq!(dot_f32(&[], &[1.0]), 0.0);
+        assert_eq!(dot_f32(&1.5f32.to_le_bytes(), &[2.0, 7.0]), 3.0);
+    }
+}

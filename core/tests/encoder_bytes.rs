@@ -1,0 +1,80 @@
+//! The encoder's output, pinned: a fixed set of float models (several shapes, both weight layouts,
+//! ReLU / LeakyReLU / identity-slope hidden layers, state names and a verdict record) is encoded to int8
+//! and f32, and the CRC-32 and length of every file must equal the values recorded when this test was
+//! written (before the encoder was split into modules for issue 14). A refactor of the encoder must
+//! leave every byte unchanged; a deliberate format change updates `PINNED` and says why.
+
+mod common;
+
+use common::random_mlp::RandomMlp;
+use pucl_core::format::crc32;
+use pucl_core::{encode_f32, encode_int8, encoded_len_bound, Metadata, VerdictInfo};
+
+/// `(seed, state_dim, hidden widths, slope, threshold, calibration states)`.
+type Case = (u64, usize, &'static [usize], f32, f32, usize);
+
+const CASES: [Case; 8] = [
+    (42, 3, &[16, 16], 0.01, 0.3, 2000), // the benchmark's model
+    (1, 2, &[16, 16], 0.1, 0.25, 500),   // the shipped models' shape, InOut layout
+    (2, 1, &[5, 7], 0.0, 0.5, 100),      // ReLU, odd widths
+    (3, 5, &[3], 1.0, 0.1, 100),         // identity slope, odd input count
+    (4, 2, &[32, 24, 8], 0.2, 0.7, 300),
+    (5, 3, &[4, 3], 0.1, 0.4, 50),
+    (6, 7, &[1], 0.05, 0.9, 20), // one hidden channel
+    (7, 4, &[60], 0.3, 0.45, 200),
+];
+
+/// `(int8 length, int8 CRC-32, f32 length, f32 CRC-32)` per case, recorded before the refactor (the
+/// CRC-32 each file stores, i.e. of all its bytes but the trailer).
+const PINNED: [(usize, u32, usize, u32); 8] = [
+    (0x446, 0x36bb_ae19, 0x61a, 0x14fa_daca),
+    (0x3ea, 0x588c_4c11, 0x5c7, 0x35d4_22c6),
+    (0x181, 0xaa34_e559, 0x15f, 0x99fb_facc),
+    (0x132, 0x0873_8493, 0x109, 0x745e_3b67),
+    (0xaad, 0x8f32_8caa, 0x11b2, 0x3c66_570c),
+    (0x134, 0xead4_ca7b, 0x120, 0x5d61_6897),
+    (0x176, 0x1bd6_173c, 0xff, 0x38dd_5c3c),
+    (0x4c2, 0x5dc6_3dc4, 0x645, 0x5b84_d0c1),
+];
+
+fn encode(case: &Case, verdict: bool) -> (Vec<u8>, Vec<u8>) {
+    let &(seed, state_dim, widths, slope, threshold, n_cal) = case;
+    let mlp = RandomMlp::new(seed, state_dim, widths, slope, threshold);
+    let calibration = mlp.calibration(seed + 100, n_cal);
+    let layers = mlp.layers();
+    let spec = mlp.spec(&layers);
+    let names = ["a", "b", "c", "d", "e", "f", "g"];
+    let mut meta = Metadata::new("pinned", &names[..state_dim], seed);
+    if verdict {
+        meta.float_iou = 0.875;
+        meta.quant_iou = 0.8125;
+        meta.agreement = 0.996;
+        meta.verdict = VerdictInfo {
+            members: 8,
+            calibration: 0.95,
+            held_out_feasible: 0.9,
+            spread: 0.01,
+        };
+    }
+    let mut a = vec![0u8; encoded_len_bound(&spec, &meta)];
+    let mut b = a.clone();
+    let n = encode_int8(&spec, &calibration, &meta, &mut a).expect("int8 encodes");
+    let m = encode_f32(&spec, &meta, &mut b).expect("f32 encodes");
+    a.truncate(n);
+    b.truncate(m);
+    (a, b)
+}
+
+#[test]
+fn encoder_output_is_byte_identical_to_the_pinned_files() {
+    let mut got = Vec::new();
+    for (k, case) in CASES.iter().enumerate() {
+        let (a, b) = encode(case, k % 2 == 0);
+        // The CRC-32 of everything before the trailer (a file's CRC over itself is a constant residue).
+        let crc = |f: &[u8]| crc32(&f[..f.len() - 4]);
+        got.push((a.len(), crc(&a), b.len(), crc(&b)));
+    }
+    for (k, (g, p)) in got.iter().zip(PINNED).enumerate() {
+        assert_eq!(*g, p, "case {k} {:?}: got {got:x?}", CASES[k]);
+    }
+}
