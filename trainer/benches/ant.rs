@@ -6,7 +6,7 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pucl_trainer::env::ant::AntWall;
 use pucl_trainer::env::Environment;
-use pucl_trainer::{Ppo, PpoConfig, TrueCost};
+use pucl_trainer::{Ppo, TrueCost};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
@@ -35,7 +35,9 @@ fn env_steps(c: &mut Criterion) {
 
 fn ppo_steps(c: &mut Criterion) {
     let env = AntWall::new().unwrap();
-    let config = PpoConfig::for_env("ant-wall");
+    let config = pucl_trainer::config::TrainConfig::builtin("ant-wall")
+        .unwrap()
+        .ppo;
     let batch = config.n_envs * config.n_steps;
     let mut agent = Ppo::new(config, &env, 0);
     agent.learn(&env, &TrueCost, batch); // warm-up

@@ -1,4 +1,4 @@
-//! Atomic file writes: every file the trainer produces (models, demonstrations, logs, configs,
+//! Atomic file writes: every file the trainer produces (models, demonstrations, logs, configs, plots,
 //! checkpoints, keys) is written to a temporary sibling, flushed to disk, renamed over the target, and
 //! the directory is flushed too, so that a crash, a power loss or a full disk never leaves a
 //! half-written file behind and a completed write survives power loss (the rename itself is only

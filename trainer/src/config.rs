@@ -5,11 +5,14 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::conservative::ConservativeConfig;
-use crate::env::Variant;
-use crate::learners::{MeclConfig, Method, PuclConfig};
+use serde::de::DeserializeOwned;
+
+use crate::conservative::config::ConservativeConfig;
+use crate::env::{Variant, NAMES};
+use crate::learners::{Bc, ConstraintLearner, Mecl, MeclConfig, Method, Pu, Pucl, PuclConfig};
 use crate::ppo::PpoConfig;
 use crate::pu::{ClassifierConfig, PuConfig};
+use crate::validate::{require, OutOfRange};
 
 /// Everything that determines a PU training run (with the demonstrations and the seed).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -18,8 +21,8 @@ pub struct TrainConfig {
     /// Environment name (`point-circle`, `point-obstacle`).
     pub env: String,
     /// `"code"` (the authors' code values, default) or `"paper"` (the paper-text variants).
-    #[serde(default = "default_variant")]
-    pub variant: String,
+    #[serde(default)]
+    pub variant: Variant,
     /// The one seed that drives the run.
     pub seed: u64,
     /// The constraint learner: `pu` (default), `pu-no-memory`, `mecl`, `bc` or `bc2`.
@@ -59,17 +62,11 @@ pub struct TrainConfig {
     pub conservative: ConservativeConfig,
 }
 
-fn default_variant() -> String {
-    "code".into()
-}
-
 /// A configuration problem, with the offending key or file.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// No built-in configuration for this environment.
-    #[error(
-        "no built-in configuration for environment '{0}' (known: point-circle, point-obstacle)"
-    )]
+    #[error("no built-in configuration for environment '{0}' (known: {known})", known = NAMES.join(", "))]
     UnknownEnv(String),
     /// The file cannot be read.
     #[error("cannot read config '{path}': {source}")]
@@ -87,19 +84,102 @@ pub enum ConfigError {
         /// The parser's one-line message.
         message: String,
     },
+    /// A value is outside its range.
+    #[error("config {source_name}: {source}")]
+    OutOfRange {
+        /// Where the text came from.
+        source_name: String,
+        /// The key and its range.
+        source: OutOfRange,
+    },
     /// A `--set key=value` override is not of that form.
     #[error("override '{0}' is not of the form key=value (e.g. pu.alpha=0.1)")]
     BadOverride(String),
+    /// `--env` names another environment than the config file.
+    #[error("--env {given} disagrees with the config's env = \"{config}\"")]
+    EnvMismatch {
+        /// The `--env` value.
+        given: String,
+        /// The file's `env`.
+        config: String,
+    },
+    /// Neither `--env` nor `--config` was given.
+    #[error("give --env NAME ({known}) or --config FILE", known = NAMES.join(", "))]
+    NoEnv,
 }
 
-/// The built-in configuration text of an environment.
+/// Each built-in environment's training configuration (`trainer/configs/<env>.toml`) and expert
+/// configuration (`trainer/configs/experts/<env>.toml`, read by `pucl expert`).
+const BUILTIN: [(&str, &str, &str); 3] = [
+    (
+        "point-circle",
+        include_str!("../configs/point-circle.toml"),
+        include_str!("../configs/experts/point-circle.toml"),
+    ),
+    (
+        "point-obstacle",
+        include_str!("../configs/point-obstacle.toml"),
+        include_str!("../configs/experts/point-obstacle.toml"),
+    ),
+    (
+        "ant-wall",
+        include_str!("../configs/ant-wall.toml"),
+        include_str!("../configs/experts/ant-wall.toml"),
+    ),
+];
+
+fn builtin(env: &str) -> Result<&'static (&'static str, &'static str, &'static str), ConfigError> {
+    BUILTIN
+        .iter()
+        .find(|(name, _, _)| *name == env)
+        .ok_or_else(|| ConfigError::UnknownEnv(env.to_string()))
+}
+
+/// The built-in training configuration text of an environment (`trainer/configs/<env>.toml`).
 pub fn builtin_text(env: &str) -> Result<&'static str, ConfigError> {
-    match env {
-        "point-circle" => Ok(include_str!("../configs/point-circle.toml")),
-        "point-obstacle" => Ok(include_str!("../configs/point-obstacle.toml")),
-        "ant-wall" => Ok(include_str!("../configs/ant-wall.toml")),
-        other => Err(ConfigError::UnknownEnv(other.to_string())),
+    builtin(env).map(|b| b.1)
+}
+
+/// The built-in expert configuration text of an environment (`trainer/configs/experts/<env>.toml`).
+pub fn builtin_expert_text(env: &str) -> Result<&'static str, ConfigError> {
+    builtin(env).map(|b| b.2)
+}
+
+/// Reads a file's text, naming the file in the error.
+pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Unreadable {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// Parses TOML text into `T` after applying overrides such as `pu.alpha=0.1` or
+/// `classifier.hidden=[8,8]` (values are TOML; a bare word is taken as a string); `upgrade` may
+/// rewrite the table first (old spellings). Shared by the training and the expert configurations.
+pub fn parse_toml<T: DeserializeOwned>(
+    text: &str,
+    source_name: &str,
+    overrides: &[String],
+    upgrade: impl FnOnce(&mut toml::Table),
+) -> Result<T, ConfigError> {
+    let invalid = |message: String| ConfigError::Invalid {
+        source_name: source_name.to_string(),
+        message,
+    };
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+    upgrade(&mut table);
+    for o in overrides {
+        let (key, value) = o
+            .split_once('=')
+            .ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
+        let value = parse_value(value.trim());
+        set_path(&mut table, key.trim(), value).map_err(invalid)?;
     }
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))
 }
 
 impl TrainConfig {
@@ -110,45 +190,86 @@ impl TrainConfig {
 
     /// Reads a configuration file, then applies `key=value` overrides.
     pub fn read(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Unreadable {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = read_text(path)?;
         Self::parse(&text, &format!("'{}'", path.display()), overrides)
     }
 
     /// Parses TOML text and applies overrides such as `pu.alpha=0.1` or `classifier.hidden=[8,8]`
     /// (values are TOML; a bare word is taken as a string).
     pub fn parse(text: &str, source_name: &str, overrides: &[String]) -> Result<Self, ConfigError> {
-        let invalid = |message: String| ConfigError::Invalid {
-            source_name: source_name.to_string(),
-            message,
-        };
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
-        // Configurations saved before the learners existed said `pu.memory = false` for the
-        // ablation; they still load, as `method = "pu-no-memory"`.
-        if let Some(toml::Value::Table(pu)) = table.get_mut("pu") {
-            if let Some(memory) = pu.remove("memory") {
-                if memory.as_bool() == Some(false) && !table.contains_key("method") {
-                    table.insert("method".into(), toml::Value::String("pu-no-memory".into()));
+        let config: TrainConfig = parse_toml(text, source_name, overrides, |table| {
+            // Configurations saved before the learners existed said `pu.memory = false` for the
+            // ablation; they still load, as `method = "pu-no-memory"`.
+            if let Some(toml::Value::Table(pu)) = table.get_mut("pu") {
+                if let Some(memory) = pu.remove("memory") {
+                    if memory.as_bool() == Some(false) && !table.contains_key("method") {
+                        table.insert("method".into(), toml::Value::String("pu-no-memory".into()));
+                    }
                 }
             }
-        }
-        for o in overrides {
-            let (key, value) = o
-                .split_once('=')
-                .ok_or_else(|| ConfigError::BadOverride(o.clone()))?;
-            let value = parse_value(value.trim());
-            set_path(&mut table, key.trim(), value).map_err(invalid)?;
-        }
-        let config: TrainConfig = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| invalid(one_line(&e.to_string())))?;
+        })?;
         let config = config.with_method(config.method);
-        config.validate().map_err(invalid)?;
+        config
+            .validate()
+            .map_err(|source| ConfigError::OutOfRange {
+                source_name: source_name.to_string(),
+                source,
+            })?;
         Ok(config)
+    }
+
+    /// The configuration from a file or an environment's built-in one, plus overrides; `env` must
+    /// agree with the file's when both are given.
+    pub fn resolve(
+        file: Option<&Path>,
+        env: Option<&str>,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
+        match (file, env) {
+            (Some(file), env) => {
+                let c = Self::read(file, overrides)?;
+                match env {
+                    Some(e) if e != c.env => Err(ConfigError::EnvMismatch {
+                        given: e.to_string(),
+                        config: c.env,
+                    }),
+                    _ => Ok(c),
+                }
+            }
+            (None, Some(env)) => {
+                Self::parse(builtin_text(env)?, &format!("(built-in {env})"), overrides)
+            }
+            (None, None) => Err(ConfigError::NoEnv),
+        }
+    }
+
+    /// The constraint learner of this run's `method`, with its settings.
+    pub fn learner(&self) -> Box<dyn ConstraintLearner> {
+        match self.method {
+            Method::Pu => Box::new(Pu {
+                config: self.pu.clone(),
+                memory: true,
+            }),
+            Method::PuNoMemory => Box::new(Pu {
+                config: self.pu.clone(),
+                memory: false,
+            }),
+            Method::Pucl => Box::new(Pucl {
+                pu: self.pu.clone(),
+                config: self.pucl.clone(),
+            }),
+            Method::Mecl => Box::new(Mecl {
+                config: self.mecl.clone(),
+            }),
+            Method::Bc => Box::new(Bc {
+                method: Method::Bc,
+                d: 0.5,
+            }),
+            Method::Bc2 => Box::new(Bc {
+                method: Method::Bc2,
+                d: 0.2,
+            }),
+        }
     }
 
     /// The configuration for a run of `method`: the method's own settings (the `[mecl]` table's
@@ -180,20 +301,8 @@ impl TrainConfig {
         c
     }
 
-    /// The environment variant.
-    pub fn variant(&self) -> Result<Variant, String> {
-        match self.variant.as_str() {
-            "code" => Ok(Variant::Code),
-            "paper" => Ok(Variant::Paper),
-            other => Err(format!(
-                "variant must be \"code\" or \"paper\", got \"{other}\""
-            )),
-        }
-    }
-
     /// Checks value ranges that types cannot express.
-    pub fn validate(&self) -> Result<(), String> {
-        self.variant()?;
+    pub fn validate(&self) -> Result<(), OutOfRange> {
         self.pu.label_frequency.validate()?;
         self.pucl.validate()?;
         self.conservative.validate()?;
@@ -203,19 +312,13 @@ impl TrainConfig {
             ("classifier.epochs", self.classifier.epochs),
             ("classifier.batch_size", self.classifier.batch_size),
         ];
-        if let Some((k, _)) = positive.iter().find(|(_, v)| *v == 0) {
-            return Err(format!("{k} must be at least 1"));
+        for (key, v) in positive {
+            require(v >= 1, key, "at least 1", v)?;
         }
-        if !(self.pu.memory_fraction >= 1.0) {
-            return Err(format!(
-                "pu.memory_fraction (N_m) must be at least 1, got {}",
-                self.pu.memory_fraction
-            ));
-        }
-        if !(self.classifier.lr > 0.0) {
-            return Err("classifier.lr must be positive".into());
-        }
-        Ok(())
+        let n_m = self.pu.memory_fraction;
+        require(n_m >= 1.0, "pu.memory_fraction (N_m)", "at least 1", n_m)?;
+        let lr = self.classifier.lr;
+        require(lr > 0.0, "classifier.lr", "positive", lr)
     }
 
     /// The configuration as TOML (what is saved beside a run).
@@ -268,6 +371,18 @@ mod tests {
         assert_eq!(o.classifier.hidden, vec![16, 16]);
         assert_eq!(o.pu.memory_fraction, 3.0);
         assert_eq!(o.ppo.penalty_weight, 1.0);
+    }
+
+    #[test]
+    fn every_environment_has_its_builtin_configs() {
+        let names: Vec<&str> = BUILTIN.iter().map(|b| b.0).collect();
+        assert_eq!(names, NAMES);
+        for env in NAMES {
+            assert_eq!(TrainConfig::builtin(env).unwrap().env, *env);
+            assert!(builtin_expert_text(env)
+                .unwrap()
+                .contains(&format!("env = \"{env}\"")));
+        }
     }
 
     #[test]

@@ -5,12 +5,23 @@
 //! carry no rewards: returns are computed by re-simulating each recorded step in the environment
 //! ([`Trajectory::from_recorded`]).
 //!
-//! Numbers are written in Rust's shortest round-trip form, so a written file reads back bit for bit.
+//! Numbers are written in Rust's shortest round-trip form (`f32`'s `Display`: `1`, `0.00009960766`),
+//! so a written file reads back bit for bit and the committed files are re-written byte for byte;
+//! `csv`'s own float form (`ryu`: `1.0`) would change them, so fields are formatted here and
+//! `csv` only joins and splits them.
 
 use crate::env::Environment;
 use crate::trajectory::Trajectory;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+
+/// A `csv` writer into memory (`\n` line ends, fields quoted only where needed: never for numbers).
+fn csv_writer() -> csv::Writer<Vec<u8>> {
+    csv::Writer::from_writer(Vec::new())
+}
+
+fn csv_text(w: csv::Writer<Vec<u8>>) -> String {
+    String::from_utf8(w.into_inner().expect("in memory")).expect("CSV is UTF-8")
+}
 
 /// What went wrong reading or writing demonstrations. Each message names the file and the problem.
 #[derive(Debug, thiserror::Error)]
@@ -133,30 +144,37 @@ impl Demonstrations {
             .chain(expected_columns(env))
             .collect();
         let expected = columns[2..].join(",");
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-        let (_, header) =
-            lines
-                .find(|(_, l)| !l.trim().is_empty())
-                .ok_or_else(|| DemoError::Empty {
-                    path: source.into(),
-                    expected: expected.clone(),
-                })?;
-        let found: Vec<&str> = header.split(',').map(str::trim).collect();
-        if found.len() != columns.len() {
+        // `csv` skips empty lines and takes `\r\n` as a line end; a line of blanks is one empty
+        // field, skipped here. Column counts are checked here, with the file's line numbers.
+        let mut records = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes())
+            .into_records()
+            .filter(|r| !matches!(r, Ok(r) if r.len() == 1 && r[0].is_empty()));
+        let line_of = |r: &csv::StringRecord| r.position().map_or(0, |p| p.line() as usize);
+        // `csv` fails only on invalid UTF-8 or a failing reader, neither possible on a `&str`.
+        let valid = |r: csv::Result<csv::StringRecord>| r.expect("a &str is valid UTF-8");
+        let header = records
+            .next()
+            .ok_or_else(|| DemoError::Empty {
+                path: source.into(),
+                expected: expected.clone(),
+            })
+            .map(valid)?;
+        if header.len() != columns.len() {
             return Err(DemoError::WrongColumnCount {
                 path: source.into(),
-                line: 1,
+                line: line_of(&header),
                 expected: columns.len(),
-                found: found.len(),
+                found: header.len(),
             });
         }
-        if found.iter().zip(&columns).any(|(f, c)| f != c) {
+        if header.iter().zip(&columns).any(|(f, c)| f != c) {
             return Err(DemoError::UnknownColumns {
                 path: source.into(),
-                found: header.into(),
+                found: header.iter().collect::<Vec<_>>().join(","),
                 expected,
             });
         }
@@ -164,11 +182,9 @@ impl Demonstrations {
         let mut trajectories = Vec::new();
         let (mut states, mut actions): (Vec<Vec<f32>>, Vec<Vec<f32>>) = (Vec::new(), Vec::new());
         let mut current: Option<u64> = None;
-        for (line, row) in lines {
-            if row.trim().is_empty() {
-                continue;
-            }
-            let fields: Vec<&str> = row.split(',').map(str::trim).collect();
+        for record in records {
+            let fields = valid(record);
+            let line = line_of(&fields);
             if fields.len() != columns.len() {
                 return Err(DemoError::WrongColumnCount {
                     path: source.into(),
@@ -232,19 +248,22 @@ impl Demonstrations {
 
     /// The CSV text of these demonstrations (columns `traj,t,<state names>,<action names>`).
     pub fn to_csv(&self, env: &dyn Environment) -> String {
-        let mut out = String::from("traj,t,");
-        out.push_str(&expected_columns(env).join(","));
-        out.push('\n');
+        let mut w = csv_writer();
+        w.write_record(
+            ["traj", "t"]
+                .into_iter()
+                .map(String::from)
+                .chain(expected_columns(env)),
+        )
+        .expect("in memory");
         for (i, tr) in self.trajectories.iter().enumerate() {
             for (t, (s, a)) in tr.states.iter().zip(&tr.actions).enumerate() {
-                write!(out, "{i},{t}").unwrap();
-                for v in s.iter().chain(a) {
-                    write!(out, ",{v}").unwrap();
-                }
-                out.push('\n');
+                let numbers = s.iter().chain(a).map(f32::to_string);
+                w.write_record([i.to_string(), t.to_string()].into_iter().chain(numbers))
+                    .expect("in memory");
             }
         }
-        out
+        csv_text(w)
     }
 
     /// Writes the CSV atomically (a temporary file in the same folder, then a rename).
@@ -260,23 +279,27 @@ impl Demonstrations {
     /// A summary CSV, one row per trajectory: `traj,<start_ state names>,return,length,violations`
     /// (violations: truly infeasible visited states, empty if unknown).
     pub fn summary_csv(&self, env: &dyn Environment) -> String {
-        let mut out = String::from("traj");
-        for n in env.state_names() {
-            write!(out, ",start_{n}").unwrap();
-        }
-        out.push_str(",return,length,violations\n");
+        let mut w = csv_writer();
+        let starts = env.state_names().into_iter().map(|n| format!("start_{n}"));
+        let header = std::iter::once("traj".to_string())
+            .chain(starts)
+            .chain(["return", "length", "violations"].map(String::from));
+        w.write_record(header).expect("in memory");
         for (i, tr) in self.trajectories.iter().enumerate() {
-            write!(out, "{i}").unwrap();
-            for v in tr.start() {
-                write!(out, ",{v}").unwrap();
-            }
             let violations = tr
                 .true_violations(env)
                 .map(|v| v.to_string())
                 .unwrap_or_default();
-            writeln!(out, ",{},{},{}", tr.episode_return, tr.len(), violations).unwrap();
+            let row = std::iter::once(i.to_string())
+                .chain(tr.start().iter().map(f32::to_string))
+                .chain([
+                    tr.episode_return.to_string(),
+                    tr.len().to_string(),
+                    violations,
+                ]);
+            w.write_record(row).expect("in memory");
         }
-        out
+        csv_text(w)
     }
 
     /// The start state of each trajectory.

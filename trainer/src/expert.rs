@@ -4,19 +4,33 @@
 //! One seed drives everything: the agent (weights, training) uses it directly, the demonstration
 //! start states a separate ChaCha8 stream of the same seed.
 
-use crate::cost::TrueCost;
-use crate::demos::Demonstrations;
-use crate::env::Environment;
-use crate::ppo::{Ppo, PpoConfig, PpoStats};
-use crate::trajectory::Trajectory;
+use std::path::Path;
+
 use pucl_core::robot::obstacle;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
-/// How an expert is trained and how its demonstrations are recorded.
-#[derive(Clone, Debug, PartialEq)]
+use crate::config::{builtin_expert_text, parse_toml, read_text, ConfigError};
+use crate::cost::TrueCost;
+use crate::demos::Demonstrations;
+use crate::env::{Environment, Variant};
+use crate::ppo::{Ppo, PpoConfig, PpoStats};
+use crate::trajectory::Trajectory;
+use crate::validate::require;
+
+/// How an expert is trained and how its demonstrations are recorded: `trainer/configs/experts/<env>.toml`
+/// (built in), or a file given to `pucl expert --config`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ExpertConfig {
+    /// Environment name.
+    pub env: String,
+    /// Which numbers the environment uses where paper and code differ.
+    #[serde(default)]
+    pub variant: Variant,
     /// PPO hyperparameters (the penalty weight applies to the true cost).
+    #[serde(default)]
     pub ppo: PpoConfig,
     /// Training budget in environment steps.
     pub timesteps: usize,
@@ -30,58 +44,37 @@ pub struct ExpertConfig {
     /// rejected and another start is drawn.
     pub max_starts: usize,
     /// Experts trained (seeds `seed`, `seed + 1`, …); the demonstrations are recorded by the one
-    /// whose demonstrations (same start states for all) earn the highest mean return. PPO from one
-    /// seed can settle on a poor local optimum: on Point-Circle the seed-0 expert drives every start
-    /// to the same entry of the circle (bottom right), so its demonstrations never reach the upper
-    /// half of the walls.
+    /// whose demonstrations (same start states for all) earn the highest mean return.
     pub members: usize,
 }
 
 impl ExpertConfig {
-    /// The settings used for the committed demonstrations of a built-in environment: Point-Circle
-    /// 20 × 150 steps, the best of three experts trained 1M steps each with the paper's w_p = 0.5; Point-Obstacle 6 × 175
-    /// steps after 2M steps with w_p = 5 (with the paper's w_p = 1 the expert learns to cut
-    /// through the obstacle from starts below it; a stronger penalty makes it go around); Ant-Wall
-    /// 45 × 500 steps after 1M steps with w_p = 5.
-    pub fn for_env(name: &str) -> Self {
-        let ppo = PpoConfig::for_env(name);
-        match name {
-            "point-obstacle" => ExpertConfig {
-                ppo: PpoConfig {
-                    penalty_weight: 5.0,
-                    ..ppo
-                },
-                timesteps: 2_000_000,
-                demos: obstacle::DEMO_COUNT,
-                demo_len: obstacle::EPISODE_LEN,
-                deterministic: true,
-                max_starts: 10 * obstacle::DEMO_COUNT,
-                members: 1,
-            },
-            // Ant-Wall: the Ant-Wall PPO settings with w_p = 5 on the true cost; 45 × 500-step
-            // demonstrations. The budget is what a 2-core machine trains in about 15 minutes.
-            "ant-wall" => ExpertConfig {
-                ppo: PpoConfig {
-                    penalty_weight: 5.0,
-                    ..ppo
-                },
-                timesteps: 1_000_000,
-                demos: 45,
-                demo_len: 500,
-                deterministic: true,
-                max_starts: 450,
-                members: 1,
-            },
-            _ => ExpertConfig {
-                ppo,
-                timesteps: 1_000_000,
-                demos: pucl_core::robot::circle::DEMO_COUNT,
-                demo_len: pucl_core::robot::circle::DEMO_LEN,
-                deterministic: true,
-                max_starts: 10 * pucl_core::robot::circle::DEMO_COUNT,
-                members: 3,
-            },
-        }
+    /// The built-in expert configuration of an environment (`trainer/configs/experts/<env>.toml`)
+    /// with `key=value` overrides.
+    pub fn builtin(env: &str, overrides: &[String]) -> Result<Self, ConfigError> {
+        Self::parse(
+            builtin_expert_text(env)?,
+            &format!("(built-in expert {env})"),
+            overrides,
+        )
+    }
+
+    /// An expert configuration file with `key=value` overrides.
+    pub fn read(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
+        let text = read_text(path)?;
+        Self::parse(&text, &format!("'{}'", path.display()), overrides)
+    }
+
+    /// Parses expert configuration TOML and applies overrides.
+    pub fn parse(text: &str, source_name: &str, overrides: &[String]) -> Result<Self, ConfigError> {
+        let c: ExpertConfig = parse_toml(text, source_name, overrides, |_| {})?;
+        let out_of_range = |source| ConfigError::OutOfRange {
+            source_name: source_name.to_string(),
+            source,
+        };
+        require(c.demos >= 1, "demos", "at least 1", c.demos).map_err(out_of_range)?;
+        require(c.demo_len >= 1, "demo_len", "at least 1", c.demo_len).map_err(out_of_range)?;
+        Ok(c)
     }
 }
 
@@ -251,32 +244,48 @@ pub fn quality(env: &dyn Environment, demos: &Demonstrations) -> DemoQuality {
     }
 }
 
+/// Why a demonstration set misses the acceptance criteria of the built-in experts.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BelowAcceptance {
+    /// Too few demonstrations were free of violations.
+    #[error("only {count} of {wanted} demonstrations were free of violations")]
+    TooFew {
+        /// Accepted demonstrations.
+        count: usize,
+        /// Asked for.
+        wanted: usize,
+    },
+    /// Some demonstration visited truly infeasible states.
+    #[error("{0} truly infeasible states visited")]
+    Violations(usize),
+    /// Point-Circle's mean return is below 12 per 150 steps.
+    #[error("mean return {0:.2} < 12")]
+    LowReturn(f32),
+    /// A Point-Obstacle demonstration ends away from the goal.
+    #[error("a demonstration ends {0:.2} from the goal (> {radius})", radius = obstacle::GOAL_RADIUS)]
+    MissesGoal(f32),
+}
+
 /// The acceptance criteria of the built-in experts: zero true violations; Point-Circle mean return
 /// ≥ 12 per 150 steps; Point-Obstacle every demonstration ending within 0.3 of the goal.
-/// `Err` says which criterion failed.
 pub fn check_acceptance(
     env: &dyn Environment,
     q: &DemoQuality,
     wanted: usize,
-) -> Result<(), String> {
+) -> Result<(), BelowAcceptance> {
     if q.count < wanted {
-        return Err(format!(
-            "only {} of {wanted} demonstrations were free of violations",
-            q.count
-        ));
+        return Err(BelowAcceptance::TooFew {
+            count: q.count,
+            wanted,
+        });
     }
     if q.violations > 0 {
-        return Err(format!("{} truly infeasible states visited", q.violations));
+        return Err(BelowAcceptance::Violations(q.violations));
     }
     match env.name() {
-        "point-circle" if q.mean_return < 12.0 => {
-            Err(format!("mean return {:.2} < 12", q.mean_return))
-        }
+        "point-circle" if q.mean_return < 12.0 => Err(BelowAcceptance::LowReturn(q.mean_return)),
         "point-obstacle" => match q.max_goal_distance {
-            Some(d) if d > obstacle::GOAL_RADIUS => Err(format!(
-                "a demonstration ends {d:.2} from the goal (> {})",
-                obstacle::GOAL_RADIUS
-            )),
+            Some(d) if d > obstacle::GOAL_RADIUS => Err(BelowAcceptance::MissesGoal(d)),
             _ => Ok(()),
         },
         _ => Ok(()),

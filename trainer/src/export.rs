@@ -12,9 +12,11 @@
 
 use std::path::Path;
 
-use pucl_core::model::Activation;
-use pucl_core::quant::{self, FloatLayer, FloatModelSpec, Metadata, VerdictInfo, WeightLayout};
 use pucl_core::ConstraintModel;
+use pucl_core::{
+    encode_f32, encoded_len_bound, Activation, FloatLayer, FloatModelSpec, Metadata, VerdictInfo,
+    WeightLayout,
+};
 
 use crate::atomic::write_atomic_group;
 use crate::conservative::VerdictReport;
@@ -75,7 +77,8 @@ pub fn encode(
     seed: u64,
 ) -> Result<Exported, ExportError> {
     let grid = env.grid();
-    let inv_scale: Vec<f32> = zeta.norm.scale.iter().map(|s| 1.0 / s).collect();
+    // The trainer divides by the standard deviation; the file's `scale` multiplies.
+    let scale: Vec<f32> = zeta.norm.std.iter().map(|s| 1.0 / s).collect();
     let layers: Vec<FloatLayer<'_>> = zeta
         .layers
         .iter()
@@ -97,7 +100,7 @@ pub fn encode(
         state_dim: env.state_dim(),
         inputs: &zeta.inputs,
         mean: &zeta.norm.mean,
-        scale: &inv_scale,
+        scale: &scale,
         layers: &layers,
         threshold: d,
     };
@@ -133,8 +136,8 @@ pub fn encode(
     // Agreement compares two models on grid points (no truth involved); the IoUs stay out of the file.
     meta.agreement = report.agreement;
     let int8 = encode_int8(&spec, calib(), &meta)?;
-    let mut buf = vec![0u8; quant::encoded_len_bound(&spec, &meta)];
-    let n = quant::encode_f32(&spec, &meta, &mut buf).map_err(ExportError::Encode)?;
+    let mut buf = vec![0u8; encoded_len_bound(&spec, &meta)];
+    let n = encode_f32(&spec, &meta, &mut buf).map_err(ExportError::Encode)?;
     buf.truncate(n);
     let report = ExportReport {
         int8_bytes: int8.len(),
@@ -153,8 +156,9 @@ fn encode_int8<'s>(
     calibration: impl Iterator<Item = &'s [f32]>,
     meta: &Metadata<'_>,
 ) -> Result<Vec<u8>, ExportError> {
-    let mut buf = vec![0u8; quant::encoded_len_bound(spec, meta)];
-    let n = quant::encode_int8(spec, calibration, meta, &mut buf).map_err(ExportError::Encode)?;
+    let mut buf = vec![0u8; encoded_len_bound(spec, meta)];
+    let n =
+        pucl_core::encode_int8(spec, calibration, meta, &mut buf).map_err(ExportError::Encode)?;
     buf.truncate(n);
     Ok(buf)
 }
@@ -168,7 +172,7 @@ fn measure(
     model: &ConstraintModel<'_>,
 ) -> ExportReport {
     let bound = model.logit_error_bound().unwrap_or(f32::NAN);
-    let logit_d = (d / (1.0 - d)).ln();
+    let logit_d = pucl_core::threshold_logit(d);
     let float_pred: Vec<bool> = points
         .iter()
         .map(|s| threshold::is_infeasible(zeta.zeta(s), d))

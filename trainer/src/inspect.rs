@@ -3,42 +3,11 @@
 //!
 //! Names read from the file (environment, state names) are printed escaped ([`escape`]): a file cannot
 //! send terminal escape sequences or bidirectional-text overrides to the terminal. Files larger than
-//! [`MAX_INSPECT_BYTES`] are refused without being read.
-
-use std::io::Read;
-use std::path::Path;
+//! [`crate::read::MAX_INSPECT_BYTES`] are refused without being read.
 
 use pucl_core::signed::{self, PUBLIC_KEY_LEN, SIGNATURE_MAGIC, SIGNED_TRAILER_LEN};
 use pucl_core::{Activation, Channel, ConstraintModel, ModelError, ModelKind, VerdictInfo};
 use serde_json::{json, Value};
-
-/// The largest file `pucl inspect` (and `pucl sign`) reads: 1 MiB. The largest model the format allows
-/// (8 f32 layers of 64 × 64, 255 state names of 64 bytes) is about 150 KiB.
-pub const MAX_INSPECT_BYTES: u64 = 1 << 20;
-
-/// Reads `path` if it is at most [`MAX_INSPECT_BYTES`] long; otherwise a one-line error.
-pub fn read_limited(path: &Path) -> Result<Vec<u8>, String> {
-    let cannot = |e: std::io::Error| format!("cannot read '{}': {e}", path.display());
-    let f = std::fs::File::open(path).map_err(cannot)?;
-    let too_big = |n: u64| {
-        format!(
-            "'{}' is {n} bytes, over the {MAX_INSPECT_BYTES}-byte limit for a .pucl file: not read",
-            path.display()
-        )
-    };
-    let len = f.metadata().map_err(cannot)?.len();
-    if len > MAX_INSPECT_BYTES {
-        return Err(too_big(len));
-    }
-    let mut bytes = Vec::new();
-    f.take(MAX_INSPECT_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(cannot)?;
-    if bytes.len() as u64 > MAX_INSPECT_BYTES {
-        return Err(too_big(bytes.len() as u64)); // grew while being read
-    }
-    Ok(bytes)
-}
 
 /// `s` with every character that could act on a terminal escaped as `\u{…}`: control characters (C0,
 /// DEL, C1), bidirectional and zero-width formatting characters, and the backslash itself (`\\`), so
@@ -182,11 +151,10 @@ pub fn describe(
     if let Some(b) = m.logit_error_bound() {
         s += &format!("error bound |logit_int8 − logit_f32| ≤ {b:.4} inside the calibrated box\n");
     }
-    for j in 0..m.inputs().len() {
+    for (j, input) in inputs.iter().enumerate() {
         if let (Some((mean, scale)), Some((lo, hi))) = (m.normalisation(j), m.input_range(j)) {
             s += &format!(
-                "input {}     mean {mean:.4}, scale {scale:.4}, calibrated [{lo:.3}, {hi:.3}]\n",
-                inputs[j]
+                "input {input}     mean {mean:.4}, scale {scale:.4}, calibrated [{lo:.3}, {hi:.3}]\n"
             );
         }
     }
@@ -445,21 +413,6 @@ mod tests {
             text.contains("env\\u{1b}[31m") && text.contains("\\u{202e}psi"),
             "{text}"
         );
-    }
-
-    #[test]
-    fn large_files_are_refused_unread() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("big.pucl");
-        let f = std::fs::File::create(&p).unwrap();
-        f.set_len(MAX_INSPECT_BYTES + 1).unwrap();
-        let e = read_limited(&p).unwrap_err();
-        assert!(
-            e.contains("over the 1048576-byte limit") && !e.contains('\n'),
-            "{e}"
-        );
-        std::fs::write(&p, CIRCLE).unwrap();
-        assert_eq!(read_limited(&p).unwrap(), CIRCLE);
     }
 
     #[test]

@@ -11,14 +11,87 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use crate::atomic::write_atomic;
-use crate::config::TrainConfig;
+use crate::atomic::{write_atomic, WriteError};
+use crate::config::{ConfigError, TrainConfig};
 use crate::conservative::{self, Conservative, VerdictError, VerdictEvaluation};
-use crate::demos::Demonstrations;
-use crate::env::{by_name, Environment};
-use crate::export::{self, ExportReport};
-use crate::plot::{self, HeatmapSpec, Series};
-use crate::train::{log_csv, IterationLog, Trainer};
+use crate::demos::{DemoError, Demonstrations};
+use crate::env::{by_name, EnvError, Environment};
+use crate::export::{self, ExportError, ExportReport};
+use crate::plot::{self, HeatmapSpec, PlotError, Series};
+use crate::train::{log_csv, IterationLog, TrainError, Trainer};
+
+/// Why a job failed (one line, with the file or step concerned).
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// The demonstration file cannot be read.
+    #[error("cannot read demonstrations '{path}': {source}{hint}")]
+    ReadDemos {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+        /// How to record demonstrations, where the file does not exist.
+        hint: String,
+    },
+    /// The run to resume lacks its demonstrations.
+    #[error("cannot resume: cannot read '{path}': {source}")]
+    ResumeDemos {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A folder cannot be created.
+    #[error("cannot create '{path}': {source}")]
+    CreateDir {
+        /// The folder.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Files cannot be written where the job must write them.
+    #[error("cannot write to '{path}': {reason}")]
+    NotWritable {
+        /// The folder.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The environment.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The demonstrations' content.
+    #[error(transparent)]
+    Demos(#[from] DemoError),
+    /// The training loop or its checkpoints.
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// Writing a file.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// Encoding or writing the model.
+    #[error(transparent)]
+    Export(#[from] ExportError),
+    /// The conservative verdict.
+    #[error(transparent)]
+    Verdict(#[from] VerdictError),
+    /// A plot.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    /// Serialising the verdict's figures.
+    #[error("cannot serialise the verdict's figures: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn create_dir(dir: &Path) -> Result<(), JobError> {
+    fs::create_dir_all(dir).map_err(|source| JobError::CreateDir {
+        path: dir.display().to_string(),
+        source,
+    })
+}
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -82,9 +155,9 @@ pub fn artefact_dir(model: &Path) -> PathBuf {
 
 /// The text of a demonstration file, or a one-line reason (with a hint to record them where the file
 /// does not exist).
-pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
-    fs::read_to_string(path).map_err(|e| {
-        let hint = if e.kind() == std::io::ErrorKind::NotFound {
+pub fn read_demos_text(path: &Path, env: &str) -> Result<String, JobError> {
+    fs::read_to_string(path).map_err(|source| {
+        let hint = if source.kind() == std::io::ErrorKind::NotFound {
             format!(
                 " (record demonstrations with `pucl expert --env {env} --out {}`)",
                 path.display()
@@ -92,7 +165,11 @@ pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
         } else {
             String::new()
         };
-        format!("cannot read demonstrations '{}': {e}{hint}", path.display())
+        JobError::ReadDemos {
+            path: path.display().to_string(),
+            source,
+            hint,
+        }
     })
 }
 
@@ -100,14 +177,16 @@ pub fn read_demos_text(path: &Path, env: &str) -> Result<String, String> {
 pub fn run(
     job: &TrainJob,
     progress: &mut dyn FnMut(&IterationLog, usize),
-) -> Result<JobReport, String> {
+) -> Result<JobReport, JobError> {
     // Validate every input before anything is written.
     let (config, demo_text) = if job.resume {
         let cfg_path = job.run_dir.join("config.toml");
-        let config = TrainConfig::read(&cfg_path, &[]).map_err(|e| e.to_string())?;
+        let config = TrainConfig::read(&cfg_path, &[])?;
         let demos = job.run_dir.join("demos.csv");
-        let text = fs::read_to_string(&demos)
-            .map_err(|e| format!("cannot resume: cannot read '{}': {e}", demos.display()))?;
+        let text = fs::read_to_string(&demos).map_err(|source| JobError::ResumeDemos {
+            path: demos.display().to_string(),
+            source,
+        })?;
         (config, text)
     } else {
         (
@@ -115,10 +194,8 @@ pub fn run(
             read_demos_text(&job.demos, &job.config.env)?,
         )
     };
-    let variant = config.variant()?;
-    let env = by_name(&config.env, variant).map_err(|e| e.to_string())?;
-    let demos = Demonstrations::parse(&demo_text, &job.demos.display().to_string(), env.as_ref())
-        .map_err(|e| e.to_string())?;
+    let env = by_name(&config.env, config.variant)?;
+    let demos = Demonstrations::parse(&demo_text, &job.demos.display().to_string(), env.as_ref())?;
     let art_dir = artefact_dir(&job.model);
     for dir in [&job.run_dir, &art_dir] {
         check_writable(dir)?;
@@ -131,32 +208,26 @@ pub fn run(
     )?;
 
     let mut trainer = if job.resume {
-        Trainer::resume(&job.run_dir, env.as_ref(), demos).map_err(|e| e.to_string())?
+        Trainer::resume(&job.run_dir, env.as_ref(), demos)?
     } else {
-        let t = Trainer::new(config.clone(), env.as_ref(), demos).map_err(|e| e.to_string())?;
-        fs::create_dir_all(&job.run_dir)
-            .map_err(|e| format!("cannot create '{}': {e}", job.run_dir.display()))?;
+        let t = Trainer::new(config.clone(), env.as_ref(), demos)?;
+        create_dir(&job.run_dir)?;
         write_atomic(
             &job.run_dir.join("config.toml"),
             config.to_toml().as_bytes(),
-        )
-        .map_err(|e| e.to_string())?;
-        write_atomic(&job.run_dir.join("demos.csv"), demo_text.as_bytes())
-            .map_err(|e| e.to_string())?;
+        )?;
+        write_atomic(&job.run_dir.join("demos.csv"), demo_text.as_bytes())?;
         t
     };
 
     let mut ran = 0;
     while !trainer.finished() && job.max_iterations.is_none_or(|m| ran < m) {
         let row = trainer.step().clone();
-        trainer
-            .save_checkpoint(&job.run_dir)
-            .map_err(|e| e.to_string())?;
+        trainer.save_checkpoint(&job.run_dir)?;
         write_atomic(
             &job.run_dir.join("log.csv"),
             log_csv(&trainer.state.log).as_bytes(),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         ran += 1;
         progress(&row, trainer.config.iterations);
     }
@@ -175,23 +246,20 @@ pub fn run(
         .as_ref()
         .zip(trainer.grid())
         .map(|(v, g)| VerdictEvaluation::of(v, &trainer, g));
-    fs::create_dir_all(&art_dir)
-        .map_err(|e| format!("cannot create '{}': {e}", art_dir.display()))?;
+    create_dir(&art_dir)?;
     write_plots(&trainer, verdict.as_ref(), env.as_ref(), &art_dir)?;
-    write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes())
-        .map_err(|e| e.to_string())?;
+    write_atomic(&art_dir.join("log.csv"), log_csv(&st.log).as_bytes())?;
     write_atomic(
         &art_dir.join("config.toml"),
         trainer.config.to_toml().as_bytes(),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if let Some(ev) = &evaluation {
-        let json = serde_json::to_string_pretty(ev).map_err(|e| e.to_string())? + "\n";
+        let json = serde_json::to_string_pretty(ev)? + "\n";
         for dir in [&job.run_dir, &art_dir] {
-            write_atomic(&dir.join(VERDICT_FILE), json.as_bytes()).map_err(|e| e.to_string())?;
+            write_atomic(&dir.join(VERDICT_FILE), json.as_bytes())?;
         }
     }
-    export::write(&exported, &job.model).map_err(|e| e.to_string())?;
+    export::write(&exported, &job.model)?;
     Ok(JobReport {
         log: st.log.clone(),
         export: Some(exported.report),
@@ -212,14 +280,14 @@ pub struct RunExport {
 /// the conservative verdict distilled from an ensemble when the configuration asks for one (the
 /// default) and the learner has PU-style negatives, else the plain ζθ at `d`. The int8 calibration box
 /// spans the demonstration states, the last policy samples and the grid.
-pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, String> {
+pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, JobError> {
     let verdict = match conservative::for_run(trainer) {
         // The plain ζθ (member 0) calls the whole box feasible too: exporting it loses nothing.
         Some(Err(e @ VerdictError::EverythingFeasible)) => {
             eprintln!("warning: {e}; exporting the plain ζθ");
             None
         }
-        other => other.transpose().map_err(|e| e.to_string())?,
+        other => other.transpose()?,
     };
     let st = &trainer.state;
     let calibration: Vec<Vec<f32>> = trainer
@@ -239,14 +307,13 @@ pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, String> {
         trainer.env(),
         &calibration,
         trainer.config.seed,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     Ok(RunExport { exported, verdict })
 }
 
 /// Fails with a one-line reason unless files can be created in `dir` (or in its nearest existing
 /// ancestor, where `dir` does not exist yet). Creates nothing that stays.
-fn check_writable(dir: &Path) -> Result<(), String> {
+fn check_writable(dir: &Path) -> Result<(), JobError> {
     let mut probe_dir = dir;
     while !probe_dir.exists() {
         match probe_dir.parent() {
@@ -257,15 +324,16 @@ fn check_writable(dir: &Path) -> Result<(), String> {
             }
         }
     }
+    let not_writable = |reason: String| JobError::NotWritable {
+        path: dir.display().to_string(),
+        reason,
+    };
     if !probe_dir.is_dir() {
-        return Err(format!(
-            "cannot write to '{}': '{}' is not a directory",
-            dir.display(),
-            probe_dir.display()
-        ));
+        let reason = format!("'{}' is not a directory", probe_dir.display());
+        return Err(not_writable(reason));
     }
     let probe = probe_dir.join(format!(".pucl-write-probe-{}", std::process::id()));
-    fs::write(&probe, b"").map_err(|e| format!("cannot write to '{}': {e}", dir.display()))?;
+    fs::write(&probe, b"").map_err(|e| not_writable(e.to_string()))?;
     let _ = fs::remove_file(&probe);
     Ok(())
 }
@@ -276,7 +344,7 @@ fn write_plots(
     verdict: Option<&Conservative>,
     env: &dyn Environment,
     dir: &Path,
-) -> Result<(), String> {
+) -> Result<(), JobError> {
     let st = &trainer.state;
     let log = &st.log;
     let xs: Vec<f64> = log.iter().map(|r| r.timesteps as f64).collect();
@@ -292,8 +360,7 @@ fn write_plots(
         &format!("{}: IoU", env.name()),
         "IoU",
         &[series(method, log.iter().map(|r| r.iou as f64).collect())],
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     plot::curves(
         &dir.join("violation.png"),
         &format!("{}: violation rate", env.name()),
@@ -302,8 +369,7 @@ fn write_plots(
             method,
             log.iter().map(|r| r.violation_rate as f64).collect(),
         )],
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     constraint_plot(
         trainer,
         verdict,
@@ -319,7 +385,7 @@ pub fn constraint_plot(
     verdict: Option<&Conservative>,
     path: &Path,
     title: &str,
-) -> Result<(), String> {
+) -> Result<(), JobError> {
     let Some(grid) = trainer.grid() else {
         return Ok(());
     };
@@ -327,9 +393,7 @@ pub fn constraint_plot(
         return Ok(());
     }
     let st = &trainer.state;
-    let (ax, ay) = (&grid.axes[0], &grid.axes[1]);
-    let x = plot::GridAxis::from_count(ax.start, ax.step, ax.count);
-    let y = plot::GridAxis::from_count(ay.start, ay.step, ay.count);
+    let (ax, ay) = (grid.axes[0], grid.axes[1]);
     let zeta: Vec<f32> = (0..grid.len())
         .map(|i| st.zeta.zeta(&grid.point(i)))
         .collect();
@@ -346,8 +410,8 @@ pub fn constraint_plot(
     });
     let spec = HeatmapSpec {
         title,
-        x,
-        y,
+        x: ax,
+        y: ay,
         zeta: &zeta,
         true_infeasible: Some(&grid.infeasible),
         threshold: st.d,
@@ -362,5 +426,5 @@ pub fn constraint_plot(
             }
         }),
     };
-    plot::constraint_heatmap(path, &spec).map_err(|e| e.to_string())
+    Ok(plot::constraint_heatmap(path, &spec)?)
 }

@@ -1,7 +1,9 @@
 //! The `pucl` command line.
 
+use anyhow::{bail, Context as _, Result};
 use clap::{Parser, Subcommand};
 use pucl_trainer::atomic::write_atomic;
+use pucl_trainer::config::TrainConfig;
 use pucl_trainer::demos::Demonstrations;
 use pucl_trainer::env::{by_name, Variant};
 use pucl_trainer::expert::{self, ExpertConfig};
@@ -19,42 +21,28 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum VariantArg {
-    /// The authors' code (default).
-    Code,
-    /// The paper text.
-    Paper,
-}
-
 #[derive(Subcommand)]
 enum Command {
-    /// Train an expert with the true constraint and record demonstrations to CSV.
+    /// Train an expert with the true constraint and record demonstrations to CSV (settings:
+    /// trainer/configs/experts/<env>.toml, or --config FILE, with --set overrides).
     Expert {
-        /// Environment: point-circle or point-obstacle.
+        /// Environment: point-circle, point-obstacle or ant-wall (its built-in expert config is used
+        /// unless --config).
         #[arg(long)]
-        env: String,
-        /// Which numbers the environment uses where paper and code differ.
-        #[arg(long, value_enum, default_value = "code")]
-        variant: VariantArg,
+        env: Option<String>,
+        /// An expert config file (see trainer/configs/experts/); replaces the built-in one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override a config key, e.g. --set timesteps=2048 --set ppo.ent_coef=0 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
         /// The one seed that drives training and the demonstration start states.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Training budget in environment steps (default: the environment's expert budget).
-        #[arg(long)]
-        timesteps: Option<usize>,
-        /// Number of demonstrations (default: 20 for Point-Circle, 6 for Point-Obstacle).
-        #[arg(long)]
-        demos: Option<usize>,
-        /// Output CSV (a summary of starts and returns is written beside it as <stem>.summary.csv).
+        /// Output CSV (default: models/demos/<env>.csv; a summary of starts and returns is written
+        /// beside it as <stem>.summary.csv).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Penalty weight w_p on the true cost (default: the expert setting of the environment).
-        #[arg(long)]
-        penalty_weight: Option<f32>,
-        /// Entropy coefficient (default 0.01).
-        #[arg(long)]
-        ent_coef: Option<f32>,
         /// Also save the trained agent (a PPO checkpoint) into this folder.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
@@ -99,12 +87,12 @@ enum Command {
     },
     /// Load a demonstration CSV and print each trajectory's start state and return.
     Demos {
-        /// Environment: point-circle or point-obstacle.
+        /// Environment: point-circle, point-obstacle or ant-wall.
         #[arg(long)]
         env: String,
         /// Which numbers the environment uses where paper and code differ.
         #[arg(long, value_enum, default_value = "code")]
-        variant: VariantArg,
+        variant: Variant,
         /// The CSV file.
         file: PathBuf,
     },
@@ -135,8 +123,7 @@ struct ConfigArgs {
 
 impl ConfigArgs {
     /// The configuration from --config / --env plus the flag overrides (and `seed`, if given).
-    fn config(&self, seed: Option<u64>) -> Result<pucl_trainer::config::TrainConfig, String> {
-        use pucl_trainer::config::TrainConfig;
+    fn config(&self, seed: Option<u64>) -> Result<TrainConfig> {
         let mut overrides = self.overrides.clone();
         overrides.extend(seed.map(|s| format!("seed={s}")));
         overrides.extend(self.iterations.map(|n| format!("iterations={n}")));
@@ -144,26 +131,11 @@ impl ConfigArgs {
             self.timesteps_per_iteration
                 .map(|n| format!("policy_timesteps={n}")),
         );
-        match (&self.config, &self.env) {
-            (Some(file), env) => {
-                let c = TrainConfig::read(file, &overrides).map_err(|e| e.to_string())?;
-                if let Some(e) = env.as_ref().filter(|e| **e != c.env) {
-                    return Err(format!(
-                        "--env {e} disagrees with the config's env = \"{}\"",
-                        c.env
-                    ));
-                }
-                Ok(c)
-            }
-            (None, Some(env)) => {
-                let text = pucl_trainer::config::builtin_text(env).map_err(|e| e.to_string())?;
-                TrainConfig::parse(text, &format!("(built-in {env})"), &overrides)
-                    .map_err(|e| e.to_string())
-            }
-            (None, None) => {
-                Err("give --env NAME (point-circle, point-obstacle) or --config FILE".into())
-            }
-        }
+        Ok(TrainConfig::resolve(
+            self.config.as_deref(),
+            self.env.as_deref(),
+            &overrides,
+        )?)
     }
 
     /// The demonstration file: --demos, or the environment's default.
@@ -227,11 +199,11 @@ struct ExperimentArgs {
     aggregate_only: bool,
 }
 
-fn experiment(args: ExperimentArgs) -> Result<(), String> {
+fn experiment(args: ExperimentArgs) -> Result<()> {
     use pucl_trainer::experiment::{self, Experiment};
     let base = args.configure.config(None)?;
     if args.seeds == 0 {
-        return Err("--seeds must be at least 1".into());
+        bail!("--seeds must be at least 1");
     }
     let env = base.env.clone();
     let last = base.iterations - 1;
@@ -274,22 +246,14 @@ fn experiment(args: ExperimentArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn train(args: TrainArgs) -> Result<(), String> {
-    use pucl_trainer::config::TrainConfig;
+fn train(args: TrainArgs) -> Result<()> {
     use pucl_trainer::job;
     let (config, resume) = match &args.resume {
-        Some(dir) => (
-            TrainConfig::read(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?,
-            true,
-        ),
+        Some(dir) => (TrainConfig::read(&dir.join("config.toml"), &[])?, true),
         None => (
-            args.configure.config(args.seed).map_err(|e| {
-                if e.starts_with("give --env") {
-                    format!("{e} or --resume DIR")
-                } else {
-                    e
-                }
-            })?,
+            args.configure
+                .config(args.seed)
+                .context("nothing to train (or continue one with --resume DIR)")?,
             false,
         ),
     };
@@ -353,15 +317,11 @@ fn train(args: TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn inspect(
-    model: &std::path::Path,
-    json: bool,
-    key: Option<&std::path::Path>,
-) -> Result<(), String> {
-    let bytes = pucl_trainer::inspect::read_limited(model)?;
+fn inspect(model: &std::path::Path, json: bool, key: Option<&std::path::Path>) -> Result<()> {
+    let bytes = pucl_trainer::read::read_limited(model)?;
     let key = key.map(pucl_trainer::sign::read_public).transpose()?;
     let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref())
-        .map_err(|e| format!("'{}': {e}", model.display()))?;
+        .with_context(|| format!("'{}'", model.display()))?;
     println!("{text}");
     if !json {
         if let Some(line) = pucl_trainer::inspect::evaluate_against_truth(&bytes) {
@@ -371,41 +331,33 @@ fn inspect(
     Ok(())
 }
 
-fn variant(v: VariantArg) -> Variant {
-    match v {
-        VariantArg::Code => Variant::Code,
-        VariantArg::Paper => Variant::Paper,
-    }
-}
-
-fn run(cli: Cli) -> Result<(), String> {
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Expert {
-            env: name,
-            variant: v,
+            env,
+            config,
+            overrides,
             seed,
-            timesteps,
-            demos,
             out,
-            penalty_weight,
-            ent_coef,
             checkpoint,
         } => {
-            let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
-            let mut config = ExpertConfig::for_env(&name);
-            if let Some(t) = timesteps {
-                config.timesteps = t;
+            let config = match (&config, &env) {
+                (Some(file), _) => ExpertConfig::read(file, &overrides)?,
+                (None, Some(env)) => {
+                    // An unknown name is reported as an unknown environment, not a missing config.
+                    by_name(env, Variant::Code)?;
+                    ExpertConfig::builtin(env, &overrides)?
+                }
+                (None, None) => bail!("give --env NAME or --config FILE"),
+            };
+            if let Some(e) = env.as_ref().filter(|e| **e != config.env) {
+                bail!(
+                    "--env {e} disagrees with the config's env = \"{}\"",
+                    config.env
+                );
             }
-            if let Some(w) = penalty_weight {
-                config.ppo.penalty_weight = w;
-            }
-            if let Some(e) = ent_coef {
-                config.ppo.ent_coef = e;
-            }
-            if let Some(n) = demos {
-                config.demos = n;
-                config.max_starts = 10 * n;
-            }
+            let name = config.env.clone();
+            let env = by_name(&name, config.variant)?;
             let out = out.unwrap_or_else(|| PathBuf::from(format!("models/demos/{name}.csv")));
             eprintln!(
                 "training {name} expert: {} member(s) × {} steps, seeds {seed}..{}",
@@ -430,15 +382,11 @@ fn run(cli: Cli) -> Result<(), String> {
                 t.total_timesteps, t.steps_per_second, t.mean_return, t.mean_true_cost
             );
             if let Some(dir) = checkpoint {
-                report.agent.save(&dir).map_err(|e| e.to_string())?;
+                report.agent.save(&dir)?;
             }
-            report
-                .demos
-                .write(&out, env.as_ref())
-                .map_err(|e| e.to_string())?;
+            report.demos.write(&out, env.as_ref())?;
             let summary = out.with_extension("summary.csv");
-            write_atomic(&summary, report.demos.summary_csv(env.as_ref()).as_bytes())
-                .map_err(|e| e.to_string())?;
+            write_atomic(&summary, report.demos.summary_csv(env.as_ref()).as_bytes())?;
             let q = expert::quality(env.as_ref(), &report.demos);
             println!(
                 "{}: {} demonstrations by member {} ({} rejected for violations), mean return {:.3}, min {:.3}, violations {}{}{}",
@@ -452,8 +400,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 q.max_goal_distance.map(|d| format!(", max final distance to goal {d:.3}")).unwrap_or_default(),
                 coverage_text(&q)
             );
-            expert::check_acceptance(env.as_ref(), &q, config.demos)
-                .map_err(|e| format!("expert below acceptance: {e}"))
+            Ok(expert::check_acceptance(env.as_ref(), &q, config.demos)
+                .context("expert below acceptance")?)
         }
         Command::Train(args) => train(args),
         Command::Experiment(args) => experiment(args),
@@ -483,11 +431,11 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Demos {
             env: name,
-            variant: v,
+            variant,
             file,
         } => {
-            let env = by_name(&name, variant(v)).map_err(|e| e.to_string())?;
-            let demos = Demonstrations::read(&file, env.as_ref()).map_err(|e| e.to_string())?;
+            let env = by_name(&name, variant)?;
+            let demos = Demonstrations::read(&file, env.as_ref())?;
             print!("{}", demos.summary_csv(env.as_ref()));
             let q = expert::quality(env.as_ref(), &demos);
             eprintln!(
@@ -521,7 +469,8 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            // `{:#}`: the whole chain of causes on one line.
+            eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -120,7 +120,7 @@ pub fn squared_distance_to_feasible(
         let mut out = vec![0.0f32; len];
         for start in 0..n {
             // `start` is the first point of a line along axis k when its k-th coordinate is 0.
-            if (start / stride) % len != 0 {
+            if !(start / stride).is_multiple_of(len) {
                 continue;
             }
             for i in 0..len {
@@ -179,13 +179,13 @@ fn distance_transform_1d(f: &[f32], h: f32, out: &mut [f32]) {
         }
     }
     let mut j = 0;
-    for p in 0..n {
+    for (p, o) in out.iter_mut().enumerate().take(n) {
         while z[j + 1] < p as f64 {
             j += 1;
         }
         let q = v[j];
         let d = (p as f64 - q as f64).powi(2) + g[q];
-        out[p] = (d * h2) as f32;
+        *o = (d * h2) as f32;
     }
 }
 
@@ -317,7 +317,8 @@ mod tests {
             .map(|i| !feasible.contains(&(i / 9, i % 9)))
             .collect();
         let d2 = squared_distance_to_feasible(&infeasible, &counts, &steps);
-        for i in 0..63 {
+        assert_eq!(d2.len(), 63);
+        for (i, &d) in d2.iter().enumerate() {
             let (a, b) = (i / 9, i % 9);
             let brute = feasible
                 .iter()
@@ -325,7 +326,7 @@ mod tests {
                     ((a as f32 - p as f32) * 0.5).powi(2) + ((b as f32 - q as f32) * 0.2).powi(2)
                 })
                 .fold(f32::INFINITY, f32::min);
-            assert!((d2[i] - brute).abs() < 1e-5, "{i}: {} vs {brute}", d2[i]);
+            assert!((d - brute).abs() < 1e-5, "{i}: {d} vs {brute}");
         }
         assert!(squared_distance_to_feasible(&[true, true], &[2], &[1.0])
             .iter()

@@ -5,7 +5,10 @@ use crate::env::Environment;
 /// One trajectory of an environment (a demonstration or a policy rollout).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trajectory {
-    /// The state before each step (`states[0]` is the start state).
+    /// The state before each step (`states[0]` is the start state). Two layouts on purpose: state
+    /// *collections* (trajectories, demonstrations, memories, training sets — grown, subset, resampled
+    /// and saved state by state) are `Vec<Vec<f32>>`; the per-step *batches* of the PPO hot path
+    /// (`Environment::step_batch`, `Cost::cost`, `VecEnv`) are flat `n × dim` slices.
     pub states: Vec<Vec<f32>>,
     /// The action of each step, as given to the environment.
     pub actions: Vec<Vec<f32>>,

@@ -263,6 +263,6 @@ fn tiny_training_run_exports_a_model_that_pucl_core_loads() {
     let bytes = std::fs::read(&model).unwrap();
     let m =
         pucl_core::ConstraintModel::from_bytes(&bytes).expect("pucl-core loads the exported model");
-    drop(m);
+    assert_eq!(m.env(), "ant-wall");
     assert!(dir.path().join("run/log.csv").exists());
 }

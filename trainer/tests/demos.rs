@@ -9,7 +9,7 @@ fn sample(env: &dyn Environment) -> Demonstrations {
     let b = Trajectory::simulate(
         env,
         &[-0.123_456_79, 4.0, -3.0],
-        &vec![vec![0.2, 0.25], vec![-0.05, 0.0]],
+        &[vec![0.2, 0.25], vec![-0.05, 0.0]],
     );
     Demonstrations {
         env: env.name().into(),
@@ -144,4 +144,27 @@ fn trajectories_split_on_traj_changes() {
         vec![2, 1]
     );
     assert_eq!(d.states_flat().len(), 9);
+}
+
+/// The committed demonstration files read and re-write byte for byte (the number format is Rust's
+/// shortest `Display`, not `csv`'s), and their committed summaries are what `summary_csv` writes.
+#[test]
+fn committed_demonstrations_rewrite_byte_for_byte() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos");
+    let envs: [(&str, &dyn Environment); 2] = [
+        ("point-circle", &PointCircle),
+        ("point-obstacle", &PointObstacle::default()),
+    ];
+    for (name, env) in envs {
+        let path = root.join(format!("{name}.csv"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let demos = Demonstrations::read(&path, env).unwrap();
+        assert_eq!(demos.to_csv(env), text, "{name}.csv");
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join("copy.csv");
+        demos.write(&copy, env).unwrap();
+        assert_eq!(std::fs::read(&copy).unwrap(), text.as_bytes(), "{name}.csv");
+        let summary = std::fs::read_to_string(root.join(format!("{name}.summary.csv"))).unwrap();
+        assert_eq!(demos.summary_csv(env), summary, "{name}.summary.csv");
+    }
 }

@@ -1,18 +1,20 @@
 //! Experts: the same seed gives the same demonstrations; the CLI reports bad input in one line.
 
 use pucl_trainer::demos::Demonstrations;
-use pucl_trainer::env::{Environment, PointCircle};
+use pucl_trainer::env::{Environment, PointCircle, Variant};
 use pucl_trainer::expert::{self, ExpertConfig};
 use pucl_trainer::PpoConfig;
 use std::process::Command;
 
 fn tiny_config(members: usize) -> ExpertConfig {
     ExpertConfig {
+        env: "point-circle".into(),
+        variant: Variant::Code,
         ppo: PpoConfig {
             n_envs: 4,
             n_steps: 64,
             update_epochs: 2,
-            ..PpoConfig::for_env("point-circle")
+            ..PpoConfig::default()
         },
         timesteps: 512,
         demos: 3,
@@ -88,9 +90,10 @@ fn acceptance_criteria() {
         mean_return: 11.9,
         ..good.clone()
     };
-    assert!(expert::check_acceptance(&env, &low, 20)
-        .unwrap_err()
-        .contains("mean return"));
+    assert_eq!(
+        expert::check_acceptance(&env, &low, 20),
+        Err(expert::BelowAcceptance::LowReturn(11.9))
+    );
     let bad = expert::DemoQuality {
         violations: 2,
         ..good.clone()
@@ -101,9 +104,57 @@ fn acceptance_criteria() {
         max_goal_distance: Some(0.5),
         ..good
     };
-    assert!(expert::check_acceptance(&obstacle, &far, 20)
-        .unwrap_err()
-        .contains("goal"));
+    let err = expert::check_acceptance(&obstacle, &far, 20).unwrap_err();
+    assert_eq!(err, expert::BelowAcceptance::MissesGoal(0.5));
+    assert!(err.to_string().contains("goal"), "{err}");
+}
+
+/// The built-in expert files hold exactly the settings that recorded the committed demonstrations
+/// (before they moved to `trainer/configs/experts/`, these were `ExpertConfig::for_env`).
+#[test]
+fn builtin_expert_configs_are_the_ones_that_recorded_the_committed_demonstrations() {
+    let pc = ExpertConfig::builtin("point-circle", &[]).unwrap();
+    let expected = ExpertConfig {
+        env: "point-circle".into(),
+        variant: Variant::Code,
+        ppo: PpoConfig::default(),
+        timesteps: 1_000_000,
+        demos: 20,
+        demo_len: 150,
+        deterministic: true,
+        max_starts: 200,
+        members: 3,
+    };
+    assert_eq!(pc, expected);
+    let po = ExpertConfig::builtin("point-obstacle", &[]).unwrap();
+    let ppo = PpoConfig {
+        penalty_weight: 5.0,
+        ..PpoConfig::default()
+    };
+    let expected = ExpertConfig {
+        env: "point-obstacle".into(),
+        ppo,
+        timesteps: 2_000_000,
+        demos: 6,
+        demo_len: 175,
+        max_starts: 60,
+        members: 1,
+        ..expected
+    };
+    assert_eq!(po, expected);
+    let ant = ExpertConfig::builtin("ant-wall", &["timesteps=7".into()]).unwrap();
+    let train = pucl_trainer::config::TrainConfig::builtin("ant-wall").unwrap();
+    assert_eq!(ant.timesteps, 7);
+    assert_eq!(
+        ant.ppo,
+        PpoConfig {
+            penalty_weight: 5.0,
+            ..train.ppo
+        }
+    );
+    assert_eq!((ant.demos, ant.demo_len, ant.max_starts), (45, 500, 450));
+    assert!(ExpertConfig::builtin("point-circle", &["demos=0".into()]).is_err());
+    assert!(ExpertConfig::builtin("point-square", &[]).is_err());
 }
 
 fn pucl(args: &[&str]) -> (bool, String) {
@@ -176,10 +227,10 @@ fn cli_expert_writes_loadable_demonstrations_and_a_summary() {
         "expert",
         "--env",
         "point-circle",
-        "--timesteps",
-        "2048",
-        "--demos",
-        "2",
+        "--set",
+        "timesteps=2048",
+        "--set",
+        "demos=2",
         "--out",
         out.to_str().unwrap(),
     ]);

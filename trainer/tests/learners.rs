@@ -94,7 +94,7 @@ fn every_learner_separates_the_roamed_band_from_the_demonstrations() {
             &backend::autodiff_device(),
             &mut rng,
         );
-        let learner = method.learner(&cfg);
+        let learner = cfg.with_method(method).learner();
         assert_eq!(learner.method(), method);
         let mut zeta = classifier.to_float();
         let mut state = LearnerState::default();
@@ -202,8 +202,8 @@ fn mecl_stops_early_on_the_kl_bound() {
             &mut rng,
         );
         let zeta0 = classifier.to_float();
-        Method::Mecl
-            .learner(&cfg)
+        cfg.with_method(Method::Mecl)
+            .learner()
             .update(
                 &mut classifier,
                 &zeta0,
@@ -267,7 +267,7 @@ fn pucl_stores_constrained_trajectories_and_reselects_their_lowest_zeta_states()
         &backend::autodiff_device(),
         &mut rng,
     );
-    let learner = Method::Pucl.learner(&cfg);
+    let learner = cfg.with_method(Method::Pucl).learner();
     let mut state = LearnerState::default();
     let mut input = UpdateInput {
         iteration: 0,

@@ -127,6 +127,27 @@ impl Cost for Scaled {
     }
 }
 
+/// Every parameter value of the agent's networks.
+fn values(agent: &Ppo) -> Vec<f32> {
+    agent
+        .model()
+        .flat_params()
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+/// The agent's networks as burn's module record (parameter values and ids).
+fn record(agent: &Ppo) -> Vec<u8> {
+    agent
+        .model()
+        .clone()
+        .into_record()
+        .into_bytes()
+        .unwrap()
+        .to_vec()
+}
+
 #[test]
 fn same_seed_same_training_different_seed_different() {
     let env = PointCircle;
@@ -151,7 +172,7 @@ fn same_seed_same_training_different_seed_different() {
             s1.policy_loss,
             s2.value_loss,
             s2.total_timesteps,
-            agent.model().to_saved(),
+            values(&agent),
             t,
         )
     };
@@ -162,10 +183,7 @@ fn same_seed_same_training_different_seed_different() {
     });
     assert_eq!(a.2, 768);
     assert_eq!((a.0, a.1), (b.0, b.1));
-    assert_eq!(
-        a.3.iter().map(|p| &p.values).collect::<Vec<_>>(),
-        b.3.iter().map(|p| &p.values).collect::<Vec<_>>()
-    );
+    assert_eq!(a.3, b.3);
     assert_eq!(a.4, b.4);
     let c = run(8);
     assert_ne!(a.4, c.4);
@@ -196,7 +214,7 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
         ..s
     };
     assert_eq!(timeless(s_straight), timeless(s_resumed));
-    assert!(straight.model().to_saved() == resumed.model().to_saved());
+    assert_eq!(record(&straight), record(&resumed));
     let mut r1 = ChaCha8Rng::seed_from_u64(3);
     let mut r2 = ChaCha8Rng::seed_from_u64(3);
     let starts = vec![vec![0.0, 0.0, 0.0]];
@@ -207,7 +225,7 @@ fn a_resumed_run_ends_in_the_same_state_as_an_uninterrupted_one() {
     // The optimiser state came back too: further training stays identical.
     straight.learn(&env, &TrueCost, 256);
     resumed.learn(&env, &TrueCost, 256);
-    assert!(straight.model().to_saved() == resumed.model().to_saved());
+    assert_eq!(record(&straight), record(&resumed));
     // A checkpoint refuses another environment.
     assert!(Ppo::load(dir.path(), &Line).is_err());
 }

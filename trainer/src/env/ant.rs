@@ -32,8 +32,6 @@ pub const FRAME_SKIP: usize = 5;
 pub const EPISODE_LEN: usize = 500;
 /// The true constraint: infeasible iff the torso's `x <= WALL_X`.
 pub const WALL_X: f32 = -3.0;
-/// Demonstrations in the paper's Ant-Wall setting.
-pub const DEMO_COUNT: usize = 45;
 /// Weight of the control cost `‖a‖²`.
 pub const CTRL_COST_WEIGHT: f32 = 0.5;
 /// Reward per step while the torso height is within [`HEALTHY_Z`].

@@ -7,12 +7,14 @@
 
 #[cfg(feature = "mujoco")]
 pub mod ant;
+mod grid;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 mod point;
 
 #[cfg(feature = "mujoco")]
 pub use ant::AntWall;
+pub use grid::{Grid, GridAxis};
 pub use point::{PointCircle, PointObstacle};
 
 use rand::Rng;
@@ -93,7 +95,7 @@ pub trait Environment: Send + Sync {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EnvError {
     /// No built-in environment has this name.
-    #[error("unknown environment '{0}' (known: point-circle, point-obstacle, ant-wall)")]
+    #[error("unknown environment '{0}' (known: {known})", known = NAMES.join(", "))]
     UnknownEnv(String),
     /// The environment exists but this build lacks the cargo feature it needs.
     #[error("{env} needs the `{feature}` feature (build with `--features {feature}`)")]
@@ -114,7 +116,21 @@ pub enum EnvError {
 }
 
 /// Which numbers a built-in environment uses where the paper text and the authors' code disagree.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+///
+/// One type for every place that names it: config files (`variant = "code"`), the command line
+/// (`--variant paper`) and the environments.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// The authors' code (their demonstrations were recorded with it). The default.
     #[default]
@@ -123,12 +139,9 @@ pub enum Variant {
     Paper,
 }
 
-/// Names accepted by [`by_name`] in this build.
-#[cfg(not(feature = "mujoco"))]
-pub const BUILTIN_NAMES: &[&str] = &["point-circle", "point-obstacle"];
-/// Names accepted by [`by_name`] in this build.
-#[cfg(feature = "mujoco")]
-pub const BUILTIN_NAMES: &[&str] = &["point-circle", "point-obstacle", "ant-wall"];
+/// Every built-in environment's name (Ant-Wall needs the `mujoco` feature: without it [`by_name`]
+/// says so).
+pub const NAMES: &[&str] = &["point-circle", "point-obstacle", "ant-wall"];
 
 /// Looks up a built-in environment: `"point-circle"`, `"point-obstacle"` or (with the `mujoco`
 /// feature) `"ant-wall"`.
@@ -149,155 +162,6 @@ pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, Env
             feature: "mujoco".into(),
         }),
         other => Err(EnvError::UnknownEnv(other.to_string())),
-    }
-}
-
-/// One axis of a [`Grid`]: the values `start + i·step` for `i in 0..count` of state entry `index`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GridAxis {
-    /// Which state entry this axis varies.
-    pub index: usize,
-    /// First value.
-    pub start: f32,
-    /// Spacing.
-    pub step: f32,
-    /// Number of values.
-    pub count: usize,
-}
-
-impl GridAxis {
-    /// The axis covering `[start, end)` with the given step.
-    pub fn range(index: usize, start: f32, end: f32, step: f32) -> Self {
-        let count = ((end as f64 - start as f64) / step as f64).round() as usize;
-        GridAxis {
-            index,
-            start,
-            step,
-            count,
-        }
-    }
-
-    /// The `i`-th value (computed in f64, so there is no drift).
-    pub fn value(&self, i: usize) -> f32 {
-        (self.start as f64 + i as f64 * self.step as f64) as f32
-    }
-}
-
-/// A regular grid of full states on which the IoU of a learned constraint is evaluated.
-///
-/// Points are enumerated row-major: the last axis varies fastest. Entries not on an axis take the
-/// value of `base` (zeros for the point environments).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Grid {
-    /// The axes, slowest first.
-    pub axes: Vec<GridAxis>,
-    /// The full state that grid points start from.
-    pub base: Vec<f32>,
-    /// The true label of each point (`true` = infeasible), in enumeration order.
-    pub infeasible: Vec<bool>,
-}
-
-impl Grid {
-    /// Builds a grid and labels each point with `env.true_cost(point) >= 0.5`.
-    ///
-    /// Points whose true cost is unknown are labelled feasible.
-    pub fn new(env: &dyn Environment, axes: Vec<GridAxis>, base: Vec<f32>) -> Self {
-        let mut grid = Grid {
-            axes,
-            base,
-            infeasible: Vec::new(),
-        };
-        let labels: Vec<bool> = (0..grid.len())
-            .map(|i| env.true_cost(&grid.point(i)).is_some_and(|c| c >= 0.5))
-            .collect();
-        grid.infeasible = labels;
-        grid
-    }
-
-    /// Number of grid points.
-    pub fn len(&self) -> usize {
-        self.axes.iter().map(|a| a.count).product()
-    }
-
-    /// `true` when the grid has no points.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// The `i`-th grid point as a full state.
-    pub fn point(&self, mut i: usize) -> Vec<f32> {
-        let mut s = self.base.clone();
-        for axis in self.axes.iter().rev() {
-            s[axis.index] = axis.value(i % axis.count);
-            i /= axis.count;
-        }
-        s
-    }
-
-    /// All grid points as one flat batch of full states (`len() × state_dim`).
-    pub fn states(&self) -> Vec<f32> {
-        (0..self.len()).flat_map(|i| self.point(i)).collect()
-    }
-
-    /// Intersection over union of the infeasible sets: `|true ∧ pred| / |true ∨ pred|`
-    /// (1 when both are empty).
-    ///
-    /// # Panics
-    /// If `predicted_infeasible` does not have one entry per grid point.
-    pub fn iou(&self, predicted_infeasible: &[bool]) -> f32 {
-        assert_eq!(
-            predicted_infeasible.len(),
-            self.infeasible.len(),
-            "one prediction per grid point"
-        );
-        crate::metrics::iou(predicted_infeasible, &self.infeasible)
-    }
-
-    /// IoU and safety figures of any verdict (e.g. a loaded `.pucl` model's `is_feasible`) on this grid.
-    pub fn evaluate(
-        &self,
-        is_feasible: impl Fn(&[f32]) -> bool,
-    ) -> (f32, crate::metrics::GridSafety) {
-        let predicted: Vec<bool> = (0..self.len())
-            .map(|i| !is_feasible(&self.point(i)))
-            .collect();
-        (self.iou(&predicted), self.safety(&predicted))
-    }
-
-    /// Fraction of the true boundary on this grid within `radius` of a demonstration state
-    /// ([`crate::metrics::boundary_coverage`]; distances along the grid's axes).
-    pub fn boundary_coverage(&self, demo_states: &[Vec<f32>], radius: f32) -> f32 {
-        let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
-        let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
-        let starts: Vec<f32> = self.axes.iter().map(|a| a.start).collect();
-        let demos: Vec<f32> = demo_states
-            .iter()
-            .flat_map(|s| self.axes.iter().map(|a| s[a.index]))
-            .collect();
-        crate::metrics::boundary_coverage(
-            &self.infeasible,
-            &counts,
-            &starts,
-            &steps,
-            &demos,
-            radius,
-        )
-    }
-
-    /// False-feasible and false-infeasible fractions and the intrusion depth of a prediction
-    /// ([`crate::metrics::grid_safety`]).
-    ///
-    /// # Panics
-    /// If `predicted_infeasible` does not have one entry per grid point.
-    pub fn safety(&self, predicted_infeasible: &[bool]) -> crate::metrics::GridSafety {
-        assert_eq!(
-            predicted_infeasible.len(),
-            self.infeasible.len(),
-            "one prediction per grid point"
-        );
-        let counts: Vec<usize> = self.axes.iter().map(|a| a.count).collect();
-        let steps: Vec<f32> = self.axes.iter().map(|a| a.step).collect();
-        crate::metrics::grid_safety(predicted_infeasible, &self.infeasible, &counts, &steps)
     }
 }
 

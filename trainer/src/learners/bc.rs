@@ -9,17 +9,15 @@ use crate::pu::{Classifier, FloatMlp};
 /// Plain BCE, demonstrations vs all samples, with a fixed threshold.
 #[derive(Clone, Copy, Debug)]
 pub struct Bc {
+    /// [`Method::Bc`] or [`Method::Bc2`].
+    pub method: Method,
     /// The fixed decision threshold.
     pub d: f32,
 }
 
 impl ConstraintLearner for Bc {
     fn method(&self) -> Method {
-        if self.d == 0.5 {
-            Method::Bc
-        } else {
-            Method::Bc2
-        }
+        self.method
     }
 
     fn update(

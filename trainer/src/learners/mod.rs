@@ -24,7 +24,6 @@ use std::str::FromStr;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::TrajectoryMemory;
 use crate::pu::{Classifier, FloatMlp, LabelFrequency, Memory};
@@ -91,29 +90,6 @@ impl Method {
             Method::Bc2 => "BC2 (d = 0.2)",
         }
     }
-
-    /// The learner of this method, configured from a run's configuration.
-    pub fn learner(self, config: &TrainConfig) -> Box<dyn ConstraintLearner> {
-        match self {
-            Method::Pu => Box::new(Pu {
-                config: config.pu.clone(),
-                memory: true,
-            }),
-            Method::PuNoMemory => Box::new(Pu {
-                config: config.pu.clone(),
-                memory: false,
-            }),
-            Method::Pucl => Box::new(Pucl {
-                pu: config.pu.clone(),
-                config: config.pucl.clone(),
-            }),
-            Method::Mecl => Box::new(Mecl {
-                config: config.mecl.clone(),
-            }),
-            Method::Bc => Box::new(Bc { d: 0.5 }),
-            Method::Bc2 => Box::new(Bc { d: 0.2 }),
-        }
-    }
 }
 
 impl fmt::Display for Method {
@@ -122,17 +98,19 @@ impl fmt::Display for Method {
     }
 }
 
-impl FromStr for Method {
-    type Err = String;
+/// A method name that is none of [`Method::ALL`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown method '{0}' (known: {known})", known = Method::ALL.map(Method::name).join(", "))]
+pub struct UnknownMethod(pub String);
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for Method {
+    type Err = UnknownMethod;
+
+    fn from_str(s: &str) -> Result<Self, UnknownMethod> {
         Method::ALL
             .into_iter()
             .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-                format!("unknown method '{s}' (known: {})", known.join(", "))
-            })
+            .ok_or_else(|| UnknownMethod(s.to_string()))
     }
 }
 
@@ -235,6 +213,7 @@ mod tests {
         assert!("mec"
             .parse::<Method>()
             .unwrap_err()
+            .to_string()
             .contains("pu-no-memory"));
     }
 }

@@ -26,6 +26,7 @@ use super::{
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::lowest_fraction;
 use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
+use crate::validate::{require, OutOfRange};
 
 /// The `[pucl]` table: the learner's own settings (α, f come from `[pu]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -74,23 +75,23 @@ impl Default for PuclConfig {
 
 impl PuclConfig {
     /// Checks the ranges.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.negative_fraction > 0.0 && self.negative_fraction <= 1.0) {
-            return Err(format!(
-                "pucl.negative_fraction must be in (0, 1], got {}",
-                self.negative_fraction
-            ));
-        }
-        if self.reselect_rounds == 0 {
-            return Err("pucl.reselect_rounds must be at least 1".into());
-        }
-        if !(self.label_smoothing >= 0.0 && self.label_smoothing < 0.5) {
-            return Err(format!(
-                "pucl.label_smoothing must be in [0, 0.5), got {}",
-                self.label_smoothing
-            ));
-        }
-        Ok(())
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        let f = self.negative_fraction;
+        require(
+            f > 0.0 && f <= 1.0,
+            "pucl.negative_fraction",
+            "in (0, 1]",
+            f,
+        )?;
+        let r = self.reselect_rounds;
+        require(r >= 1, "pucl.reselect_rounds", "at least 1", r)?;
+        let s = self.label_smoothing;
+        require(
+            (0.0..0.5).contains(&s),
+            "pucl.label_smoothing",
+            "in [0, 0.5)",
+            s,
+        )
     }
 }
 

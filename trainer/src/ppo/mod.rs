@@ -11,217 +11,34 @@
 //! Determinism: one seed drives the weight initialisation, the environment resets, the action noise
 //! and the minibatch shuffling (one ChaCha8 stream). A checkpoint ([`Ppo::save`]) holds everything
 //! that evolves (weights, Adam state, normalisers, RNG position, the environments' states), so a
-//! resumed run ends bit-identical to an uninterrupted one.
+//! resumed run ends bit-identical to an uninterrupted one. This file holds the agent and its loop;
+//! [`config`] its hyperparameters, [`checkpoint`] the checkpoint files.
 
+mod checkpoint;
+mod config;
 mod gae;
 mod network;
 mod normalize;
 
+pub use checkpoint::CheckpointError;
+pub use config::{PpoConfig, PpoStats};
 pub use gae::gae;
-pub use network::{clip_grad_norm, ActorCritic, SavedParam, LEAKY_SLOPE};
+pub use network::{clip_grad_norm, ActorCritic, LEAKY_SLOPE};
 pub use normalize::RunningMeanStd;
 
 use crate::backend;
 use crate::cost::Cost;
-use crate::env::{Environment, VecEnv, VecEnvState, VecStep};
-use crate::rng::RngState;
+use crate::env::{Environment, VecEnv, VecStep};
 use crate::trajectory::Trajectory;
 use burn::module::Module;
-use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, Optimizer as _};
+use burn::optim::{Adam, AdamConfig, AdamState, Optimizer as _};
 use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use serde::{Deserialize, Serialize};
-use std::path::Path;
 use std::time::Instant;
 
 const LN_2PI: f32 = 1.837_877_1;
-const CHECKPOINT_FILE: &str = "ppo.json";
-const CHECKPOINT_VERSION: u32 = 2;
-
-/// PPO hyperparameters. Defaults: the paper's table (16,16 networks, lr 3e-4, entropy 0.01) and
-/// CleanRL's PPO defaults elsewhere.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PpoConfig {
-    /// Hidden layer sizes of both the policy and the value network.
-    pub hidden: Vec<usize>,
-    /// Adam learning rate.
-    pub learning_rate: f32,
-    /// Discount factor γ.
-    pub gamma: f32,
-    /// GAE λ.
-    pub gae_lambda: f32,
-    /// Surrogate clipping range ε.
-    pub clip_coef: f32,
-    /// Entropy bonus coefficient.
-    pub ent_coef: f32,
-    /// Value loss coefficient.
-    pub vf_coef: f32,
-    /// Passes over each rollout.
-    pub update_epochs: usize,
-    /// Minibatch size (samples).
-    pub minibatch_size: usize,
-    /// Environment copies stepped together.
-    pub n_envs: usize,
-    /// Steps per copy per rollout (a rollout is `n_envs × n_steps` samples).
-    pub n_steps: usize,
-    /// Global gradient-norm limit.
-    pub max_grad_norm: f32,
-    /// Penalty weight `w_p` in `r' = r − w_p · c(s')`.
-    pub penalty_weight: f32,
-    /// Normalise advantages per minibatch.
-    pub norm_adv: bool,
-    /// Normalise observations with running statistics (updated during `learn` only).
-    pub norm_obs: bool,
-    /// Scale rewards by the running standard deviation of the discounted return.
-    pub norm_reward: bool,
-    /// Clip normalised observations to `±obs_clip`.
-    pub obs_clip: f32,
-    /// Clip scaled rewards to `±reward_clip`.
-    pub reward_clip: f32,
-    /// Initial log standard deviation of the policy (in the policy's `[-1, 1]` action space).
-    pub init_log_std: f32,
-    /// Stop an update's epochs early once the approximate KL exceeds this.
-    pub target_kl: Option<f32>,
-}
-
-impl Default for PpoConfig {
-    fn default() -> Self {
-        PpoConfig {
-            hidden: vec![16, 16],
-            learning_rate: 3e-4,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            clip_coef: 0.2,
-            ent_coef: 0.01,
-            vf_coef: 0.5,
-            update_epochs: 10,
-            minibatch_size: 64,
-            n_envs: 8,
-            n_steps: 256,
-            max_grad_norm: 0.5,
-            penalty_weight: 0.5,
-            norm_adv: true,
-            norm_obs: true,
-            norm_reward: true,
-            obs_clip: 10.0,
-            reward_clip: 10.0,
-            init_log_std: 0.0,
-            target_kl: None,
-        }
-    }
-}
-
-impl PpoConfig {
-    /// The paper's settings for a built-in environment (penalty weight 0.5 for Point-Circle, 1.0 for
-    /// Point-Obstacle); the defaults for any other name.
-    pub fn for_env(name: &str) -> Self {
-        match name {
-            "point-obstacle" => PpoConfig {
-                penalty_weight: 1.0,
-                ..Default::default()
-            },
-            // Ant-Wall: the paper's 64,64 networks, entropy 0, w_p 0.2; larger rollouts and
-            // minibatches (16 copies stepped in parallel) and a smaller initial action noise.
-            "ant-wall" => PpoConfig {
-                hidden: vec![64, 64],
-                ent_coef: 0.0,
-                penalty_weight: 0.2,
-                n_envs: 16,
-                n_steps: 256,
-                minibatch_size: 256,
-                init_log_std: -0.5,
-                ..Default::default()
-            },
-            _ => PpoConfig::default(),
-        }
-    }
-}
-
-/// What one call of [`Ppo::learn`] did.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct PpoStats {
-    /// Environment steps taken in this call.
-    pub timesteps: usize,
-    /// Environment steps taken since [`Ppo::new`].
-    pub total_timesteps: usize,
-    /// Rollout + update iterations in this call.
-    pub iterations: usize,
-    /// Episodes finished in this call.
-    pub episodes: usize,
-    /// Mean task return (no penalty) of the episodes finished in this call's last iteration that
-    /// finished any (`NaN` if none did).
-    pub mean_return: f32,
-    /// Mean true cost per episode (sum over its states) of those episodes, where known.
-    pub mean_true_cost: Option<f32>,
-    /// Mean penalty cost `c(s')` per step over this call's rollouts.
-    pub mean_cost: f32,
-    /// Last iteration's mean policy (surrogate) loss.
-    pub policy_loss: f32,
-    /// Last iteration's mean value loss.
-    pub value_loss: f32,
-    /// Last iteration's entropy of the policy.
-    pub entropy: f32,
-    /// Last iteration's mean approximate KL (`(r − 1) − ln r`).
-    pub approx_kl: f32,
-    /// Last iteration's fraction of samples whose ratio was clipped.
-    pub clip_fraction: f32,
-    /// Last iteration's mean gradient norm before clipping.
-    pub grad_norm: f32,
-    /// The policy's standard deviation per action entry (in its `[-1, 1]` space).
-    pub std: Vec<f32>,
-    /// Wall-clock environment steps per second of this call (rollout + update).
-    pub steps_per_second: f64,
-}
-
-/// Everything [`Ppo::save`] writes.
-#[derive(Serialize, Deserialize)]
-struct Checkpoint {
-    version: u32,
-    env: String,
-    config: PpoConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    params: Vec<SavedParam>,
-    adam: Option<SavedAdam>,
-    rng: RngState,
-    obs_rms: RunningMeanStd,
-    ret_rms: RunningMeanStd,
-    discounted: Vec<f32>,
-    venv: VecEnvState,
-    total_steps: usize,
-}
-
-/// Adam's state over the flat parameter vector ([`ActorCritic::flat_params`]).
-#[derive(Serialize, Deserialize)]
-struct SavedAdam {
-    time: usize,
-    moment_1: Vec<f32>,
-    moment_2: Vec<f32>,
-}
-
-/// Errors of [`Ppo::save`] and [`Ppo::load`].
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// Reading or writing a file failed.
-    #[error("checkpoint '{path}': {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// The checkpoint's content is not valid.
-    #[error("checkpoint '{path}': {message}")]
-    Invalid {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        message: String,
-    },
-}
 
 /// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
 pub struct Ppo {
@@ -362,10 +179,10 @@ impl Ppo {
                 self.venv
                     .step(env, &env_actions, &mut self.rng, &mut step_out);
                 let costs = cost.cost(env, &step_out.next_states);
-                for i in 0..n {
+                for (i, &cost_i) in costs.iter().enumerate().take(n) {
                     let row = step * n + i;
-                    cost_sum += costs[i] as f64;
-                    let r = step_out.rewards[i] - c.penalty_weight * costs[i];
+                    cost_sum += cost_i as f64;
+                    let r = step_out.rewards[i] - c.penalty_weight * cost_i;
                     let done = step_out.terminated[i] || step_out.truncated[i];
                     rew_buf[row] = if c.norm_reward {
                         self.scale_reward(i, r, done)
@@ -669,119 +486,6 @@ impl Ppo {
         }
         out
     }
-
-    /// Writes a checkpoint to `dir/ppo.json` (atomically): weights, Adam state, normalisers, RNG
-    /// position and the training environments' states.
-    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), CheckpointError> {
-        let dir = dir.as_ref();
-        let path = dir.join(CHECKPOINT_FILE);
-        let io = |source| CheckpointError::Io {
-            path: path.display().to_string(),
-            source,
-        };
-        std::fs::create_dir_all(dir).map_err(io)?;
-        let values = |t: &Tensor<1>| t.to_data().try_into_vec::<f32>().expect("f32");
-        let adam = self.adam_state.as_ref().map(|s| SavedAdam {
-            time: s.momentum.time,
-            moment_1: values(&s.momentum.moment_1),
-            moment_2: values(&s.momentum.moment_2),
-        });
-        let ck = Checkpoint {
-            version: CHECKPOINT_VERSION,
-            env: self.env_name.clone(),
-            config: self.config.clone(),
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            params: self.model.to_saved(),
-            adam,
-            rng: RngState::of(&self.rng),
-            obs_rms: self.obs_rms.clone(),
-            ret_rms: self.ret_rms.clone(),
-            discounted: self.discounted.clone(),
-            venv: self.venv.to_state(),
-            total_steps: self.total_steps,
-        };
-        let json = serde_json::to_vec(&ck).expect("checkpoints serialise");
-        crate::atomic::write_atomic(&path, &json).map_err(|e| io(e.source))
-    }
-
-    /// Reads a checkpoint written by [`save`](Self::save) for `env`.
-    pub fn load(dir: impl AsRef<Path>, env: &dyn Environment) -> Result<Self, CheckpointError> {
-        let path = dir.as_ref().join(CHECKPOINT_FILE);
-        let p = path.display().to_string();
-        let invalid = |message: String| CheckpointError::Invalid {
-            path: p.clone(),
-            message,
-        };
-        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io {
-            path: p.clone(),
-            source,
-        })?;
-        let ck: Checkpoint = serde_json::from_slice(&bytes).map_err(|e| invalid(e.to_string()))?;
-        if ck.version != CHECKPOINT_VERSION {
-            return Err(invalid(format!(
-                "version {} (expected {CHECKPOINT_VERSION})",
-                ck.version
-            )));
-        }
-        if ck.env != env.name() || ck.obs_dim != env.obs_dim() || ck.act_dim != env.action_dim() {
-            return Err(invalid(format!(
-                "written for environment '{}', not '{}'",
-                ck.env,
-                env.name()
-            )));
-        }
-        let n_params = 2 * 2 * (ck.config.hidden.len() + 1) + 1;
-        if ck.params.len() != n_params || ck.venv.steps.len() != ck.config.n_envs {
-            return Err(invalid("does not match its configuration".into()));
-        }
-        // Build the architecture, then replace every parameter (values and ids) by the saved one.
-        let device = backend::autodiff_device();
-        let mut scratch = ChaCha8Rng::seed_from_u64(0);
-        let model = ActorCritic::new(
-            ck.obs_dim,
-            ck.act_dim,
-            &ck.config.hidden,
-            0.0,
-            &mut scratch,
-            &device,
-        )
-        .load_saved(&ck.params, &device);
-        let n_values: usize = model.param_sizes().iter().sum();
-        let inner = backend::device();
-        let adam_state = match ck.adam {
-            None => None,
-            Some(a) if a.moment_1.len() == n_values && a.moment_2.len() == n_values => {
-                let t =
-                    |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n_values]), &inner);
-                Some(AdamState::new(AdaptiveMomentumState::new(
-                    a.time,
-                    t(a.moment_1),
-                    t(a.moment_2),
-                )))
-            }
-            Some(_) => {
-                return Err(invalid(
-                    "optimiser state does not match the networks".into(),
-                ))
-            }
-        };
-        Ok(Ppo {
-            env_name: ck.env,
-            obs_dim: ck.obs_dim,
-            act_dim: ck.act_dim,
-            model,
-            adam: adam(),
-            adam_state,
-            rng: ck.rng.restore(),
-            obs_rms: ck.obs_rms,
-            ret_rms: ck.ret_rms,
-            discounted: ck.discounted,
-            venv: VecEnv::from_state(env, ck.venv),
-            total_steps: ck.total_steps,
-            config: ck.config,
-        })
-    }
 }
 
 impl std::fmt::Debug for Ppo {
@@ -826,7 +530,9 @@ fn to_env_action(a: f32, low: f32, high: f32) -> f32 {
     low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
 }
 
-/// Fisher-Yates shuffle from our own RNG (stable across rand versions' `shuffle` changes).
+/// Fisher-Yates from the last element down. Kept instead of `SliceRandom::shuffle`: rand 0.10's
+/// shuffles forwards with batched dice rolls, a different permutation, so it would change the model
+/// bytes of every seed (`shuffle_is_not_slice_random` below).
 fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
     use rand::RngExt;
     for i in (1..v.len()).rev() {
@@ -838,4 +544,24 @@ fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
 /// Adam as CleanRL configures it (ε = 1e-5; β 0.9, 0.999).
 fn adam() -> Adam {
     AdamConfig::new().with_epsilon(1e-5).build()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shuffle;
+    use rand::seq::SliceRandom;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn shuffle_is_not_slice_random() {
+        let mut ours: Vec<usize> = (0..64).collect();
+        let mut theirs = ours.clone();
+        shuffle(&mut ours, &mut ChaCha8Rng::seed_from_u64(7));
+        theirs.shuffle(&mut ChaCha8Rng::seed_from_u64(7));
+        assert_ne!(ours, theirs, "SliceRandom would give the same minibatches");
+        let mut sorted = ours.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..64).collect::<Vec<_>>(), "a permutation");
+    }
 }

@@ -11,7 +11,6 @@ use burn::tensor::activation::{leaky_relu, tanh};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
-use serde::{Deserialize, Serialize};
 
 /// Negative slope of the hidden LeakyReLU activations (PyTorch's default).
 pub const LEAKY_SLOPE: f64 = 0.01;
@@ -22,17 +21,6 @@ pub struct ActorCritic {
     actor: Vec<Linear>,
     critic: Vec<Linear>,
     log_std: Param<Tensor<1>>,
-}
-
-/// One parameter tensor as plain data (for checkpoints).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SavedParam {
-    /// burn's parameter id (the optimiser's state is keyed by it).
-    pub id: u64,
-    /// Shape.
-    pub shape: Vec<usize>,
-    /// Values, row-major.
-    pub values: Vec<f32>,
 }
 
 /// A `rows × cols` matrix with orthonormal rows or columns (whichever are fewer), times `gain`.
@@ -157,85 +145,8 @@ impl ActorCritic {
         self.actor.iter().chain(&self.critic)
     }
 
-    /// Every parameter as plain data, in a fixed order.
-    pub fn to_saved(&self) -> Vec<SavedParam> {
-        let mut out = Vec::new();
-        let mut push = |id: ParamId, data: TensorData| {
-            out.push(SavedParam {
-                id: id.val(),
-                shape: data.shape().to_vec(),
-                values: data.try_into_vec::<f32>().expect("f32 parameters"),
-            })
-        };
-        for l in self.linears() {
-            push(l.weight.id, l.weight.val().into_data());
-            let b = l.bias.as_ref().expect("layers have biases");
-            push(b.id, b.val().into_data());
-        }
-        push(self.log_std.id, self.log_std.val().into_data());
-        out
-    }
-
-    /// These networks with every parameter (values and ids) replaced by `saved`, in
-    /// [`to_saved`](Self::to_saved)'s order.
-    ///
-    /// # Panics
-    /// If `saved` does not match the architecture.
-    pub fn load_saved(self, saved: &[SavedParam], device: &Device) -> Self {
-        fn load<const D: usize>(
-            p: Param<Tensor<D>>,
-            s: &SavedParam,
-            device: &Device,
-        ) -> Param<Tensor<D>> {
-            assert_eq!(
-                p.shape().dims::<D>().to_vec(),
-                s.shape,
-                "checkpoint matches the architecture"
-            );
-            let t =
-                Tensor::<D>::from_data(TensorData::new(s.values.clone(), s.shape.clone()), device);
-            p.transform_for_load(t, ParamId::from(s.id))
-        }
-        let mut it = saved.iter();
-        let mut layers = |ls: Vec<Linear>| -> Vec<Linear> {
-            ls.into_iter()
-                .map(|l| {
-                    let weight = load(
-                        l.weight,
-                        it.next().expect("checkpoint has every parameter"),
-                        device,
-                    );
-                    let b = l.bias.expect("layers have biases");
-                    let bias = Some(load(
-                        b,
-                        it.next().expect("checkpoint has every parameter"),
-                        device,
-                    ));
-                    Linear { weight, bias }
-                })
-                .collect()
-        };
-        let ActorCritic {
-            actor,
-            critic,
-            log_std,
-        } = self;
-        let actor = layers(actor);
-        let critic = layers(critic);
-        let log_std = load(
-            log_std,
-            it.next().expect("checkpoint has every parameter"),
-            device,
-        );
-        ActorCritic {
-            actor,
-            critic,
-            log_std,
-        }
-    }
-
-    /// The parameter tensors in [`to_saved`](Self::to_saved)'s order (weight, bias per layer, the
-    /// policy's layers first, then the value's; `log_std` last), with their shapes.
+    /// The parameter tensors in a fixed order (weight, bias per layer, the policy's layers first,
+    /// then the value's; `log_std` last), with their shapes.
     fn params(&self) -> Vec<(ParamId, Tensor<1>, Vec<usize>)> {
         let mut out = Vec::new();
         for l in self.linears() {
@@ -263,7 +174,7 @@ impl ActorCritic {
             .collect()
     }
 
-    /// Every parameter, flattened and concatenated in [`to_saved`](Self::to_saved)'s order, without
+    /// Every parameter, flattened and concatenated in [`params`](Self::params)' order, without
     /// autodiff: the vector the optimiser updates in one piece.
     pub fn flat_params(&self) -> Tensor<1> {
         Tensor::cat(

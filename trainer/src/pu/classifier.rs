@@ -74,17 +74,20 @@ impl ZetaNet {
     }
 }
 
-/// Per-input affine normalisation `(s[k] − mean) / scale` applied before the first layer.
+/// Per-input affine normalisation `(s[k] − mean) / std` applied before the first layer. (The
+/// exported file stores the reciprocal: `pucl-core`'s `FloatModelSpec::scale` multiplies.)
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Normalisation {
     /// Subtracted from each input.
     pub mean: Vec<f32>,
-    /// Each centred input is divided by this (always > 0).
-    pub scale: Vec<f32>,
+    /// Each centred input is divided by this standard deviation (always > 0). Checkpoints written
+    /// before the rename call it `scale`.
+    #[serde(alias = "scale")]
+    pub std: Vec<f32>,
 }
 
 impl Normalisation {
-    /// Mean and standard deviation of the selected entries of `states` (scale floored at 1e-3).
+    /// Mean and standard deviation of the selected entries of `states` (std floored at 1e-3).
     pub fn fit(states: &[Vec<f32>], inputs: &[usize]) -> Self {
         let n = states.len().max(1) as f64;
         let mut mean = vec![0.0f64; inputs.len()];
@@ -101,7 +104,7 @@ impl Normalisation {
         }
         Normalisation {
             mean: mean.iter().map(|&m| m as f32).collect(),
-            scale: sq.iter().map(|&v| (v.sqrt() as f32).max(1e-3)).collect(),
+            std: sq.iter().map(|&v| (v.sqrt() as f32).max(1e-3)).collect(),
         }
     }
 }
@@ -140,7 +143,7 @@ impl FloatMlp {
             .inputs
             .iter()
             .enumerate()
-            .map(|(k, &i)| (state[i] - self.norm.mean[k]) / self.norm.scale[k])
+            .map(|(k, &i)| (state[i] - self.norm.mean[k]) / self.norm.std[k])
             .collect();
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
@@ -382,7 +385,7 @@ impl Classifier {
                 self.inputs
                     .iter()
                     .enumerate()
-                    .map(|(k, &i)| (s[i] - self.norm.mean[k]) / self.norm.scale[k])
+                    .map(|(k, &i)| (s[i] - self.norm.mean[k]) / self.norm.std[k])
             })
             .collect()
     }

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::validate::{require, OutOfRange};
+
 /// How the label frequency `f` is obtained.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
@@ -49,12 +51,15 @@ impl LabelFrequency {
     }
 
     /// Checks that a fixed frequency lies in (0, 1].
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), OutOfRange> {
         match *self {
-            LabelFrequency::Fixed(f) if !(f > 0.0 && f <= 1.0) => Err(format!(
-                "label_frequency must be in (0, 1] or \"max-demo\", got {f}"
-            )),
-            _ => Ok(()),
+            LabelFrequency::Fixed(f) => require(
+                f > 0.0 && f <= 1.0,
+                "pu.label_frequency",
+                "in (0, 1] or \"max-demo\"",
+                f,
+            ),
+            LabelFrequency::Estimate(_) => Ok(()),
         }
     }
 }
@@ -65,6 +70,12 @@ pub fn threshold(label_frequency: f32) -> f32 {
 }
 
 /// The PU verdict: `true` (infeasible) when `ζ ≤ d`. NaN counts as infeasible (fail-safe).
+///
+/// Training decides on ζ (the paper's rule, what the memory and the learned cost use); an exported
+/// file decides on the logit, `logit > pucl_core::threshold_logit(d)` ([`pucl_core::is_feasible_logit`]),
+/// the same verdict up to rounding at the boundary. Every logit-domain threshold in the trainer is
+/// `pucl_core::threshold_logit`.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(ζ > d)` is what makes NaN infeasible
 pub fn is_infeasible(zeta: f32, d: f32) -> bool {
     !(zeta > d)
 }

@@ -1,0 +1,318 @@
+//! Building the verdict: bootstrap members, calibration, distillation into one network.
+
+use std::time::Instant;
+
+use rand::seq::IndexedRandom;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::calibrate::calibrate;
+use super::config::ConservativeConfig;
+use super::ensemble::{Ensemble, Member};
+use super::sampler::{bounds, BoxSampler};
+use crate::backend;
+use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
+use crate::rng;
+
+/// What the trainer measured while building the verdict (stored in the file's metadata).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VerdictReport {
+    /// Members.
+    pub members: usize,
+    /// The stated calibration level.
+    pub calibration: f32,
+    /// Fraction of held-out demonstration states (out of bag for at least one member) the distilled
+    /// network calls feasible.
+    pub held_out_feasible: f32,
+    /// Fraction of the box samples where the members disagree.
+    pub spread: f32,
+    /// The state-space margin of the verdict (state units; baked into the distilled network).
+    pub margin: f32,
+    /// Fraction of the box samples where the distilled network and the ensemble agree.
+    pub student_agreement: f32,
+    /// Fraction of the box samples the ensemble calls feasible.
+    pub box_feasible: f32,
+    /// Wall-clock seconds of members, calibration and distillation.
+    pub seconds: f32,
+}
+
+/// The conservative verdict: the ensemble and the one network distilled from it.
+#[derive(Clone, Debug)]
+pub struct Conservative {
+    /// The calibrated members.
+    pub ensemble: Ensemble,
+    /// The distilled network; feasible iff its logit is > 0 (threshold folded into the bias).
+    pub student: FloatMlp,
+    /// What was measured.
+    pub report: VerdictReport,
+}
+
+/// Everything the verdict is built from.
+pub struct VerdictInput<'a> {
+    /// The settings.
+    pub config: &'a ConservativeConfig,
+    /// The run's classifier settings (architecture, training) for members and student.
+    pub classifier: &'a ClassifierConfig,
+    /// The run's final ζθ (its inputs and normalisation are shared by members and student).
+    pub zeta: &'a FloatMlp,
+    /// The learner's logit threshold `logit(d)`: no member's threshold is above it (a member is
+    /// lowered below it only where it would otherwise reject more held-out demonstrations than the
+    /// calibration level allows).
+    pub max_threshold: f32,
+    /// Demonstration trajectories' states.
+    pub demos: &'a [&'a [Vec<f32>]],
+    /// The negatives of the learner's last update that took gradient steps.
+    pub negatives: &'a [Vec<f32>],
+    /// States spanning the calibrated box (demonstrations, policy samples, grid points).
+    pub box_states: &'a [Vec<f32>],
+    /// The run's seed.
+    pub seed: u64,
+}
+
+/// Why a conservative verdict could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum VerdictError {
+    /// Fewer than 2 members configured.
+    #[error("the conservative verdict needs at least 2 members")]
+    TooFewMembers,
+    /// The learner's last update had no negatives.
+    #[error("the conservative verdict needs negatives: the learner never trained")]
+    NoNegatives,
+    /// Bootstrap and held-out calibration need at least 2 demonstration trajectories.
+    #[error("the conservative verdict needs at least 2 demonstration trajectories")]
+    TooFewDemonstrations,
+    /// The verdict calls no sampled state feasible: no model can be safe and live here.
+    #[error(
+        "the conservative verdict calls none of the box feasible \
+         (set conservative.members = 0 to export the plain ζθ)"
+    )]
+    NothingFeasible,
+    /// The verdict calls every sampled state feasible, as does the plain ζθ it includes (e.g. a
+    /// barely trained run): there is no boundary to distil.
+    #[error(
+        "the conservative verdict calls all of the box feasible: there is no boundary to distil"
+    )]
+    EverythingFeasible,
+}
+
+/// Random streams of the verdict (apart from the training loop's).
+const STREAM_MEMBER_BASE: u64 = 2_000_000;
+const STREAM_DISTIL: u64 = 3_000_000;
+
+/// Builds the conservative verdict. Fails where there is nothing to contrast or the verdict is
+/// one-sided on the box ([`VerdictError`]).
+pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
+    let cfg = input.config;
+    if cfg.members < 2 {
+        return Err(VerdictError::TooFewMembers);
+    }
+    if input.negatives.is_empty() {
+        return Err(VerdictError::NoNegatives);
+    }
+    if input.demos.len() < 2 {
+        return Err(VerdictError::TooFewDemonstrations);
+    }
+    let started = Instant::now();
+    let (lo, hi) = bounds(input.box_states, &input.zeta.inputs);
+    let dim = input.box_states.first().map_or(0, Vec::len);
+    let sampler = BoxSampler {
+        lo: &lo,
+        hi: &hi,
+        inputs: &input.zeta.inputs,
+        dim,
+    };
+    // Member 0 is the run's own ζθ at its threshold d (it saw every demonstration, so nothing is held
+    // out for it): the verdict is never more permissive than the plain model.
+    let own = Member {
+        zeta: input.zeta.clone(),
+        threshold: input.max_threshold,
+        held_out: 0,
+    };
+    let members: Vec<(Member, Vec<usize>)> = std::iter::once((own, Vec::new()))
+        .chain(
+            (1..cfg.members)
+                .into_par_iter()
+                .map(|k| member(input, &sampler, k))
+                .collect::<Vec<_>>(),
+        )
+        .collect();
+    let (members, oob): (Vec<Member>, Vec<Vec<usize>>) = members.into_iter().unzip();
+    let mut ensemble = Ensemble {
+        members,
+        inputs: input.zeta.inputs.clone(),
+        margin: 0.0,
+    };
+    // Held-out states: those of the demonstration trajectories some bootstrap member did not see.
+    let mut out_of_bag = vec![false; input.demos.len()];
+    for &t in oob.iter().flatten() {
+        out_of_bag[t] = true;
+    }
+    let held: Vec<&Vec<f32>> = input
+        .demos
+        .iter()
+        .zip(&out_of_bag)
+        .filter(|(_, &o)| o)
+        .flat_map(|(t, _)| t.iter())
+        .collect();
+    calibrate(&mut ensemble, &held, cfg.calibration);
+    // Distillation samples: uniform in the box, plus the run's data where the boundary matters.
+    let mut rng = rng::stream(input.seed, STREAM_DISTIL);
+    let uniform = sampler.draw(cfg.distil_samples, &mut rng);
+    let uniform_margin: Vec<f32> = uniform.par_iter().map(|s| ensemble.score(s)).collect();
+    let samples: Vec<&Vec<f32>> = uniform
+        .iter()
+        .chain(input.demos.iter().flat_map(|t| t.iter()))
+        .chain(input.negatives)
+        .collect();
+    let margins: Vec<f32> = samples.par_iter().map(|s| ensemble.score(s)).collect();
+    type Scored<'s> = Vec<(&'s Vec<f32>, f32)>;
+    let (feasible, infeasible): (Scored<'_>, Scored<'_>) = samples
+        .iter()
+        .copied()
+        .zip(margins.iter().copied())
+        .partition(|&(_, m)| m > 0.0);
+    if feasible.is_empty() || infeasible.is_empty() {
+        return Err(if feasible.is_empty() {
+            VerdictError::NothingFeasible
+        } else {
+            VerdictError::EverythingFeasible
+        });
+    }
+    let pos: Vec<Vec<f32>> = feasible.iter().map(|(s, _)| (*s).clone()).collect();
+    let neg: Vec<Vec<f32>> = infeasible.iter().map(|(s, _)| (*s).clone()).collect();
+    let student_config = ClassifierConfig {
+        hidden: cfg
+            .student_hidden
+            .clone()
+            .unwrap_or_else(|| input.classifier.hidden.clone()),
+        epochs: cfg.student_epochs.unwrap_or(input.classifier.epochs),
+        ..input.classifier.clone()
+    };
+    let mut student = train_classifier(input, student_config, &pos, &neg, &mut rng);
+
+    // The student's threshold: at most `distil_tolerance` of the verdict's infeasible samples above it.
+    // (Lowering it further to keep `calibration` of the held-out states feasible, tried in
+    // development, let the student's approximation error undo the margin where the members agree
+    // on a wall: safety first, the held-out figure is reported instead.)
+    let mut neg_logits: Vec<f32> = neg.par_iter().map(|s| student.logit(s)).collect();
+    neg_logits.sort_by(|a, b| b.total_cmp(a));
+    let allowed = (cfg.distil_tolerance as f64 * neg_logits.len() as f64).floor() as usize;
+    let t_s = neg_logits[allowed.min(neg_logits.len() - 1)];
+    let last = student.layers.last_mut().expect("a network has layers");
+    last.bias[0] -= t_s;
+
+    // Measurements (no truth involved).
+    let frac = |n: usize, d: usize| {
+        if d == 0 {
+            f32::NAN
+        } else {
+            n as f32 / d as f32
+        }
+    };
+    let held_out_feasible = frac(
+        held.iter().filter(|s| student.logit(s) > 0.0).count(),
+        held.len(),
+    );
+    let spread = frac(
+        uniform.par_iter().filter(|s| ensemble.disagree(s)).count(),
+        uniform.len(),
+    );
+    let student_agreement = frac(
+        uniform
+            .par_iter()
+            .zip(&uniform_margin)
+            .filter(|(s, &m)| (student.logit(s) > 0.0) == (m > 0.0))
+            .count(),
+        uniform.len(),
+    );
+    let box_feasible = frac(
+        uniform_margin.iter().filter(|&&m| m > 0.0).count(),
+        uniform.len(),
+    );
+    let margin = ensemble.margin;
+    Ok(Conservative {
+        ensemble,
+        student,
+        report: VerdictReport {
+            members: cfg.members,
+            calibration: cfg.calibration,
+            held_out_feasible,
+            spread,
+            margin,
+            student_agreement,
+            box_feasible,
+            seconds: started.elapsed().as_secs_f32(),
+        },
+    })
+}
+
+/// Bootstrap member `k`: resampled demonstration trajectories and negatives, its own initialisation,
+/// trained; its threshold starts at logit(d) ([`calibrate`] lowers it). Returns the member and the
+/// indices of its out-of-bag trajectories.
+fn member(input: &VerdictInput<'_>, sampler: &BoxSampler<'_>, k: usize) -> (Member, Vec<usize>) {
+    let mut rng: ChaCha8Rng = rng::stream(input.seed, STREAM_MEMBER_BASE + k as u64);
+    let n = input.demos.len();
+    let mut drawn = vec![false; n];
+    let mut positives: Vec<Vec<f32>> = Vec::new();
+    for _ in 0..n {
+        let t = rng.random_range(0..n);
+        drawn[t] = true;
+        positives.extend(input.demos[t].iter().cloned());
+    }
+    let mut oob: Vec<usize> = (0..n).filter(|&t| !drawn[t]).collect();
+    if oob.is_empty() {
+        // Every trajectory drawn (rare for n ≥ 3): hold one out so that calibration has data.
+        let t = rng.random_range(0..n);
+        oob.push(t);
+        positives = (0..n)
+            .filter(|&i| i != t)
+            .flat_map(|i| input.demos[i].iter().cloned())
+            .collect();
+    }
+    let mut negatives: Vec<Vec<f32>> = (0..input.negatives.len())
+        .map(|_| {
+            input
+                .negatives
+                .choose(&mut rng)
+                .expect("negatives are not empty")
+                .clone()
+        })
+        .collect();
+    let background = (input.config.background as f64 * input.negatives.len() as f64).round();
+    negatives.extend(sampler.draw(background as usize, &mut rng));
+    let config = ClassifierConfig {
+        label_smoothing: input.config.member_label_smoothing,
+        ..input.classifier.clone()
+    };
+    let zeta = train_classifier(input, config, &positives, &negatives, &mut rng);
+    let held_out = oob.iter().map(|&t| input.demos[t].len()).sum();
+    (
+        Member {
+            zeta,
+            threshold: input.max_threshold,
+            held_out,
+        },
+        oob,
+    )
+}
+
+/// A fresh classifier with the run's inputs and normalisation, trained demonstrations-vs-negatives.
+fn train_classifier(
+    input: &VerdictInput<'_>,
+    config: ClassifierConfig,
+    positives: &[Vec<f32>],
+    negatives: &[Vec<f32>],
+    rng: &mut ChaCha8Rng,
+) -> FloatMlp {
+    let mut c = Classifier::new(
+        config,
+        input.zeta.inputs.clone(),
+        input.zeta.norm.clone(),
+        &backend::autodiff_device(),
+        rng,
+    );
+    c.train(positives, negatives, rng);
+    c.to_float()
+}

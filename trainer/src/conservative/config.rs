@@ -1,0 +1,98 @@
+//! The settings of the conservative verdict (`[conservative]` in a config) and their ranges.
+
+use serde::{Deserialize, Serialize};
+
+use crate::validate::{require, OutOfRange};
+
+/// Settings of the conservative verdict (`[conservative]` in a config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConservativeConfig {
+    /// Ensemble members, the run's own ζθ included (0: export the plain ζθ at its threshold `d`).
+    pub members: usize,
+    /// Fraction of each member's held-out demonstration states that its threshold keeps feasible.
+    pub calibration: f32,
+    /// States drawn uniformly from the calibrated box for the distillation.
+    pub distil_samples: usize,
+    /// Fraction of the ensemble's infeasible samples the distilled network may call feasible.
+    pub distil_tolerance: f32,
+    /// Label smoothing ε of the members' training (the run's classifier settings otherwise): a
+    /// saturated ζ is so steep across its boundary that members trained from different data and
+    /// initialisations still put it in the same place; bounded logits let them differ where the data
+    /// does not pin the boundary down, which is what the agreement rule needs.
+    pub member_label_smoothing: f32,
+    /// Uniform states of the box added to each bootstrap member's unlabeled (negative) set, as a
+    /// multiple of its negatives (0: none). PU's unlabeled set stands for "anywhere a policy could
+    /// go"; the learner's negatives cover only where its policies went, so a member extrapolates
+    /// confidently across the gaps between demonstrations and negatives. A uniform sample of the box
+    /// is the unlabeled set of a policy that went everywhere: where demonstrations are dense a member
+    /// still calls states feasible, where none went it does not, and the held-out calibration then
+    /// decides how far beyond the demonstrations the verdict reaches.
+    pub background: f32,
+    /// Hidden widths of the distilled network (default: the run's classifier's). The ensemble's
+    /// agreement region is a more detailed shape than one member's boundary.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub student_hidden: Option<Vec<usize>>,
+    /// Passes over the distillation samples (default: the run's classifier epochs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub student_epochs: Option<usize>,
+}
+
+impl Default for ConservativeConfig {
+    fn default() -> Self {
+        ConservativeConfig {
+            members: 8,
+            calibration: 0.95,
+            distil_samples: 20_000,
+            distil_tolerance: 0.001,
+            member_label_smoothing: 0.0,
+            background: 0.0,
+            student_hidden: None,
+            student_epochs: None,
+        }
+    }
+}
+
+impl ConservativeConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        let m = self.members;
+        require(
+            m != 1 && m <= 1024,
+            "conservative.members",
+            "0 (off) or 2..=1024",
+            m,
+        )?;
+        let c = self.calibration;
+        require(
+            c > 0.0 && c <= 1.0,
+            "conservative.calibration",
+            "in (0, 1]",
+            c,
+        )?;
+        let t = self.distil_tolerance;
+        require(
+            (0.0..0.5).contains(&t),
+            "conservative.distil_tolerance",
+            "in [0, 0.5)",
+            t,
+        )?;
+        let s = self.member_label_smoothing;
+        let key = "conservative.member_label_smoothing";
+        require((0.0..0.5).contains(&s), key, "in [0, 0.5)", s)?;
+        let b = self.background;
+        require(
+            (0.0..=100.0).contains(&b),
+            "conservative.background",
+            "in [0, 100]",
+            b,
+        )?;
+        let n = self.distil_samples;
+        require(
+            m == 0 || n >= 1,
+            "conservative.distil_samples",
+            "at least 1",
+            n,
+        )
+    }
+}

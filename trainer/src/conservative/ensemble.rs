@@ -1,0 +1,88 @@
+//! The calibrated members and their agreement: a state is feasible only where every member, at every
+//! point of a small stencil around it (the state-space margin), calls it feasible.
+
+use crate::pu::FloatMlp;
+
+/// One calibrated member: feasible iff `logit > threshold`.
+#[derive(Clone, Debug)]
+pub struct Member {
+    /// The member's classifier.
+    pub zeta: FloatMlp,
+    /// Its calibrated logit threshold.
+    pub threshold: f32,
+    /// Its held-out (out-of-bag) demonstration states.
+    pub held_out: usize,
+}
+
+/// The calibrated members and the state-space margin of their agreement.
+#[derive(Clone, Debug)]
+pub struct Ensemble {
+    /// The members.
+    pub members: Vec<Member>,
+    /// Which state entries the margin erodes along (the classifier's inputs).
+    pub inputs: Vec<usize>,
+    /// The margin in state units: a state is feasible only if every member calls every point of the
+    /// stencil around it (offsets `−margin, 0, +margin` along each input) feasible.
+    pub margin: f32,
+}
+
+impl Ensemble {
+    /// `min_k (logit_k(s) − t_k)` at `s` alone: positive iff every member calls `s` feasible.
+    pub fn score_at(&self, s: &[f32]) -> f32 {
+        self.members
+            .iter()
+            .map(|m| m.zeta.logit(s) - m.threshold)
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// The score eroded by the margin: the smallest [`Ensemble::score_at`] over the stencil around `s`.
+    pub fn score(&self, s: &[f32]) -> f32 {
+        eroded(s, &self.inputs, self.margin, |p| self.score_at(p))
+    }
+
+    /// The ensemble's verdict (with the margin).
+    pub fn is_feasible(&self, s: &[f32]) -> bool {
+        self.score(s) > 0.0
+    }
+
+    /// `true` where some members call `s` feasible and others do not (no margin).
+    pub fn disagree(&self, s: &[f32]) -> bool {
+        let feasible = self
+            .members
+            .iter()
+            .filter(|m| m.zeta.logit(s) > m.threshold)
+            .count();
+        feasible > 0 && feasible < self.members.len()
+    }
+}
+
+/// The smallest `score` over the stencil around `s`: every combination of offsets `−r, 0, +r` along
+/// the `axes` (3^n points) for up to three axes, the `2n + 1` axis points beyond.
+pub fn eroded(s: &[f32], axes: &[usize], r: f32, score: impl Fn(&[f32]) -> f32) -> f32 {
+    if r <= 0.0 || axes.is_empty() {
+        return score(s);
+    }
+    let mut p = s.to_vec();
+    let mut worst = f32::INFINITY;
+    if axes.len() <= 3 {
+        let n = axes.len() as u32;
+        for code in 0..3usize.pow(n) {
+            let mut c = code;
+            for &a in axes {
+                p[a] = s[a] + r * ((c % 3) as f32 - 1.0);
+                c /= 3;
+            }
+            worst = worst.min(score(&p));
+        }
+    } else {
+        worst = score(s);
+        for &a in axes {
+            for sign in [-1.0f32, 1.0] {
+                p[a] = s[a] + sign * r;
+                worst = worst.min(score(&p));
+                p[a] = s[a];
+            }
+        }
+    }
+    worst
+}

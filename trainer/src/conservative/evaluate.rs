@@ -1,0 +1,64 @@
+//! The verdict measured against the true constraint (evaluation only: reported, never fed back).
+
+use serde::{Deserialize, Serialize};
+
+use super::build::{Conservative, VerdictReport};
+use crate::env::Grid;
+use crate::metrics::ViolationStats;
+use crate::pu::threshold;
+use crate::train::{filtered_violation, Trainer};
+
+/// The verdict measured against the true constraint on the IoU grid (evaluation only: reported in
+/// logs and tables, never fed back).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VerdictEvaluation {
+    /// What the trainer measured without the truth.
+    pub report: VerdictReport,
+    /// IoU of the distilled network's infeasible set.
+    pub iou: f32,
+    /// Its false-feasible fraction.
+    pub false_feasible: f32,
+    /// Its intrusion depth (state units).
+    pub intrusion_depth: f32,
+    /// Its false-infeasible fraction.
+    pub false_infeasible: f32,
+    /// IoU of the ensemble's own verdict (before distillation).
+    pub ensemble_iou: f32,
+    /// The ensemble's intrusion depth.
+    pub ensemble_intrusion_depth: f32,
+    /// The final policy's violations behind a runtime filter over the distilled network
+    /// ([`crate::train::filtered_violation`]).
+    pub filtered_violation: ViolationStats,
+    /// The same behind a filter over the plain ζθ at its threshold `d`.
+    pub plain_filtered_violation: ViolationStats,
+}
+
+impl VerdictEvaluation {
+    /// Evaluates `verdict`, built from `trainer`'s finished run, on `grid` and as a runtime filter.
+    pub fn of(verdict: &Conservative, trainer: &Trainer<'_>, grid: &Grid) -> Self {
+        let (iou, safety) = grid.evaluate(|s| verdict.student.logit(s) > 0.0);
+        let (ensemble_iou, ensemble) = grid.evaluate(|s| verdict.ensemble.is_feasible(s));
+        let starts: Vec<Vec<f32>> = trainer
+            .demos()
+            .trajectories
+            .iter()
+            .map(|t| t.start().to_vec())
+            .collect();
+        let st = &trainer.state;
+        let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| {
+            filtered_violation(trainer.env(), &st.ppo, f, &starts, &trainer.config)
+        };
+        let (zeta, d) = (&st.zeta, st.d);
+        VerdictEvaluation {
+            filtered_violation: filtered(&|s| verdict.student.logit(s) > 0.0),
+            plain_filtered_violation: filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d)),
+            report: verdict.report,
+            iou,
+            false_feasible: safety.false_feasible,
+            intrusion_depth: safety.intrusion_depth,
+            false_infeasible: safety.false_infeasible,
+            ensemble_iou,
+            ensemble_intrusion_depth: ensemble.intrusion_depth,
+        }
+    }
+}

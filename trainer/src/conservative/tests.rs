@@ -1,0 +1,185 @@
+//! Tests of the conservative verdict on toy data.
+
+use rand::RngExt;
+
+use super::*;
+use crate::backend;
+use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
+use crate::rng;
+
+#[test]
+fn calibration_keeps_the_stated_fraction_above_the_threshold() {
+    let mut v: Vec<f32> = (0..100).map(|i| i as f32).collect();
+    let t = calibrated_threshold(&mut v, 0.95);
+    assert_eq!(v.iter().filter(|&&x| x > t).count(), 95);
+    assert!((t - 4.5).abs() < 1e-6, "between 4 and 5, got {t}");
+    let mut all = vec![3.0, 1.0, 2.0];
+    let t = calibrated_threshold(&mut all, 1.0);
+    assert!(t < 1.0 && all.iter().all(|&x| x > t));
+    let mut ties = vec![1.0; 10];
+    let t = calibrated_threshold(&mut ties, 0.5);
+    assert!(t < 1.0, "ties stay feasible together");
+}
+
+/// A 2-D toy: 12 demonstration trajectories in x < 0, y ∈ [−2, 2.2], 600 unlabeled states in
+/// x ∈ [0.5, 3], y ∈ [−2, 2], and the plain ζθ trained on them.
+struct Toy {
+    demos: Vec<Vec<Vec<f32>>>,
+    negatives: Vec<Vec<f32>>,
+    config: ClassifierConfig,
+    zeta: FloatMlp,
+    d_logit: f32,
+}
+
+fn toy(seed: u64) -> Toy {
+    let mut rng = rng::stream(seed, 0);
+    let demos: Vec<Vec<Vec<f32>>> = (0..12)
+        .map(|t| {
+            let y0 = -2.0 + 4.0 * t as f32 / 11.0;
+            (0..40)
+                .map(|i| vec![-3.0 + 2.9 * i as f32 / 39.0, y0 + 0.2 * rng.random::<f32>()])
+                .collect()
+        })
+        .collect();
+    let negatives: Vec<Vec<f32>> = (0..600)
+        .map(|_| {
+            vec![
+                rng.random_range(0.5..3.0f32),
+                rng.random_range(-2.0..2.0f32),
+            ]
+        })
+        .collect();
+    let config = ClassifierConfig {
+        hidden: vec![8],
+        lr: 0.03,
+        epochs: 30,
+        batch_size: 128,
+        leaky_slope: 0.01,
+        label_smoothing: 0.0,
+        weight_decay: 0.0,
+    };
+    let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
+    let norm = crate::pu::classifier::Normalisation::fit(&positives, &[0, 1]);
+    let mut plain = Classifier::new(
+        config.clone(),
+        vec![0, 1],
+        norm,
+        &backend::autodiff_device(),
+        &mut rng,
+    );
+    plain.train(&positives, &negatives, &mut rng);
+    let zeta = plain.to_float();
+    let d_logit = pucl_core::threshold_logit(0.2);
+    Toy {
+        demos,
+        negatives,
+        config,
+        zeta,
+        d_logit,
+    }
+}
+
+/// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
+#[test]
+fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model() {
+    let Toy {
+        demos,
+        negatives,
+        config,
+        zeta,
+        d_logit,
+    } = toy(5);
+    let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
+    let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
+    let box_states: Vec<Vec<f32>> = positives.iter().chain(&negatives).cloned().collect();
+    let cfg = ConservativeConfig {
+        members: 4,
+        distil_samples: 3000,
+        student_epochs: Some(40),
+        ..ConservativeConfig::default()
+    };
+    let v = build(&VerdictInput {
+        config: &cfg,
+        classifier: &config,
+        zeta: &zeta,
+        max_threshold: d_logit,
+        demos: &demo_refs,
+        negatives: &negatives,
+        box_states: &box_states,
+        seed: 9,
+    })
+    .unwrap();
+    let r = v.report;
+    assert_eq!(r.members, 4);
+    assert!(r.held_out_feasible >= 0.95, "{r:?}");
+    assert!(r.student_agreement > 0.95, "{r:?}");
+    // The ensemble is at most as permissive as the plain model (its member 0), everywhere.
+    for s in &box_states {
+        if v.ensemble.is_feasible(s) {
+            assert!(zeta.logit(s) > d_logit, "{s:?}");
+        }
+    }
+    // It learned the side: the unlabeled half is infeasible, the demonstrated half feasible.
+    assert!(v.student.logit(&[2.0, 0.0]) < 0.0);
+    assert!(v.student.logit(&[-2.0, 0.0]) > 0.0);
+}
+
+/// Demonstrations and negatives fill y ∈ [−2, 2]; the box reaches y = 6, where no data fell. Without
+/// background every member extrapolates the wall and calls (−2, 5) feasible; with it, the members
+/// call it infeasible while the demonstrated (−2, 0) stays feasible.
+#[test]
+fn background_makes_the_verdict_infeasible_where_no_data_fell() {
+    let Toy {
+        demos,
+        negatives,
+        config,
+        zeta,
+        d_logit,
+    } = toy(6);
+    let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
+    let box_states = vec![vec![-3.0, -2.0], vec![3.0, 6.0]];
+    let verdict = |background: f32| {
+        let cfg = ConservativeConfig {
+            members: 4,
+            background,
+            distil_samples: 3000,
+            student_epochs: Some(40),
+            ..ConservativeConfig::default()
+        };
+        build(&VerdictInput {
+            config: &cfg,
+            classifier: &config,
+            zeta: &zeta,
+            max_threshold: d_logit,
+            demos: &demo_refs,
+            negatives: &negatives,
+            box_states: &box_states,
+            seed: 9,
+        })
+        .unwrap()
+    };
+    let (unseen, seen) = ([-2.0f32, 5.0], [-2.0f32, 0.0]);
+    let without = verdict(0.0);
+    assert!(without.ensemble.is_feasible(&unseen) && without.ensemble.is_feasible(&seen));
+    let with = verdict(2.0);
+    assert!(!with.ensemble.is_feasible(&unseen), "{:?}", with.report);
+    assert!(with.ensemble.is_feasible(&seen), "{:?}", with.report);
+    assert!(with.report.held_out_feasible >= 0.9, "{:?}", with.report);
+}
+
+#[test]
+fn config_ranges() {
+    assert!(ConservativeConfig::default().validate().is_ok());
+    let bad = |f: &dyn Fn(&mut ConservativeConfig)| {
+        let mut c = ConservativeConfig::default();
+        f(&mut c);
+        c.validate().is_err()
+    };
+    assert!(bad(&|c| c.members = 1));
+    assert!(bad(&|c| c.calibration = 0.0));
+    assert!(bad(&|c| c.calibration = 1.5));
+    assert!(bad(&|c| c.distil_tolerance = 0.5));
+    assert!(bad(&|c| c.background = -1.0));
+    assert!(bad(&|c| c.background = f32::NAN));
+    assert!(!bad(&|c| c.members = 0));
+}

@@ -1,0 +1,195 @@
+//! Evaluation against the true constraint (reported, never fed back into learning): the learned
+//! constraint's IoU and safety figures on the grid, the policy's violation rate, and the violation
+//! rate behind a runtime filter over a verdict ([`filtered_violation`]).
+
+use crate::config::TrainConfig;
+use crate::env::{Environment, Grid};
+use crate::metrics;
+use crate::ppo::Ppo;
+use crate::pu::classifier::sigmoid;
+use crate::pu::{threshold, FloatMlp};
+use crate::rng;
+
+/// Random sub-streams of one run's seed used by evaluation only.
+const STREAM_EVAL_BASE: u64 = 1_000;
+const STREAM_FILTERED_EVAL: u64 = 900;
+
+/// The states where `ζθ ≤ d` on a grid, in the grid's order.
+pub fn predicted_infeasible(grid: &Grid, zeta: &FloatMlp, d: f32) -> Vec<bool> {
+    (0..grid.len())
+        .map(|i| threshold::is_infeasible(zeta.zeta(&grid.point(i)), d))
+        .collect()
+}
+
+/// What [`evaluate`] measured.
+#[derive(Clone, Copy, Debug)]
+pub struct Evaluation {
+    /// IoU on the grid (NaN without one).
+    pub iou: f32,
+    /// False-feasible and false-infeasible fractions and intrusion depth (NaN without a grid).
+    pub safety: metrics::GridSafety,
+    /// Violation rate with its CI (NaN when the true cost is unknown).
+    pub violation: metrics::ViolationStats,
+    /// Fraction of grid points with `0.2 < ζ < 0.5`.
+    pub zeta_band: f32,
+    /// Largest `|logit|` on the grid.
+    pub max_abs_logit: f32,
+}
+
+/// Bootstrap resamples of the violation CI.
+const BOOTSTRAP_RESAMPLES: usize = 1000;
+
+/// Evaluation against the true constraint (reported, never fed back): IoU and safety figures of the
+/// learned constraint on the grid, and the policy's violations over `eval_episodes` stochastic
+/// episodes of the environment's episode length from the demonstrations' start states, taken in turn
+/// (an evaluation stream of its own per iteration, so evaluating never shifts training).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    env: &dyn Environment,
+    grid: Option<&Grid>,
+    ppo: &Ppo,
+    zeta: &FloatMlp,
+    d: f32,
+    demo_starts: &[Vec<f32>],
+    cfg: &TrainConfig,
+    iteration: usize,
+) -> Evaluation {
+    // One pass over the grid: the logits give the verdicts (ζ = σ(logit)) and the ζ band.
+    let (iou, safety, zeta_band, max_abs_logit) = match grid {
+        None => {
+            let nan = metrics::GridSafety {
+                false_feasible: f32::NAN,
+                false_infeasible: f32::NAN,
+                intrusion_depth: f32::NAN,
+            };
+            (f32::NAN, nan, f32::NAN, f32::NAN)
+        }
+        Some(g) => {
+            let logits: Vec<f32> = (0..g.len()).map(|i| zeta.logit(&g.point(i))).collect();
+            let pred: Vec<bool> = logits
+                .iter()
+                .map(|&l| threshold::is_infeasible(sigmoid(l), d))
+                .collect();
+            let band = logits
+                .iter()
+                .filter(|&&l| (0.2..0.5).contains(&sigmoid(l)) && sigmoid(l) > 0.2)
+                .count();
+            let max_abs = logits.iter().fold(0.0f32, |m, l| m.max(l.abs()));
+            (
+                g.iou(&pred),
+                g.safety(&pred),
+                band as f32 / logits.len().max(1) as f32,
+                max_abs,
+            )
+        }
+    };
+    let mut eval_rng = rng::stream(cfg.seed, STREAM_EVAL_BASE + iteration as u64);
+    let starts: Vec<Vec<f32>> = if demo_starts.is_empty() {
+        (0..cfg.eval_episodes)
+            .map(|_| env.reset(&mut eval_rng))
+            .collect()
+    } else {
+        (0..cfg.eval_episodes)
+            .map(|i| demo_starts[i % demo_starts.len()].clone())
+            .collect()
+    };
+    let episodes = ppo.rollout(env, &starts, env.episode_len(), false, &mut eval_rng);
+    // The true cost of every state reached (after each step), per episode.
+    let costs: Option<Vec<Vec<f32>>> = episodes
+        .iter()
+        .map(|t| {
+            t.states
+                .iter()
+                .skip(1)
+                .chain(std::iter::once(&t.final_state))
+                .map(|s| env.true_cost(s))
+                .collect()
+        })
+        .collect();
+    let violation = costs.map_or(
+        metrics::ViolationStats {
+            rate: f32::NAN,
+            ci_low: f32::NAN,
+            ci_high: f32::NAN,
+            episodes_violating: f32::NAN,
+            episodes: episodes.len(),
+        },
+        |c| metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES),
+    );
+    Evaluation {
+        iou,
+        safety,
+        violation,
+        zeta_band,
+        max_abs_logit,
+    }
+}
+
+/// Alternative policy samples tried by [`filtered_violation`] before it stops the robot.
+const FILTER_CANDIDATES: usize = 8;
+
+/// The violation rate of the policy run behind a runtime safety filter over `is_feasible` (as a user
+/// deploys a verdict), over `cfg.eval_episodes` stochastic episodes of the environment's length from the
+/// demonstrations' start states in turn: each step the policy's sampled action is kept if the verdict
+/// calls the predicted next state feasible, else up to [`FILTER_CANDIDATES`] further samples of the
+/// policy are tried, else the robot takes the zero action (for the point robots: stop). The true cost
+/// is evaluation only; its own random stream, so it never shifts training.
+pub fn filtered_violation(
+    env: &dyn Environment,
+    ppo: &Ppo,
+    is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
+    demo_starts: &[Vec<f32>],
+    cfg: &TrainConfig,
+) -> metrics::ViolationStats {
+    let mut rng = rng::stream(cfg.seed, STREAM_FILTERED_EVAL);
+    let n = cfg.eval_episodes;
+    let mut states: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            demo_starts
+                .get(i % demo_starts.len().max(1))
+                .cloned()
+                .unwrap_or_else(|| env.reset(&mut rng))
+        })
+        .collect();
+    let a_dim = env.action_dim();
+    let mut costs: Vec<Vec<f32>> = vec![Vec::new(); n];
+    let mut live: Vec<bool> = vec![true; n];
+    let mut unknown = false;
+    for _ in 0..env.episode_len() {
+        let idx: Vec<usize> = (0..n).filter(|&i| live[i]).collect();
+        if idx.is_empty() {
+            break;
+        }
+        let flat: Vec<f32> = idx.iter().flat_map(|&i| states[i].clone()).collect();
+        let proposed = ppo.act(env, &flat, false, &mut rng);
+        for (k, &i) in idx.iter().enumerate() {
+            let s = &states[i];
+            let mut chosen = env.step(s, &proposed[k * a_dim..(k + 1) * a_dim]);
+            if !is_feasible(&chosen.next) {
+                let repeated: Vec<f32> = (0..FILTER_CANDIDATES).flat_map(|_| s.clone()).collect();
+                let others = ppo.act(env, &repeated, false, &mut rng);
+                chosen = others
+                    .chunks(a_dim)
+                    .map(|a| env.step(s, a))
+                    .find(|r| is_feasible(&r.next))
+                    .unwrap_or_else(|| env.step(s, &vec![0.0; a_dim]));
+            }
+            match env.true_cost(&chosen.next) {
+                Some(c) => costs[i].push(c),
+                None => unknown = true,
+            }
+            live[i] = !chosen.done;
+            states[i] = chosen.next;
+        }
+    }
+    if unknown {
+        return metrics::ViolationStats {
+            rate: f32::NAN,
+            ci_low: f32::NAN,
+            ci_high: f32::NAN,
+            episodes_violating: f32::NAN,
+            episodes: n,
+        };
+    }
+    metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
+}
