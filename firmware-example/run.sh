@@ -38,11 +38,11 @@ fail() {
 command -v cargo >/dev/null || fail "cargo not found"
 command -v rustc >/dev/null || fail "rustc not found"
 command -v qemu-system-arm >/dev/null ||
-    fail "qemu-system-arm not found (install it with .ci/firmware-deps.sh or: apt-get install -y qemu-system-arm)"
+    fail "qemu-system-arm not found (install it with scripts/install-deps.sh or: apt-get install -y qemu-system-arm)"
 if command -v rustup >/dev/null; then
     installed="$(rustup target list --installed)"
     for t in thumbv7em-none-eabihf thumbv6m-none-eabi; do
-        grep -qx "$t" <<<"$installed" || fail "rustup target $t missing (run .ci/firmware-deps.sh or: rustup target add $t)"
+        grep -qx "$t" <<<"$installed" || fail "rustup target $t missing (run scripts/install-deps.sh or: rustup target add $t)"
     done
 fi
 

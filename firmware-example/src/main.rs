@@ -17,6 +17,9 @@
 #![no_main]
 
 mod host;
+// Formatted in the workspace's style by `cargo fmt --all` at the repository root (tests/tests/firmware.rs
+// compiles this file too); this crate's wider rustfmt.toml would reformat it the other way.
+#[rustfmt::skip]
 mod loops;
 mod stack;
 

@@ -4,7 +4,7 @@
 //! refused.
 //!
 //! The firmware test needs `qemu-system-arm` and the rustup targets `thumbv7em-none-eabihf` and
-//! `thumbv6m-none-eabi` (`.ci/firmware-deps.sh` installs them). Without them it FAILS; set
+//! `thumbv6m-none-eabi` (`scripts/install-deps.sh` installs them). Without them it FAILS; set
 //! `PUCL_SKIP_FIRMWARE=1` to skip it deliberately.
 
 #[path = "../../firmware-example/src/loops.rs"]
@@ -268,7 +268,7 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     let qemu = Command::new("qemu-system-arm").arg("--version").output();
     assert!(
         qemu.as_ref().is_ok_and(|o| o.status.success()),
-        "qemu-system-arm is not available: run .ci/firmware-deps.sh (apt-get install -y qemu-system-arm; \
+        "qemu-system-arm is not available: run scripts/install-deps.sh (apt-get install -y qemu-system-arm; \
          rustup target add thumbv7em-none-eabihf thumbv6m-none-eabi), or set PUCL_SKIP_FIRMWARE=1 to skip \
          this test deliberately"
     );
