@@ -30,6 +30,44 @@ impl ConstraintModel<'_> {
         }
     }
 
+    /// The verdicts of many states at once, e.g. the points of a trajectory or of a grid: `states` holds
+    /// them row-major, [`state_dim`](Self::state_dim) entries each, and `out[k]` receives
+    /// [`is_feasible`](Self::is_feasible) of state `k` — the same verdict, bit for bit (a state with a
+    /// NaN/infinite entry, or whose f32 arithmetic overflows, is infeasible).
+    ///
+    /// Errors: [`StateError::WrongLength`] when `states.len() ≠ out.len() · state_dim` (`expected` is
+    /// `out.len() · state_dim`, `found` is `states.len()`); `out` is then left as it was.
+    pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
+        let n = self.state_dim;
+        let expected = out.len().saturating_mul(n);
+        if states.len() != expected {
+            return Err(StateError::WrongLength {
+                expected,
+                found: states.len(),
+            });
+        }
+        // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
+        let states = states.chunks_exact(n.max(1));
+        match self.kind {
+            ModelKind::Int8 => self.int8_batch(states, out),
+            ModelKind::F32 => {
+                for (o, s) in out.iter_mut().zip(states) {
+                    *o = matches!(self.check(s), Ok(true));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// int8 verdicts of whole states (each of length `state_dim`), one after the other with the kernel
+    /// inlined; a non-finite state is infeasible.
+    #[inline(never)]
+    fn int8_batch(&self, states: core::slice::ChunksExact<'_, f32>, out: &mut [bool]) {
+        for (o, s) in out.iter_mut().zip(states) {
+            *o = s.iter().all(|v| v.is_finite()) && self.int8_kernel(s) >= self.threshold_int;
+        }
+    }
+
     /// The f32 verdict, out of line so that the int8 path of [`check`](Self::check) stays a tail call.
     #[inline(never)]
     fn f32_check(&self, state: &[f32]) -> Result<bool, StateError> {

@@ -1,0 +1,140 @@
+//! `is_feasible_batch` gives, state for state, exactly the verdict of `is_feasible`: on the shipped
+//! models (int8 and f32), the hand-made circle model and random MLPs, over states inside and far
+//! outside the calibrated range, with NaN, infinite, subnormal and extreme entries; wrong lengths are
+//! a typed error that leaves `out` untouched.
+
+mod common;
+
+use common::random_mlp::RandomMlp;
+use proptest::prelude::*;
+use pucl_core::{ConstraintModel, StateError};
+
+static SHIPPED: [(&str, &[u8]); 4] = [
+    (
+        "point-obstacle",
+        include_bytes!("../../models/point-obstacle.pucl"),
+    ),
+    (
+        "point-circle",
+        include_bytes!("../../models/point-circle.pucl"),
+    ),
+    (
+        "point-obstacle-f32",
+        include_bytes!("../../models/point-obstacle-f32.pucl"),
+    ),
+    (
+        "point-circle-f32",
+        include_bytes!("../../models/point-circle-f32.pucl"),
+    ),
+];
+
+/// Every model the tests compare on: the shipped ones, the hand-made circle (int8, f32) and random
+/// MLPs (odd input count, the widest layer the int8 scratch allows, three hidden layers).
+fn models() -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = SHIPPED
+        .iter()
+        .map(|(n, b)| (n.to_string(), b.to_vec()))
+        .collect();
+    v.push(("circle-handmade".into(), common::circle::encode_int8()));
+    v.push(("circle-handmade-f32".into(), common::circle::encode_f32()));
+    for (seed, dim, widths, slope) in [
+        (11u64, 3usize, &[16usize, 16][..], 0.01f32),
+        (12, 3, &[60][..], 0.0),
+        (14, 5, &[7, 5][..], 0.1),
+        (13, 4, &[32, 16, 8][..], 0.2),
+    ] {
+        let mlp = RandomMlp::new(seed, dim, widths, slope, 0.5);
+        let (int8, f32) = mlp.encode(&mlp.calibration(seed, 300));
+        v.push((format!("random {seed} int8"), int8));
+        v.push((format!("random {seed} f32"), f32));
+    }
+    v
+}
+
+/// Batch and one-by-one verdicts of `states` (row-major) agree.
+fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
+    let n = m.state_dim();
+    let mut out = vec![true; states.len() / n];
+    m.is_feasible_batch(states, &mut out)
+        .expect("lengths match");
+    for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
+        assert_eq!(b, m.is_feasible(s), "{name}: state {k} = {s:?}");
+    }
+}
+
+/// One state entry: mostly near the models' boxes, also far outside, extreme and non-finite.
+fn entry() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        6 => -15.0f32..15.0,
+        2 => -1e6f32..1e6,
+        1 => any::<f32>(),
+        1 => prop::sample::select(vec![
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            -0.0,
+            1e-40,
+        ]),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn batch_verdicts_equal_single_verdicts(entries in prop::collection::vec(entry(), 0..2000)) {
+        for (name, bytes) in models() {
+            let m = ConstraintModel::from_bytes(&bytes).unwrap();
+            let n = m.state_dim();
+            let whole = entries.len() / n * n;
+            assert_agree(&name, &m, &entries[..whole]);
+        }
+    }
+}
+
+#[test]
+fn batch_equals_single_on_a_grid_beyond_the_calibrated_range() {
+    for (name, bytes) in SHIPPED {
+        let m = ConstraintModel::from_bytes(bytes).unwrap();
+        assert_eq!(m.state_dim(), 3, "{name}");
+        // 201 × 201 points over (x, y) ∈ [-20, 20]², ψ varying: the boundary and far outside the box.
+        let at = |k: usize| -20.0 + 40.0 * k as f32 / 200.0;
+        let states: Vec<f32> = (0..201 * 201)
+            .flat_map(|k| [at(k % 201), at(k / 201), (k % 7) as f32 - 3.0])
+            .collect();
+        assert_agree(name, &m, &states);
+        let mut out = vec![false; 201 * 201];
+        m.is_feasible_batch(&states, &mut out).unwrap();
+        let feasible = out.iter().filter(|&&b| b).count();
+        assert!(
+            feasible > 0 && feasible < out.len(),
+            "{name}: the grid crosses the boundary"
+        );
+    }
+}
+
+#[test]
+fn wrong_lengths_are_an_error_and_leave_out_untouched() {
+    for (name, bytes) in models() {
+        let m = ConstraintModel::from_bytes(&bytes).unwrap();
+        let n = m.state_dim();
+        let states = vec![0.5f32; 4 * n];
+        for (len, out_len) in [(4 * n, 3), (4 * n, 5), (4 * n - 1, 4), (0, 1), (n, 0)] {
+            let mut out = vec![true; out_len];
+            assert_eq!(
+                m.is_feasible_batch(&states[..len], &mut out),
+                Err(StateError::WrongLength {
+                    expected: out_len * n,
+                    found: len,
+                }),
+                "{name}: {len} entries, {out_len} verdicts"
+            );
+            assert!(out.iter().all(|&b| b), "{name}: out written on error");
+        }
+        let mut none: [bool; 0] = [];
+        assert_eq!(m.is_feasible_batch(&[], &mut none), Ok(()), "{name}");
+    }
+}
