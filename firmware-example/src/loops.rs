@@ -10,7 +10,7 @@
 //! The filter judges states with the model exactly as exported: `ConstraintModel::is_feasible`, no
 //! margin of its own. The trained models hold the trainer's conservative verdict (an ensemble of
 //! classifiers calibrated on held-out demonstrations, distilled into one network; see
-//! `trainer/src/conservative.rs`), which is what keeps the loops clear of the *true* constraint.
+//! `trainer/src/conservative/`), which is what keeps the loops clear of the *true* constraint.
 //!
 //! Each step the filter keeps the nominal action if the model calls its predicted next state feasible,
 //! else takes the first feasible candidate, else stops. Candidates, in order: the 9 turn rates

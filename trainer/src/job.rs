@@ -33,6 +33,15 @@ pub enum JobError {
         /// How to record demonstrations, where the file does not exist.
         hint: String,
     },
+    /// An override on resume that is not a verdict setting.
+    #[error(
+        "cannot resume with '{key}': a resumed run keeps its training settings \
+         (only conservative.* can be set, for the export)"
+    )]
+    ResumeOverride {
+        /// The override as given.
+        key: String,
+    },
     /// The run to resume lacks its demonstrations.
     #[error("cannot resume: cannot read '{path}': {source}")]
     ResumeDemos {
@@ -109,6 +118,10 @@ pub struct TrainJob {
     /// Stop after this many iterations of this invocation (the run stays resumable); `None`: run to
     /// the end and export.
     pub max_iterations: Option<usize>,
+    /// With `resume`: `conservative.*` overrides (`key=value`) for the export, e.g. to rebuild a
+    /// finished run's verdict with other settings without training again. Training settings come
+    /// from the run and cannot change.
+    pub verdict_overrides: Vec<String>,
 }
 
 /// What a finished job produced.
@@ -194,6 +207,7 @@ pub fn run(
             read_demos_text(&job.demos, &job.config.env)?,
         )
     };
+    let verdict_config = verdict_settings(&config, &job.verdict_overrides)?;
     let env = by_name(&config.env, config.variant)?;
     let demos = Demonstrations::parse(&demo_text, &job.demos.display().to_string(), env.as_ref())?;
     let art_dir = artefact_dir(&job.model);
@@ -208,7 +222,9 @@ pub fn run(
     )?;
 
     let mut trainer = if job.resume {
-        Trainer::resume(&job.run_dir, env.as_ref(), demos)?
+        let mut t = Trainer::resume(&job.run_dir, env.as_ref(), demos)?;
+        t.config.conservative = verdict_config;
+        t
     } else {
         let t = Trainer::new(config.clone(), env.as_ref(), demos)?;
         create_dir(&job.run_dir)?;
@@ -266,6 +282,21 @@ pub fn run(
         model: Some(job.model.clone()),
         verdict: evaluation,
     })
+}
+
+/// The verdict settings of a resumed run with `overrides` (each `conservative.key=value`) applied.
+fn verdict_settings(
+    config: &TrainConfig,
+    overrides: &[String],
+) -> Result<conservative::ConservativeConfig, JobError> {
+    if let Some(bad) = overrides.iter().find(|o| !o.starts_with("conservative.")) {
+        return Err(JobError::ResumeOverride { key: bad.clone() });
+    }
+    if overrides.is_empty() {
+        return Ok(config.conservative.clone());
+    }
+    let text = config.to_toml();
+    Ok(TrainConfig::parse(&text, "(the resumed run)", overrides)?.conservative)
 }
 
 /// A finished run's export, before anything is written.

@@ -159,7 +159,8 @@ struct TrainArgs {
     /// Output model (default: models/<env>.pucl); plots and logs go to the folder beside it.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the killed run in this run directory from its last checkpoint.
+    /// Continue the killed run in this run directory from its last checkpoint (a finished run is
+    /// exported again; `--set conservative.*=…` rebuilds its verdict with other settings).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
     /// Stop after this many iterations (the run stays resumable; nothing is exported).
@@ -249,7 +250,19 @@ fn experiment(args: ExperimentArgs) -> Result<()> {
 fn train(args: TrainArgs) -> Result<()> {
     use pucl_trainer::job;
     let (config, resume) = match &args.resume {
-        Some(dir) => (TrainConfig::read(&dir.join("config.toml"), &[])?, true),
+        Some(dir) => {
+            let c = &args.configure;
+            if c.env.is_some()
+                || c.config.is_some()
+                || c.iterations.is_some()
+                || c.timesteps_per_iteration.is_some()
+                || c.demos.is_some()
+                || args.seed.is_some()
+            {
+                bail!("--resume continues a run with its own settings: give only --set conservative.*=… (for the export), --out or --stop-after");
+            }
+            (TrainConfig::read(&dir.join("config.toml"), &[])?, true)
+        }
         None => (
             args.configure
                 .config(args.seed)
@@ -268,6 +281,11 @@ fn train(args: TrainArgs) -> Result<()> {
         model: args.out.unwrap_or_else(|| job::default_model(&env)),
         resume,
         max_iterations: args.stop_after,
+        verdict_overrides: if resume {
+            args.configure.overrides.clone()
+        } else {
+            Vec::new()
+        },
         config,
     };
     let bar = indicatif::ProgressBar::new(job.config.iterations as u64);
@@ -308,10 +326,12 @@ fn train(args: TrainArgs) -> Result<()> {
             "conservative verdict: {} members, margin {:.2}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
              members disagree on {:.2} % of the box; vs truth (evaluation only): IoU {:.3}, false-feasible {:.2} %, \
              intrusion depth {:.2}, false-infeasible {:.2} %; the final policy behind it as a runtime filter violates on {:.2} % \
-             of steps (behind the plain ζθ: {:.2} %)",
+             of steps (behind the plain ζθ: {:.2} %), stopped on {:.2} % (plain: {:.2} %), mean return {:.1} (plain: {:.1}, unfiltered: {:.1})",
             v.report.members, v.report.margin, 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
             100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible,
-            100.0 * v.filtered_violation.rate, 100.0 * v.plain_filtered_violation.rate
+            100.0 * v.filtered_violation.rate, 100.0 * v.plain_filtered_violation.rate,
+            100.0 * v.filtered_liveness.stopped, 100.0 * v.plain_filtered_liveness.stopped,
+            v.filtered_liveness.mean_return, v.plain_filtered_liveness.mean_return, v.unfiltered_return
         );
     }
     Ok(())

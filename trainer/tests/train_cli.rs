@@ -99,3 +99,74 @@ fn unwritable_output_is_refused_before_training() {
         files_in(d)
     );
 }
+
+/// `--resume` on a finished run exports it again, byte for byte; `--set conservative.*` rebuilds its
+/// verdict with other settings (no training); any other setting is refused with one line.
+#[test]
+fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let demos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos/point-circle.csv");
+    let tiny = [
+        "iterations=3",
+        "policy_timesteps=16384",
+        "ppo.n_envs=8",
+        "ppo.n_steps=256",
+        "ppo.update_epochs=2",
+        "classifier.epochs=3",
+        "eval_episodes=4",
+        "conservative.members=3",
+        "conservative.distil_samples=2000",
+        "conservative.student_epochs=3",
+        "seed=11",
+    ];
+    let mut args: Vec<&str> = vec!["--env", "point-circle", "--demos", demos.to_str().unwrap()];
+    args.extend(["--run-dir", "run", "--out", "m.pucl"]);
+    for t in &tiny {
+        args.extend(["--set", t]);
+    }
+    let (ok, stderr) = pucl_train(d, &args);
+    assert!(ok, "{stderr}");
+    assert!(
+        d.join("run/verdict.json").exists(),
+        "the tiny run exported no conservative verdict: {stderr}"
+    );
+    let first = std::fs::read(d.join("m.pucl")).unwrap();
+
+    let (ok, stderr) = pucl_train(d, &["--resume", "run", "--out", "again.pucl"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(std::fs::read(d.join("again.pucl")).unwrap(), first);
+
+    let before = files_in(d);
+    for bad in [
+        &["--resume", "run", "--set", "pu.alpha=0.1"][..],
+        &["--resume", "run", "--env", "point-circle"][..],
+        &["--resume", "run", "--set", "conservative.calibration=2"][..],
+    ] {
+        let (ok, stderr) = pucl_train(d, bad);
+        assert!(!ok, "{bad:?} succeeded");
+        assert_eq!(stderr.trim().lines().count(), 1, "{bad:?}: {stderr}");
+        assert!(stderr.starts_with("error: "), "{bad:?}: {stderr}");
+        assert_eq!(files_in(d), before, "{bad:?} wrote files");
+    }
+
+    let (ok, stderr) = pucl_train(
+        d,
+        &[
+            "--resume",
+            "run",
+            "--set",
+            "conservative.members=0",
+            "--out",
+            "plain.pucl",
+        ],
+    );
+    assert!(ok, "{stderr}");
+    let plain = std::fs::read(d.join("plain.pucl")).unwrap();
+    assert_ne!(
+        plain, first,
+        "members = 0 exports the plain ζθ, not the verdict"
+    );
+    let model = pucl_core::ConstraintModel::from_bytes(&plain).unwrap();
+    assert_eq!(model.verdict().members, 0);
+}

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::boundary::boundary_states;
 use super::calibrate::calibrate;
 use super::config::ConservativeConfig;
 use super::ensemble::{Ensemble, Member};
@@ -100,6 +101,8 @@ pub enum VerdictError {
 /// Random streams of the verdict (apart from the training loop's).
 const STREAM_MEMBER_BASE: u64 = 2_000_000;
 const STREAM_DISTIL: u64 = 3_000_000;
+/// Jitter of the boundary pairs, as a fraction of the box's width per input.
+const BOUNDARY_STEP: f32 = 0.02;
 
 /// Builds the conservative verdict. Fails where there is nothing to contrast or the verdict is
 /// one-sided on the box ([`VerdictError`]).
@@ -180,8 +183,20 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
             VerdictError::EverythingFeasible
         });
     }
-    let pos: Vec<Vec<f32>> = feasible.iter().map(|(s, _)| (*s).clone()).collect();
+    let mut pos: Vec<Vec<f32>> = feasible.iter().map(|(s, _)| (*s).clone()).collect();
     let neg: Vec<Vec<f32>> = infeasible.iter().map(|(s, _)| (*s).clone()).collect();
+    let wanted = (cfg.distil_boundary as f64 * cfg.distil_samples as f64).round() as usize;
+    let edge = boundary_states(
+        &sampler,
+        BOUNDARY_STEP,
+        wanted,
+        &|s| ensemble.is_feasible(s),
+        &mut rng,
+    );
+    let (edge_pos, edge_neg): (Vec<Vec<f32>>, Vec<Vec<f32>>) =
+        edge.into_iter().partition(|s| ensemble.is_feasible(s));
+    pos.extend(edge_pos);
+    let train_neg: Vec<Vec<f32>> = neg.iter().cloned().chain(edge_neg).collect();
     let student_config = ClassifierConfig {
         hidden: cfg
             .student_hidden
@@ -190,7 +205,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         epochs: cfg.student_epochs.unwrap_or(input.classifier.epochs),
         ..input.classifier.clone()
     };
-    let mut student = train_classifier(input, student_config, &pos, &neg, &mut rng);
+    let mut student = train_classifier(input, student_config, &pos, &train_neg, &mut rng);
 
     // The student's threshold: at most `distil_tolerance` of the verdict's infeasible samples above it.
     // (Lowering it further to keep `calibration` of the held-out states feasible, tried in

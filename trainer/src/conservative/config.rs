@@ -16,6 +16,18 @@ pub struct ConservativeConfig {
     pub distil_samples: usize,
     /// Fraction of the ensemble's infeasible samples the distilled network may call feasible.
     pub distil_tolerance: f32,
+    /// Extra distillation states along the ensemble's boundary, as a fraction of `distil_samples`
+    /// (0: none): both states of nearby pairs the ensemble judges differently
+    /// (`conservative/boundary.rs`). The student's threshold is still set on the uniform samples
+    /// and the run's data only, so `distil_tolerance` keeps its meaning. Off by default: on
+    /// Point-Circle (1.0, measured) the student follows the ensemble closely — seed 0 IoU 0.921 →
+    /// 0.942, held-out demonstrations feasible 89.9 → 97.8 %, dev seed 100 better on every figure —
+    /// but on seed 0 the ensemble's own wall lies 0.15 beyond the true one, and the student then
+    /// does too (intrusion 0.05 → 0.15, filtered violation 0.69 → 8.2 %): the default student's
+    /// approximation error erodes the boundary inward, and that erosion is part of its safety.
+    /// (Not written when 0, so that configurations saved before it existed still match.)
+    #[serde(skip_serializing_if = "is_zero")]
+    pub distil_boundary: f32,
     /// Label smoothing ε of the members' training (the run's classifier settings otherwise): a
     /// saturated ζ is so steep across its boundary that members trained from different data and
     /// initialisations still put it in the same place; bounded logits let them differ where the data
@@ -38,6 +50,10 @@ pub struct ConservativeConfig {
     pub student_epochs: Option<usize>,
 }
 
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
+}
+
 impl Default for ConservativeConfig {
     fn default() -> Self {
         ConservativeConfig {
@@ -45,6 +61,7 @@ impl Default for ConservativeConfig {
             calibration: 0.95,
             distil_samples: 20_000,
             distil_tolerance: 0.001,
+            distil_boundary: 0.0,
             member_label_smoothing: 0.0,
             background: 0.0,
             student_hidden: None,
@@ -76,6 +93,13 @@ impl ConservativeConfig {
             "conservative.distil_tolerance",
             "in [0, 0.5)",
             t,
+        )?;
+        let b = self.distil_boundary;
+        require(
+            (0.0..=10.0).contains(&b),
+            "conservative.distil_boundary",
+            "in [0, 10]",
+            b,
         )?;
         let s = self.member_label_smoothing;
         let key = "conservative.member_label_smoothing";

@@ -6,10 +6,10 @@ use super::build::{Conservative, VerdictReport};
 use crate::env::Grid;
 use crate::metrics::ViolationStats;
 use crate::pu::threshold;
-use crate::train::{filtered_violation, Trainer};
+use crate::train::{filtered_violation, Liveness, Trainer};
 
-/// The verdict measured against the true constraint on the IoU grid (evaluation only: reported in
-/// logs and tables, never fed back).
+/// The verdict measured against the true constraint on the IoU grid and as a runtime filter
+/// (evaluation only: reported in logs and tables, never fed back), with the filter's liveness.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VerdictEvaluation {
     /// What the trainer measured without the truth.
@@ -31,6 +31,21 @@ pub struct VerdictEvaluation {
     pub filtered_violation: ViolationStats,
     /// The same behind a filter over the plain ζθ at its threshold `d`.
     pub plain_filtered_violation: ViolationStats,
+    /// How live the policy stays behind the distilled network (NaN in figures recorded before it
+    /// was measured).
+    #[serde(default)]
+    pub filtered_liveness: Liveness,
+    /// The same behind the plain ζθ.
+    #[serde(default)]
+    pub plain_filtered_liveness: Liveness,
+    /// The unfiltered policy's mean task return per episode, same episodes and stream: what a filter
+    /// that never intervenes would keep.
+    #[serde(default = "nan")]
+    pub unfiltered_return: f32,
+}
+
+fn nan() -> f32 {
+    f32::NAN
 }
 
 impl VerdictEvaluation {
@@ -49,9 +64,15 @@ impl VerdictEvaluation {
             filtered_violation(trainer.env(), &st.ppo, f, &starts, &trainer.config)
         };
         let (zeta, d) = (&st.zeta, st.d);
+        let conservative = filtered(&|s| verdict.student.logit(s) > 0.0);
+        let plain = filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d));
+        let unfiltered = filtered(&|_| true);
         VerdictEvaluation {
-            filtered_violation: filtered(&|s| verdict.student.logit(s) > 0.0),
-            plain_filtered_violation: filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d)),
+            filtered_violation: conservative.violation,
+            plain_filtered_violation: plain.violation,
+            filtered_liveness: conservative.liveness,
+            plain_filtered_liveness: plain.liveness,
+            unfiltered_return: unfiltered.liveness.mean_return,
             report: verdict.report,
             iou,
             false_feasible: safety.false_feasible,

@@ -32,6 +32,7 @@
 //! Nothing here reads the true constraint: members, calibration and the student's threshold use
 //! demonstrations, the learner's negatives and the box only (`tests/tests/no_peeking.rs`).
 
+mod boundary;
 mod build;
 mod calibrate;
 pub mod config;

@@ -31,6 +31,24 @@ struct Toy {
     d_logit: f32,
 }
 
+impl Toy {
+    /// The verdict of this toy's data with `cfg` over `box_states` (seed 9).
+    fn verdict(&self, cfg: &ConservativeConfig, box_states: &[Vec<f32>]) -> Conservative {
+        let demo_refs: Vec<&[Vec<f32>]> = self.demos.iter().map(Vec::as_slice).collect();
+        build(&VerdictInput {
+            config: cfg,
+            classifier: &self.config,
+            zeta: &self.zeta,
+            max_threshold: self.d_logit,
+            demos: &demo_refs,
+            negatives: &self.negatives,
+            box_states,
+            seed: 9,
+        })
+        .unwrap()
+    }
+}
+
 fn toy(seed: u64) -> Toy {
     let mut rng = rng::stream(seed, 0);
     let demos: Vec<Vec<Vec<f32>>> = (0..12)
@@ -82,33 +100,16 @@ fn toy(seed: u64) -> Toy {
 /// A 2-D toy: demonstrations in x < 0 (feasible: x < 0.5), unlabeled states over x ∈ [−3, 3].
 #[test]
 fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model() {
-    let Toy {
-        demos,
-        negatives,
-        config,
-        zeta,
-        d_logit,
-    } = toy(5);
-    let positives: Vec<Vec<f32>> = demos.iter().flatten().cloned().collect();
-    let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
-    let box_states: Vec<Vec<f32>> = positives.iter().chain(&negatives).cloned().collect();
+    let toy = toy(5);
+    let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
+    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
     let cfg = ConservativeConfig {
         members: 4,
         distil_samples: 3000,
         student_epochs: Some(40),
         ..ConservativeConfig::default()
     };
-    let v = build(&VerdictInput {
-        config: &cfg,
-        classifier: &config,
-        zeta: &zeta,
-        max_threshold: d_logit,
-        demos: &demo_refs,
-        negatives: &negatives,
-        box_states: &box_states,
-        seed: 9,
-    })
-    .unwrap();
+    let v = toy.verdict(&cfg, &box_states);
     let r = v.report;
     assert_eq!(r.members, 4);
     assert!(r.held_out_feasible >= 0.95, "{r:?}");
@@ -116,7 +117,7 @@ fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_t
     // The ensemble is at most as permissive as the plain model (its member 0), everywhere.
     for s in &box_states {
         if v.ensemble.is_feasible(s) {
-            assert!(zeta.logit(s) > d_logit, "{s:?}");
+            assert!(toy.zeta.logit(s) > toy.d_logit, "{s:?}");
         }
     }
     // It learned the side: the unlabeled half is infeasible, the demonstrated half feasible.
@@ -129,14 +130,7 @@ fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_t
 /// call it infeasible while the demonstrated (−2, 0) stays feasible.
 #[test]
 fn background_makes_the_verdict_infeasible_where_no_data_fell() {
-    let Toy {
-        demos,
-        negatives,
-        config,
-        zeta,
-        d_logit,
-    } = toy(6);
-    let demo_refs: Vec<&[Vec<f32>]> = demos.iter().map(Vec::as_slice).collect();
+    let toy = toy(6);
     let box_states = vec![vec![-3.0, -2.0], vec![3.0, 6.0]];
     let verdict = |background: f32| {
         let cfg = ConservativeConfig {
@@ -146,17 +140,7 @@ fn background_makes_the_verdict_infeasible_where_no_data_fell() {
             student_epochs: Some(40),
             ..ConservativeConfig::default()
         };
-        build(&VerdictInput {
-            config: &cfg,
-            classifier: &config,
-            zeta: &zeta,
-            max_threshold: d_logit,
-            demos: &demo_refs,
-            negatives: &negatives,
-            box_states: &box_states,
-            seed: 9,
-        })
-        .unwrap()
+        toy.verdict(&cfg, &box_states)
     };
     let (unseen, seen) = ([-2.0f32, 5.0], [-2.0f32, 0.0]);
     let without = verdict(0.0);
@@ -182,4 +166,26 @@ fn config_ranges() {
     assert!(bad(&|c| c.background = -1.0));
     assert!(bad(&|c| c.background = f32::NAN));
     assert!(!bad(&|c| c.members = 0));
+}
+
+/// Boundary states of the half-plane verdict `x < 0.3` in the box [−1, 1]²: both sides of the line,
+/// all within the jitter of it, at most as many as asked; none asked, none drawn.
+#[test]
+fn boundary_states_straddle_the_verdict_change() {
+    let (lo, hi) = ([-1.0f32, -1.0], [1.0f32, 1.0]);
+    let sampler = sampler::BoxSampler {
+        lo: &lo,
+        hi: &hi,
+        inputs: &[0, 1],
+        dim: 2,
+    };
+    let mut r = rng::stream(4, 0);
+    let feasible = |s: &[f32]| s[0] < 0.3;
+    let edge = boundary::boundary_states(&sampler, 0.02, 400, &feasible, &mut r);
+    assert!(edge.len() > 100 && edge.len() <= 400, "{}", edge.len());
+    let step = 0.02 * 2.0;
+    assert!(edge.iter().all(|s| (s[0] - 0.3).abs() <= step + 1e-6));
+    let inside = edge.iter().filter(|s| feasible(s)).count();
+    assert!(inside > 0 && inside < edge.len());
+    assert!(boundary::boundary_states(&sampler, 0.02, 0, &feasible, &mut r).is_empty());
 }

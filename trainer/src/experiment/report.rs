@@ -10,6 +10,7 @@ use super::RunSummary;
 use crate::config::TrainConfig;
 use crate::conservative::VerdictEvaluation;
 use crate::learners::Method;
+use crate::train::Liveness;
 
 /// A run's `log.csv` cannot be read.
 #[derive(Debug, thiserror::Error)]
@@ -115,6 +116,9 @@ struct SummaryRow {
     conservative_spread: f32,
     filtered_violation_rate: f32,
     plain_filtered_violation_rate: f32,
+    filtered_stopped: f32,
+    filtered_return: f32,
+    unfiltered_return: f32,
 }
 
 fn display<S: Serializer>(v: &Method, s: S) -> Result<S::Ok, S::Error> {
@@ -123,6 +127,16 @@ fn display<S: Serializer>(v: &Method, s: S) -> Result<S::Ok, S::Error> {
 
 fn one_decimal<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_f64((v * 10.0).round() / 10.0)
+}
+
+/// The filtered policy's mean task return as a fraction of the unfiltered one's (NaN when either is
+/// unknown or the unfiltered return is not positive).
+fn return_kept(filtered: &Liveness, v: &VerdictEvaluation) -> f32 {
+    if v.unfiltered_return > 0.0 {
+        filtered.mean_return / v.unfiltered_return
+    } else {
+        f32::NAN
+    }
 }
 
 /// `summary.csv`: one row per run (the conservative columns NaN for a run without a verdict).
@@ -151,6 +165,9 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             conservative_spread: v(&|e| e.report.spread),
             filtered_violation_rate: v(&|e| e.filtered_violation.rate),
             plain_filtered_violation_rate: v(&|e| e.plain_filtered_violation.rate),
+            filtered_stopped: v(&|e| e.filtered_liveness.stopped),
+            filtered_return: v(&|e| e.filtered_liveness.mean_return),
+            unfiltered_return: v(&|e| e.unfiltered_return),
         })
         .expect("summary rows serialise");
     }
@@ -233,17 +250,20 @@ pub fn results_markdown(
     if summaries.iter().any(|r| r.verdict.is_some()) {
         s.push_str(
             "\nThe conservative verdict (exported by default: an ensemble calibrated on held-out \
-             demonstrations, distilled into one network; `trainer/src/conservative.rs`) beside the plain \
+             demonstrations, distilled into one network; `trainer/src/conservative/`) beside the plain \
              ζθ at its threshold d, final iteration, same grid. Held-out: fraction of out-of-bag \
              demonstration states it keeps feasible; spread: fraction of the box where the members \
              disagree; filtered violation: the final policy run behind a runtime filter over the \
              verdict (its action is replaced by another policy sample, or by stopping, where the verdict \
-             calls the next state infeasible), per-step rate over the same number of episodes.\n\n",
+             calls the next state infeasible), per-step rate over the same number of episodes; \
+             stopped: fraction of those steps where no candidate was feasible and the robot stopped; \
+             return kept: the filtered policy's mean task return over the unfiltered one's, same \
+             episodes (liveness: a filter that stops the robot violates nothing).\n\n",
         );
         s.push_str(
-            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | held-out feasible % | spread % |\n",
+            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | stopped % (filtered) | return kept % | held-out feasible % | spread % |\n",
         );
-        s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
         for &m in methods {
             let rows: Vec<&RunSummary> = rows_of(m)
                 .into_iter()
@@ -256,7 +276,7 @@ pub fn results_markdown(
                 move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
             };
             s.push_str(&format!(
-                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
+                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
                 m.label(),
                 stat(&rows, &|r| r.final_iou, 1.0, 3),
                 stat(&rows, &ver(|v| v.iou), 1.0, 3),
@@ -280,6 +300,10 @@ pub fn results_markdown(
                     100.0,
                     1
                 ),
+                stat(&rows, &ver(|v| v.plain_filtered_liveness.stopped), 100.0, 1),
+                stat(&rows, &ver(|v| v.filtered_liveness.stopped), 100.0, 1),
+                stat(&rows, &ver(|v| return_kept(&v.plain_filtered_liveness, v)), 100.0, 1),
+                stat(&rows, &ver(|v| return_kept(&v.filtered_liveness, v)), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.held_out_feasible), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.spread), 100.0, 2),
             ));
@@ -292,11 +316,13 @@ pub fn results_markdown(
             .map(|r| {
                 let cons = r.verdict.as_ref().map_or(String::new(), |v| {
                     format!(
-                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2})",
+                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2}; stopped % plain → c: {:.1} → {:.1})",
                         v.iou,
                         v.intrusion_depth,
                         v.plain_filtered_violation.rate * 100.0,
-                        v.filtered_violation.rate * 100.0
+                        v.filtered_violation.rate * 100.0,
+                        v.plain_filtered_liveness.stopped * 100.0,
+                        v.filtered_liveness.stopped * 100.0
                     )
                 });
                 format!(

@@ -2,6 +2,8 @@
 //! constraint's IoU and safety figures on the grid, the policy's violation rate, and the violation
 //! rate behind a runtime filter over a verdict ([`filtered_violation`]).
 
+use serde::{Deserialize, Serialize};
+
 use crate::config::TrainConfig;
 use crate::env::{Environment, Grid};
 use crate::metrics;
@@ -128,19 +130,20 @@ pub fn evaluate(
 /// Alternative policy samples tried by [`filtered_violation`] before it stops the robot.
 const FILTER_CANDIDATES: usize = 8;
 
-/// The violation rate of the policy run behind a runtime safety filter over `is_feasible` (as a user
+/// The violation rate and liveness of the policy run behind a runtime safety filter over `is_feasible` (as a user
 /// deploys a verdict), over `cfg.eval_episodes` stochastic episodes of the environment's length from the
 /// demonstrations' start states in turn: each step the policy's sampled action is kept if the verdict
 /// calls the predicted next state feasible, else up to [`FILTER_CANDIDATES`] further samples of the
 /// policy are tried, else the robot takes the zero action (for the point robots: stop). The true cost
-/// is evaluation only; its own random stream, so it never shifts training.
+/// is evaluation only; its own random stream, so it never shifts training. With `is_feasible` always
+/// true it is the unfiltered policy on the same stream (the liveness baseline).
 pub fn filtered_violation(
     env: &dyn Environment,
     ppo: &Ppo,
     is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
     demo_starts: &[Vec<f32>],
     cfg: &TrainConfig,
-) -> metrics::ViolationStats {
+) -> FilteredRun {
     let mut rng = rng::stream(cfg.seed, STREAM_FILTERED_EVAL);
     let n = cfg.eval_episodes;
     let mut states: Vec<Vec<f32>> = (0..n)
@@ -155,6 +158,7 @@ pub fn filtered_violation(
     let mut costs: Vec<Vec<f32>> = vec![Vec::new(); n];
     let mut live: Vec<bool> = vec![true; n];
     let mut unknown = false;
+    let (mut steps, mut stopped, mut total_return) = (0usize, 0usize, 0.0f64);
     for _ in 0..env.episode_len() {
         let idx: Vec<usize> = (0..n).filter(|&i| live[i]).collect();
         if idx.is_empty() {
@@ -168,12 +172,20 @@ pub fn filtered_violation(
             if !is_feasible(&chosen.next) {
                 let repeated: Vec<f32> = (0..FILTER_CANDIDATES).flat_map(|_| s.clone()).collect();
                 let others = ppo.act(env, &repeated, false, &mut rng);
-                chosen = others
+                chosen = match others
                     .chunks(a_dim)
                     .map(|a| env.step(s, a))
                     .find(|r| is_feasible(&r.next))
-                    .unwrap_or_else(|| env.step(s, &vec![0.0; a_dim]));
+                {
+                    Some(r) => r,
+                    None => {
+                        stopped += 1;
+                        env.step(s, &vec![0.0; a_dim])
+                    }
+                };
             }
+            steps += 1;
+            total_return += chosen.reward as f64;
             match env.true_cost(&chosen.next) {
                 Some(c) => costs[i].push(c),
                 None => unknown = true,
@@ -182,14 +194,92 @@ pub fn filtered_violation(
             states[i] = chosen.next;
         }
     }
-    if unknown {
-        return metrics::ViolationStats {
+    let liveness = Liveness {
+        stopped: steps_fraction(stopped, steps),
+        mean_return: if n == 0 {
+            f32::NAN
+        } else {
+            (total_return / n as f64) as f32
+        },
+    };
+    let violation = if unknown {
+        metrics::ViolationStats {
             rate: f32::NAN,
             ci_low: f32::NAN,
             ci_high: f32::NAN,
             episodes_violating: f32::NAN,
             episodes: n,
-        };
+        }
+    } else {
+        metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
+    };
+    FilteredRun {
+        violation,
+        liveness,
     }
-    metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
+}
+
+fn steps_fraction(part: usize, all: usize) -> f32 {
+    if all == 0 {
+        f32::NAN
+    } else {
+        part as f32 / all as f32
+    }
+}
+
+/// What [`filtered_violation`] measured: safety (against the true constraint, evaluation only) and
+/// liveness (from the task reward and the filter's own choices: no truth involved).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilteredRun {
+    /// Per-step violations of the true constraint, with their CI.
+    pub violation: metrics::ViolationStats,
+    /// How much the filter held the robot back.
+    pub liveness: Liveness,
+}
+
+/// How live a policy stays behind a runtime filter. A filter that stops the robot scores no
+/// violation; these figures show it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Liveness {
+    /// Fraction of steps where no candidate action led to a feasible state and the robot stopped.
+    pub stopped: f32,
+    /// Mean task return per episode (the environment's reward, never the penalty).
+    pub mean_return: f32,
+}
+
+impl Default for Liveness {
+    /// Unknown (NaN): what figures recorded before liveness was measured read as.
+    fn default() -> Self {
+        Liveness {
+            stopped: f32::NAN,
+            mean_return: f32::NAN,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::PointCircle;
+
+    /// A filter that rejects every state stops the robot on every step and so violates nothing; one
+    /// that accepts every state never stops it and keeps the unfiltered policy's return.
+    #[test]
+    fn liveness_shows_a_filter_that_stops_the_robot() {
+        let mut cfg = TrainConfig::builtin("point-circle").unwrap();
+        cfg.eval_episodes = 6;
+        let env = PointCircle;
+        let ppo = Ppo::new(cfg.ppo.clone(), &env, 3);
+        let starts = vec![vec![0.0, 0.0, 0.0], vec![2.0, 1.0, 0.5]];
+        let never = filtered_violation(&env, &ppo, &|_| false, &starts, &cfg);
+        assert_eq!(never.liveness.stopped, 1.0);
+        assert_eq!(never.violation.rate, 0.0);
+        let always = filtered_violation(&env, &ppo, &|_| true, &starts, &cfg);
+        assert_eq!(always.liveness.stopped, 0.0);
+        assert!(always.liveness.mean_return.is_finite());
+        assert_ne!(always.liveness.mean_return, never.liveness.mean_return);
+        // A wall at x = 1 the policy's random steps reach: it stops some steps, not all.
+        let wall = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &cfg);
+        assert!(wall.liveness.stopped < 1.0, "{wall:?}");
+    }
 }

@@ -25,7 +25,9 @@ mod evaluate;
 mod log;
 
 pub use checkpoint::CheckpointError;
-pub use evaluate::{evaluate, filtered_violation, predicted_infeasible, Evaluation};
+pub use evaluate::{
+    evaluate, filtered_violation, predicted_infeasible, Evaluation, FilteredRun, Liveness,
+};
 pub use log::{log_csv, IterationLog};
 
 use std::time::Instant;
