@@ -3,6 +3,10 @@
 use std::path::Path;
 use std::process::Command;
 
+use pucl_trainer::demos::Demonstrations;
+use pucl_trainer::env::{Environment, PointCircle};
+use pucl_trainer::trajectory::Trajectory;
+
 fn pucl_train(dir: &Path, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_pucl"))
         .current_dir(dir)
@@ -106,7 +110,21 @@ fn unwritable_output_is_refused_before_training() {
 fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let demos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos/point-circle.csv");
+    // Slow demonstrations (speed 0.05 of 0.25, gently turning), so that a tiny policy budget already
+    // beats them and the learner has negatives for a verdict.
+    let env = PointCircle;
+    let trajectories = (0..6)
+        .map(|k| {
+            let a = k as f32 * 2.399;
+            let start = [3.0 * a.cos(), 3.0 * a.sin(), a];
+            Trajectory::simulate(&env, &start, &vec![vec![0.05, 0.1]; 150])
+        })
+        .collect();
+    let slow = Demonstrations {
+        env: env.name().to_string(),
+        trajectories,
+    };
+    std::fs::write(d.join("slow.csv"), slow.to_csv(&env)).unwrap();
     let tiny = [
         "iterations=3",
         "policy_timesteps=16384",
@@ -120,7 +138,7 @@ fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
         "conservative.student_epochs=3",
         "seed=11",
     ];
-    let mut args: Vec<&str> = vec!["--env", "point-circle", "--demos", demos.to_str().unwrap()];
+    let mut args: Vec<&str> = vec!["--env", "point-circle", "--demos", "slow.csv"];
     args.extend(["--run-dir", "run", "--out", "m.pucl"]);
     for t in &tiny {
         args.extend(["--set", t]);
