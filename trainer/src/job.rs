@@ -95,7 +95,8 @@ pub enum JobError {
     Json(#[from] serde_json::Error),
 }
 
-fn create_dir(dir: &Path) -> Result<(), JobError> {
+/// Creates a folder and its parents (the one place a missing folder becomes [`JobError::CreateDir`]).
+pub(crate) fn create_dir(dir: &Path) -> Result<(), JobError> {
     fs::create_dir_all(dir).map_err(|source| JobError::CreateDir {
         path: dir.display().to_string(),
         source,

@@ -31,7 +31,7 @@ use crate::config::TrainConfig;
 use crate::conservative::{self, VerdictError, VerdictEvaluation};
 use crate::demos::{DemoError, Demonstrations};
 use crate::env::{by_name, EnvError};
-use crate::job::{constraint_plot, read_demos_text, JobError, VERDICT_FILE};
+use crate::job::{constraint_plot, create_dir, read_demos_text, JobError, VERDICT_FILE};
 use crate::learners::Method;
 use crate::plot::{self, PlotError, Series};
 use crate::train::{log_csv, TrainError, Trainer};
@@ -51,14 +51,6 @@ pub enum ExperimentError {
     /// The demonstrations do not parse.
     #[error(transparent)]
     Demos(#[from] DemoError),
-    /// A folder cannot be created.
-    #[error("cannot create '{}': {source}", path.display())]
-    CreateDir {
-        /// The folder.
-        path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
     /// A file cannot be read.
     #[error("cannot read '{}': {source}", path.display())]
     Io {
@@ -468,13 +460,6 @@ fn read_verdict(dir: &Path) -> Result<Option<VerdictEvaluation>, ExperimentError
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(source) => Err(ExperimentError::Io { path, source }),
     }
-}
-
-fn create_dir(path: &Path) -> Result<(), ExperimentError> {
-    fs::create_dir_all(path).map_err(|source| ExperimentError::CreateDir {
-        path: path.to_path_buf(),
-        source,
-    })
 }
 
 /// Puts the run's method and seed before a training error.
