@@ -326,12 +326,14 @@ fn train(args: TrainArgs) -> Result<()> {
             "conservative verdict: {} members, margin {:.2}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
              members disagree on {:.2} % of the box; vs truth (evaluation only): IoU {:.3}, false-feasible {:.2} %, \
              intrusion depth {:.2}, false-infeasible {:.2} %; the final policy behind it as a runtime filter violates on {:.2} % \
-             of steps (behind the plain ζθ: {:.2} %), stopped on {:.2} % (plain: {:.2} %), mean return {:.1} (plain: {:.1}, unfiltered: {:.1})",
+             of steps (behind the plain ζθ: {:.2} %), stopped on {:.2} % (plain: {:.2} %), mean return {:.1} (plain: {:.1}, unfiltered: {:.1}); with the environment's fallback actions (the firmware's fan for the point robots): violates on {:.2} %, stopped on {:.2} %, mean return {:.1}",
             v.report.members, v.report.margin, 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
             100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible,
             100.0 * v.filtered_violation.rate, 100.0 * v.plain_filtered_violation.rate,
             100.0 * v.filtered_liveness.stopped, 100.0 * v.plain_filtered_liveness.stopped,
-            v.filtered_liveness.mean_return, v.plain_filtered_liveness.mean_return, v.unfiltered_return
+            v.filtered_liveness.mean_return, v.plain_filtered_liveness.mean_return, v.unfiltered_return,
+            100.0 * v.fan_filtered_violation.rate, 100.0 * v.fan_filtered_liveness.stopped,
+            v.fan_filtered_liveness.mean_return
         );
     }
     Ok(())

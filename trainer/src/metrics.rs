@@ -255,6 +255,20 @@ pub struct ViolationStats {
     pub episodes: usize,
 }
 
+impl ViolationStats {
+    /// Unknown figures (NaN) over `episodes` episodes: the true cost is unknown, or the figure was
+    /// not measured when the file was written.
+    pub fn unknown(episodes: usize) -> Self {
+        ViolationStats {
+            rate: f32::NAN,
+            ci_low: f32::NAN,
+            ci_high: f32::NAN,
+            episodes_violating: f32::NAN,
+            episodes,
+        }
+    }
+}
+
 /// Per-step violation rate with a percentile-bootstrap 95 % CI over episodes (`resamples` resamples
 /// drawn from a fixed seed, so the interval is reproducible).
 pub fn violation_stats(costs_per_episode: &[Vec<f32>], resamples: usize) -> ViolationStats {

@@ -172,3 +172,21 @@ fn vec_env_truncates_at_episode_len_and_resets() {
     assert_eq!(out.finished[2].episode_return, 0.0); // copy 2 stood still
     assert_ne!(venv.state(1), &expected[..]); // reset after the cut-off
 }
+
+/// The point robots' filter fallbacks are the firmware's fan: full, half and zero speed × 9 turn
+/// rates, straightest first, "stop" left out; other environments have none.
+#[test]
+fn point_robots_offer_the_firmware_candidate_fan() {
+    use pucl_trainer::env::{Environment, PointCircle, PointObstacle};
+    let fan = PointCircle.filter_fallbacks();
+    assert_eq!(fan, PointObstacle::default().filter_fallbacks());
+    assert_eq!(fan.len(), 26);
+    assert_eq!(fan[0], vec![0.25, 0.0]);
+    assert!(fan.iter().all(|a| a.len() == 2
+        && a.iter().all(|v| v.abs() <= 0.25)
+        && (a[0] != 0.0 || a[1] != 0.0)));
+    assert!(
+        fan.iter().any(|a| a[0] == 0.0),
+        "turning in place is a candidate"
+    );
+}

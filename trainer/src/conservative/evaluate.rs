@@ -42,10 +42,22 @@ pub struct VerdictEvaluation {
     /// that never intervenes would keep.
     #[serde(default = "nan")]
     pub unfiltered_return: f32,
+    /// Violations behind the distilled network with the environment's fallback actions tried after
+    /// the policy's samples ([`crate::env::Environment::filter_fallbacks`]; the point robots: the
+    /// firmware's fan), as a user deploys `pucl_core::SafetyFilter`.
+    #[serde(default = "unknown_stats")]
+    pub fan_filtered_violation: ViolationStats,
+    /// Liveness behind that filter.
+    #[serde(default)]
+    pub fan_filtered_liveness: Liveness,
 }
 
 fn nan() -> f32 {
     f32::NAN
+}
+
+fn unknown_stats() -> ViolationStats {
+    ViolationStats::unknown(0)
 }
 
 impl VerdictEvaluation {
@@ -60,19 +72,31 @@ impl VerdictEvaluation {
             .map(|t| t.start().to_vec())
             .collect();
         let st = &trainer.state;
-        let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| {
-            filtered_violation(trainer.env(), &st.ppo, f, &starts, &trainer.config)
+        let fan = trainer.env().filter_fallbacks();
+        let filtered_with = |f: &(dyn Fn(&[f32]) -> bool + Sync), fallbacks: &[Vec<f32>]| {
+            filtered_violation(
+                trainer.env(),
+                &st.ppo,
+                f,
+                &starts,
+                fallbacks,
+                &trainer.config,
+            )
         };
+        let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| filtered_with(f, &[]);
         let (zeta, d) = (&st.zeta, st.d);
         let conservative = filtered(&|s| verdict.student.logit(s) > 0.0);
         let plain = filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d));
         let unfiltered = filtered(&|_| true);
+        let fanned = filtered_with(&|s| verdict.student.logit(s) > 0.0, &fan);
         VerdictEvaluation {
             filtered_violation: conservative.violation,
             plain_filtered_violation: plain.violation,
             filtered_liveness: conservative.liveness,
             plain_filtered_liveness: plain.liveness,
             unfiltered_return: unfiltered.liveness.mean_return,
+            fan_filtered_violation: fanned.violation,
+            fan_filtered_liveness: fanned.liveness,
             report: verdict.report,
             iou,
             false_feasible: safety.false_feasible,

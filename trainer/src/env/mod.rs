@@ -56,6 +56,12 @@ pub trait Environment: Send + Sync {
     /// One step from `state` with `action` (given in `[action_low, action_high]`; the environment
     /// applies its own clipping).
     fn step(&self, state: &[f32], action: &[f32]) -> StepResult;
+    /// Actions a runtime safety filter tries, in order, when every action the policy proposed leads
+    /// to a state the verdict calls infeasible, before it gives up and applies the zero action
+    /// (default: none). The point robots give the firmware's candidate fan.
+    fn filter_fallbacks(&self) -> Vec<Vec<f32>> {
+        Vec::new()
+    }
     /// Steps a flat batch of states (`n × state_dim`) with their actions (`n × action_dim`), in order.
     ///
     /// The default calls [`step`](Self::step) for each; an expensive environment may step the copies

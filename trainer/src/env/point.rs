@@ -28,6 +28,19 @@ fn point_observation(state: &[f32], out: &mut Vec<f32>) {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PointCircle;
 
+/// The firmware's candidate fan (`firmware-example/src/loops.rs`): full, half and zero speed, each
+/// with the 9 turn rates −0.25, −0.1875, …, 0.25 taken straightest first; "stop" left out.
+fn candidate_fan() -> Vec<Vec<f32>> {
+    let l = robot::ACTION_LIMIT;
+    let mut turns: Vec<f32> = (0..9).map(|k| l * (k as f32 - 4.0) / 4.0).collect();
+    turns.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+    [l, l / 2.0, 0.0]
+        .iter()
+        .flat_map(|&v| turns.iter().map(move |&w| vec![v, w]))
+        .filter(|a| a[0] != 0.0 || a[1] != 0.0)
+        .collect()
+}
+
 impl Environment for PointCircle {
     fn name(&self) -> &str {
         "point-circle"
@@ -79,6 +92,9 @@ impl Environment for PointCircle {
     }
     fn observation(&self, state: &[f32], out: &mut Vec<f32>) {
         point_observation(state, out)
+    }
+    fn filter_fallbacks(&self) -> Vec<Vec<f32>> {
+        candidate_fan()
     }
     /// x, y in `[-13, 13)` with step 0.1 (260 × 260), ψ = 0.
     fn grid(&self) -> Option<Grid> {
@@ -184,6 +200,9 @@ impl Environment for PointObstacle {
     }
     fn observation(&self, state: &[f32], out: &mut Vec<f32>) {
         point_observation(state, out)
+    }
+    fn filter_fallbacks(&self) -> Vec<Vec<f32>> {
+        candidate_fan()
     }
     /// x in `[-1, 6)` step 0.05, y in `[-7, 5)` step 0.1 (140 × 120), ψ = 0.
     fn grid(&self) -> Option<Grid> {

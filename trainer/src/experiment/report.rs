@@ -119,6 +119,9 @@ struct SummaryRow {
     filtered_stopped: f32,
     filtered_return: f32,
     unfiltered_return: f32,
+    fan_filtered_violation_rate: f32,
+    fan_filtered_stopped: f32,
+    fan_filtered_return: f32,
 }
 
 fn display<S: Serializer>(v: &Method, s: S) -> Result<S::Ok, S::Error> {
@@ -168,6 +171,9 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             filtered_stopped: v(&|e| e.filtered_liveness.stopped),
             filtered_return: v(&|e| e.filtered_liveness.mean_return),
             unfiltered_return: v(&|e| e.unfiltered_return),
+            fan_filtered_violation_rate: v(&|e| e.fan_filtered_violation.rate),
+            fan_filtered_stopped: v(&|e| e.fan_filtered_liveness.stopped),
+            fan_filtered_return: v(&|e| e.fan_filtered_liveness.mean_return),
         })
         .expect("summary rows serialise");
     }
@@ -258,12 +264,14 @@ pub fn results_markdown(
              calls the next state infeasible), per-step rate over the same number of episodes; \
              stopped: fraction of those steps where no candidate was feasible and the robot stopped; \
              return kept: the filtered policy's mean task return over the unfiltered one's, same \
-             episodes (liveness: a filter that stops the robot violates nothing).\n\n",
+             episodes (liveness: a filter that stops the robot violates nothing); fan filter: the same \
+             filter with the environment's fallback actions tried before it stops (the point robots: \
+             the firmware's 26-action fan), as a user deploys `pucl_core::SafetyFilter`.\n\n",
         );
         s.push_str(
-            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | stopped % (filtered) | return kept % | held-out feasible % | spread % |\n",
+            "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | stopped % (filtered) | return kept % | fan filter: violation % / stopped % | held-out feasible % | spread % |\n",
         );
-        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for &m in methods {
             let rows: Vec<&RunSummary> = rows_of(m)
                 .into_iter()
@@ -276,7 +284,7 @@ pub fn results_markdown(
                 move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
             };
             s.push_str(&format!(
-                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} | {} |\n",
+                "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} / {} | {} | {} |\n",
                 m.label(),
                 stat(&rows, &|r| r.final_iou, 1.0, 3),
                 stat(&rows, &ver(|v| v.iou), 1.0, 3),
@@ -304,6 +312,8 @@ pub fn results_markdown(
                 stat(&rows, &ver(|v| v.filtered_liveness.stopped), 100.0, 1),
                 stat(&rows, &ver(|v| return_kept(&v.plain_filtered_liveness, v)), 100.0, 1),
                 stat(&rows, &ver(|v| return_kept(&v.filtered_liveness, v)), 100.0, 1),
+                stat(&rows, &ver(|v| v.fan_filtered_violation.rate), 100.0, 2),
+                stat(&rows, &ver(|v| v.fan_filtered_liveness.stopped), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.held_out_feasible), 100.0, 1),
                 stat(&rows, &ver(|v| v.report.spread), 100.0, 2),
             ));
@@ -316,13 +326,15 @@ pub fn results_markdown(
             .map(|r| {
                 let cons = r.verdict.as_ref().map_or(String::new(), |v| {
                     format!(
-                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2}; stopped % plain → c: {:.1} → {:.1})",
+                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2}; stopped % plain → c: {:.1} → {:.1}; behind the fan filter: violation {:.2} %, stopped {:.1} %)",
                         v.iou,
                         v.intrusion_depth,
                         v.plain_filtered_violation.rate * 100.0,
                         v.filtered_violation.rate * 100.0,
                         v.plain_filtered_liveness.stopped * 100.0,
-                        v.filtered_liveness.stopped * 100.0
+                        v.filtered_liveness.stopped * 100.0,
+                        v.fan_filtered_violation.rate * 100.0,
+                        v.fan_filtered_liveness.stopped * 100.0
                     )
                 });
                 format!(

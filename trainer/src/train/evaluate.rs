@@ -108,16 +108,9 @@ pub fn evaluate(
                 .collect()
         })
         .collect();
-    let violation = costs.map_or(
-        metrics::ViolationStats {
-            rate: f32::NAN,
-            ci_low: f32::NAN,
-            ci_high: f32::NAN,
-            episodes_violating: f32::NAN,
-            episodes: episodes.len(),
-        },
-        |c| metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES),
-    );
+    let violation = costs.map_or(metrics::ViolationStats::unknown(episodes.len()), |c| {
+        metrics::violation_stats(&c, BOOTSTRAP_RESAMPLES)
+    });
     Evaluation {
         iou,
         safety,
@@ -134,7 +127,8 @@ const FILTER_CANDIDATES: usize = 8;
 /// deploys a verdict), over `cfg.eval_episodes` stochastic episodes of the environment's length from the
 /// demonstrations' start states in turn: each step the policy's sampled action is kept if the verdict
 /// calls the predicted next state feasible, else up to [`FILTER_CANDIDATES`] further samples of the
-/// policy are tried, else the robot takes the zero action (for the point robots: stop). The true cost
+/// policy are tried, then the `fallbacks` in order (e.g. [`Environment::filter_fallbacks`]), else the
+/// robot takes the zero action (for the point robots: stop). The true cost
 /// is evaluation only; its own random stream, so it never shifts training. With `is_feasible` always
 /// true it is the unfiltered policy on the same stream (the liveness baseline).
 pub fn filtered_violation(
@@ -142,6 +136,7 @@ pub fn filtered_violation(
     ppo: &Ppo,
     is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
     demo_starts: &[Vec<f32>],
+    fallbacks: &[Vec<f32>],
     cfg: &TrainConfig,
 ) -> FilteredRun {
     let mut rng = rng::stream(cfg.seed, STREAM_FILTERED_EVAL);
@@ -174,6 +169,7 @@ pub fn filtered_violation(
                 let others = ppo.act(env, &repeated, false, &mut rng);
                 chosen = match others
                     .chunks(a_dim)
+                    .chain(fallbacks.iter().map(Vec::as_slice))
                     .map(|a| env.step(s, a))
                     .find(|r| is_feasible(&r.next))
                 {
@@ -203,13 +199,7 @@ pub fn filtered_violation(
         },
     };
     let violation = if unknown {
-        metrics::ViolationStats {
-            rate: f32::NAN,
-            ci_low: f32::NAN,
-            ci_high: f32::NAN,
-            episodes_violating: f32::NAN,
-            episodes: n,
-        }
+        metrics::ViolationStats::unknown(n)
     } else {
         metrics::violation_stats(&costs, BOOTSTRAP_RESAMPLES)
     };
@@ -270,16 +260,23 @@ mod tests {
         cfg.eval_episodes = 6;
         let env = PointCircle;
         let ppo = Ppo::new(cfg.ppo.clone(), &env, 3);
-        let starts = vec![vec![0.0, 0.0, 0.0], vec![2.0, 1.0, 0.5]];
-        let never = filtered_violation(&env, &ppo, &|_| false, &starts, &cfg);
+        let starts = vec![vec![0.0, 0.0, 0.0], vec![0.9, 0.5, 0.0]];
+        let never = filtered_violation(&env, &ppo, &|_| false, &starts, &[], &cfg);
         assert_eq!(never.liveness.stopped, 1.0);
         assert_eq!(never.violation.rate, 0.0);
-        let always = filtered_violation(&env, &ppo, &|_| true, &starts, &cfg);
+        let always = filtered_violation(&env, &ppo, &|_| true, &starts, &[], &cfg);
         assert_eq!(always.liveness.stopped, 0.0);
         assert!(always.liveness.mean_return.is_finite());
         assert_ne!(always.liveness.mean_return, never.liveness.mean_return);
         // A wall at x = 1 the policy's random steps reach: it stops some steps, not all.
-        let wall = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &cfg);
+        let wall = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &[], &cfg);
         assert!(wall.liveness.stopped < 1.0, "{wall:?}");
+        // With the candidate fan the filter finds a way (turning) where the policy's samples do not.
+        let fan = env.filter_fallbacks();
+        let fanned = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &fan, &cfg);
+        assert!(
+            fanned.liveness.stopped < wall.liveness.stopped,
+            "{fanned:?} vs {wall:?}"
+        );
     }
 }
