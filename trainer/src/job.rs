@@ -258,6 +258,13 @@ pub fn run(
     }
 
     let RunExport { exported, verdict } = export_run(&trainer)?;
+    if let Some(v) = verdict.as_ref().filter(|v| v.report.starts_feasible < 1.0) {
+        eprintln!(
+            "warning: the exported verdict calls {:.0} % of the demonstrations' start states \
+             infeasible: a robot started there cannot move behind the filter",
+            100.0 * (1.0 - v.report.starts_feasible)
+        );
+    }
     let st = &trainer.state;
     let evaluation = verdict
         .as_ref()

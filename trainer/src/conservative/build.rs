@@ -37,6 +37,15 @@ pub struct VerdictReport {
     pub box_feasible: f32,
     /// Wall-clock seconds of members, calibration and distillation.
     pub seconds: f32,
+    /// Fraction of the demonstrations' start states the distilled network calls feasible (NaN in
+    /// figures recorded before it was measured). Below 1, a robot started where a demonstration
+    /// started cannot move behind the filter: `pucl train` warns.
+    #[serde(default = "nan")]
+    pub starts_feasible: f32,
+}
+
+fn nan() -> f32 {
+    f32::NAN
 }
 
 /// The conservative verdict: the ensemble and the one network distilled from it.
@@ -246,6 +255,15 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         uniform_margin.iter().filter(|&&m| m > 0.0).count(),
         uniform.len(),
     );
+    let starts_feasible = frac(
+        input
+            .demos
+            .iter()
+            .filter_map(|t| t.first())
+            .filter(|s| student.logit(s) > 0.0)
+            .count(),
+        input.demos.len(),
+    );
     let margin = ensemble.margin;
     Ok(Conservative {
         ensemble,
@@ -259,6 +277,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
             student_agreement,
             box_feasible,
             seconds: started.elapsed().as_secs_f32(),
+            starts_feasible,
         },
     })
 }

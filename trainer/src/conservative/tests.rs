@@ -114,6 +114,7 @@ fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_t
     assert_eq!(r.members, 4);
     assert!(r.held_out_feasible >= 0.95, "{r:?}");
     assert!(r.student_agreement > 0.95, "{r:?}");
+    assert_eq!(r.starts_feasible, 1.0, "{r:?}");
     // The ensemble is at most as permissive as the plain model (its member 0), everywhere.
     for s in &box_states {
         if v.ensemble.is_feasible(s) {

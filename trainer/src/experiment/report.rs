@@ -113,6 +113,7 @@ struct SummaryRow {
     conservative_intrusion_depth: f32,
     conservative_false_infeasible: f32,
     conservative_held_out_feasible: f32,
+    conservative_starts_feasible: f32,
     conservative_spread: f32,
     filtered_violation_rate: f32,
     plain_filtered_violation_rate: f32,
@@ -165,6 +166,7 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             conservative_intrusion_depth: v(&|e| e.intrusion_depth),
             conservative_false_infeasible: v(&|e| e.false_infeasible),
             conservative_held_out_feasible: v(&|e| e.report.held_out_feasible),
+            conservative_starts_feasible: v(&|e| e.report.starts_feasible),
             conservative_spread: v(&|e| e.report.spread),
             filtered_violation_rate: v(&|e| e.filtered_violation.rate),
             plain_filtered_violation_rate: v(&|e| e.plain_filtered_violation.rate),
@@ -326,7 +328,7 @@ pub fn results_markdown(
             .map(|r| {
                 let cons = r.verdict.as_ref().map_or(String::new(), |v| {
                     format!(
-                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2}; stopped % plain → c: {:.1} → {:.1}; behind the fan filter: violation {:.2} %, stopped {:.1} %)",
+                        " (c: {:.3} / {:.2}; filtered violation % plain → c: {:.2} → {:.2}; stopped % plain → c: {:.1} → {:.1}; behind the fan filter: violation {:.2} %, stopped {:.1} %; demonstration starts feasible {:.0} %)",
                         v.iou,
                         v.intrusion_depth,
                         v.plain_filtered_violation.rate * 100.0,
@@ -334,7 +336,8 @@ pub fn results_markdown(
                         v.plain_filtered_liveness.stopped * 100.0,
                         v.filtered_liveness.stopped * 100.0,
                         v.fan_filtered_violation.rate * 100.0,
-                        v.fan_filtered_liveness.stopped * 100.0
+                        v.fan_filtered_liveness.stopped * 100.0,
+                        v.report.starts_feasible * 100.0
                     )
                 });
                 format!(
