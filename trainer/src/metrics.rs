@@ -255,6 +255,20 @@ pub struct ViolationStats {
     pub episodes: usize,
 }
 
+/// `part / all`, NaN when `all` is 0 (nothing measured).
+pub fn fraction(part: usize, all: usize) -> f32 {
+    if all == 0 {
+        f32::NAN
+    } else {
+        part as f32 / all as f32
+    }
+}
+
+/// NaN: the serde default of figures recorded before they were measured.
+pub fn nan() -> f32 {
+    f32::NAN
+}
+
 impl ViolationStats {
     /// Unknown figures (NaN) over `episodes` episodes: the true cost is unknown, or the figure was
     /// not measured when the file was written.

@@ -13,16 +13,16 @@ use super::sampler::BoxSampler;
 /// Candidate pairs drawn per boundary state wanted, at most.
 const DRAWS_PER_STATE: usize = 50;
 
-/// Up to `n` states within `step` (per input, a fraction of the box's width) of a verdict change:
-/// both states of every drawn pair (a uniform state and its uniform jitter) that `is_feasible`
-/// judges differently. Fewer when the boundary is short; none for `n = 0`.
+/// Up to `n` states within `step` (per input, a fraction of the box's width) of a verdict change,
+/// each with its verdict: both states of every drawn pair (a uniform state and its uniform jitter)
+/// that `is_feasible` judges differently. Fewer when the boundary is short; none for `n = 0`.
 pub(crate) fn boundary_states(
     sampler: &BoxSampler<'_>,
     step: f32,
     n: usize,
     is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
     rng: &mut ChaCha8Rng,
-) -> Vec<Vec<f32>> {
+) -> Vec<(Vec<f32>, bool)> {
     if n == 0 {
         return Vec::new();
     }
@@ -39,15 +39,15 @@ pub(crate) fn boundary_states(
             (a, b)
         })
         .collect();
-    let flips: Vec<bool> = pairs
+    let verdicts: Vec<(bool, bool)> = pairs
         .par_iter()
-        .map(|(a, b)| is_feasible(a) != is_feasible(b))
+        .map(|(a, b)| (is_feasible(a), is_feasible(b)))
         .collect();
     pairs
         .into_iter()
-        .zip(flips)
-        .filter(|(_, f)| *f)
-        .flat_map(|((a, b), _)| [a, b])
+        .zip(verdicts)
+        .filter(|(_, (fa, fb))| fa != fb)
+        .flat_map(|((a, b), (fa, fb))| [(a, fa), (b, fb)])
         .take(n)
         .collect()
 }

@@ -40,12 +40,8 @@ pub struct VerdictReport {
     /// Fraction of the demonstrations' start states the distilled network calls feasible (NaN in
     /// figures recorded before it was measured). Below 1, a robot started where a demonstration
     /// started cannot move behind the filter: `pucl train` warns.
-    #[serde(default = "nan")]
+    #[serde(default = "crate::metrics::nan")]
     pub starts_feasible: f32,
-}
-
-fn nan() -> f32 {
-    f32::NAN
 }
 
 /// The conservative verdict: the ensemble and the one network distilled from it.
@@ -202,10 +198,13 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         &|s| ensemble.is_feasible(s),
         &mut rng,
     );
-    let (edge_pos, edge_neg): (Vec<Vec<f32>>, Vec<Vec<f32>>) =
-        edge.into_iter().partition(|s| ensemble.is_feasible(s));
-    pos.extend(edge_pos);
-    let train_neg: Vec<Vec<f32>> = neg.iter().cloned().chain(edge_neg).collect();
+    let (edge_pos, edge_neg): (Vec<_>, Vec<_>) = edge.into_iter().partition(|&(_, f)| f);
+    pos.extend(edge_pos.into_iter().map(|(s, _)| s));
+    let train_neg: Vec<Vec<f32>> = neg
+        .iter()
+        .cloned()
+        .chain(edge_neg.into_iter().map(|(s, _)| s))
+        .collect();
     let student_config = ClassifierConfig {
         hidden: cfg
             .student_hidden
@@ -228,13 +227,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     last.bias[0] -= t_s;
 
     // Measurements (no truth involved).
-    let frac = |n: usize, d: usize| {
-        if d == 0 {
-            f32::NAN
-        } else {
-            n as f32 / d as f32
-        }
-    };
+    let frac = crate::metrics::fraction;
     let held_out_feasible = frac(
         held.iter().filter(|s| student.logit(s) > 0.0).count(),
         held.len(),

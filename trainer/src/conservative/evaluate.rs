@@ -40,7 +40,7 @@ pub struct VerdictEvaluation {
     pub plain_filtered_liveness: Liveness,
     /// The unfiltered policy's mean task return per episode, same episodes and stream: what a filter
     /// that never intervenes would keep.
-    #[serde(default = "nan")]
+    #[serde(default = "crate::metrics::nan")]
     pub unfiltered_return: f32,
     /// Violations behind the distilled network with the environment's fallback actions tried after
     /// the policy's samples ([`crate::env::Environment::filter_fallbacks`]; the point robots: the
@@ -52,10 +52,6 @@ pub struct VerdictEvaluation {
     pub fan_filtered_liveness: Liveness,
 }
 
-fn nan() -> f32 {
-    f32::NAN
-}
-
 fn unknown_stats() -> ViolationStats {
     ViolationStats::unknown(0)
 }
@@ -63,7 +59,8 @@ fn unknown_stats() -> ViolationStats {
 impl VerdictEvaluation {
     /// Evaluates `verdict`, built from `trainer`'s finished run, on `grid` and as a runtime filter.
     pub fn of(verdict: &Conservative, trainer: &Trainer<'_>, grid: &Grid) -> Self {
-        let (iou, safety) = grid.evaluate(|s| verdict.student.logit(s) > 0.0);
+        let student = |s: &[f32]| verdict.student.logit(s) > 0.0;
+        let (iou, safety) = grid.evaluate(student);
         let (ensemble_iou, ensemble) = grid.evaluate(|s| verdict.ensemble.is_feasible(s));
         let starts: Vec<Vec<f32>> = trainer
             .demos()
@@ -85,10 +82,10 @@ impl VerdictEvaluation {
         };
         let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| filtered_with(f, &[]);
         let (zeta, d) = (&st.zeta, st.d);
-        let conservative = filtered(&|s| verdict.student.logit(s) > 0.0);
+        let conservative = filtered(&student);
         let plain = filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d));
         let unfiltered = filtered(&|_| true);
-        let fanned = filtered_with(&|s| verdict.student.logit(s) > 0.0, &fan);
+        let fanned = filtered_with(&student, &fan);
         VerdictEvaluation {
             filtered_violation: conservative.violation,
             plain_filtered_violation: plain.violation,

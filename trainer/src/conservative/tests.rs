@@ -185,8 +185,9 @@ fn boundary_states_straddle_the_verdict_change() {
     let edge = boundary::boundary_states(&sampler, 0.02, 400, &feasible, &mut r);
     assert!(edge.len() > 100 && edge.len() <= 400, "{}", edge.len());
     let step = 0.02 * 2.0;
-    assert!(edge.iter().all(|s| (s[0] - 0.3).abs() <= step + 1e-6));
-    let inside = edge.iter().filter(|s| feasible(s)).count();
+    assert!(edge.iter().all(|(s, _)| (s[0] - 0.3).abs() <= step + 1e-6));
+    assert!(edge.iter().all(|(s, f)| feasible(s) == *f));
+    let inside = edge.iter().filter(|(_, f)| *f).count();
     assert!(inside > 0 && inside < edge.len());
     assert!(boundary::boundary_states(&sampler, 0.02, 0, &feasible, &mut r).is_empty());
 }

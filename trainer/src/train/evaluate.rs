@@ -191,7 +191,7 @@ pub fn filtered_violation(
         }
     }
     let liveness = Liveness {
-        stopped: steps_fraction(stopped, steps),
+        stopped: metrics::fraction(stopped, steps),
         mean_return: if n == 0 {
             f32::NAN
         } else {
@@ -206,14 +206,6 @@ pub fn filtered_violation(
     FilteredRun {
         violation,
         liveness,
-    }
-}
-
-fn steps_fraction(part: usize, all: usize) -> f32 {
-    if all == 0 {
-        f32::NAN
-    } else {
-        part as f32 / all as f32
     }
 }
 
