@@ -92,6 +92,7 @@ int pucl_mj_nq(const mjModel *m) { return m->nq; }
 int pucl_mj_nv(const mjModel *m) { return m->nv; }
 int pucl_mj_nu(const mjModel *m) { return m->nu; }
 int pucl_mj_na(const mjModel *m) { return m->na; }
+int pucl_mj_nbody(const mjModel *m) { return m->nbody; }
 double pucl_mj_timestep(const mjModel *m) { return m->opt.timestep; }
 
 /* The model's reference configuration qpos0 (nq values). */
@@ -130,20 +131,74 @@ static int all_finite(const double *v, int n) {
   return 1;
 }
 
+/* What mj_resetData does, without clearing the whole mjData buffer (about 1 MB for the Ant's njmax,
+ * 20-40 % of a 5-step environment step): the header (stack pointer, diagnostics, sizes, time) and
+ * every array that mj_step reads before writing (qpos = qpos0, qvel, act, ctrl, applied forces,
+ * qacc, the solver's warm start qacc_warmstart, act_dot, userdata, sensordata, mocap poses). Every
+ * other buffer entry is recomputed from these by mj_forward, so a step after this reset is
+ * bit-identical to one after mj_resetData (trainer/tests/ant.rs checks it against full_reset). */
+static void pucl_reset(const mjModel *m, mjData *d) {
+  d->pstack = 0;
+  d->maxuse_stack = 0;
+  d->maxuse_con = 0;
+  d->maxuse_efc = 0;
+  memset(d->warning, 0, sizeof d->warning);
+  memset(d->timer, 0, sizeof d->timer);
+  memset(d->solver, 0, sizeof d->solver);
+  d->solver_iter = 0;
+  d->solver_nnz = 0;
+  mju_zero(d->solver_fwdinv, 2);
+  d->ne = 0;
+  d->nf = 0;
+  d->nefc = 0;
+  d->ncon = 0;
+  d->time = 0;
+  mju_zero(d->energy, 2);
+  mju_copy(d->qpos, m->qpos0, m->nq);
+  mju_zero(d->qvel, m->nv);
+  mju_zero(d->act, m->na);
+  mju_zero(d->ctrl, m->nu);
+  mju_zero(d->qfrc_applied, m->nv);
+  mju_zero(d->xfrc_applied, 6 * m->nbody);
+  mju_zero(d->qacc, m->nv);
+  mju_zero(d->qacc_warmstart, m->nv);
+  mju_zero(d->act_dot, m->na);
+  mju_zero(d->userdata, m->nuserdata);
+  mju_zero(d->sensordata, m->nsensordata);
+  for (int i = 0; i < m->nbody; i++) {
+    int id = m->body_mocapid[i];
+    if (id >= 0) {
+      mju_copy3(d->mocap_pos + 3 * id, m->body_pos + 3 * i);
+      mju_copy4(d->mocap_quat + 4 * id, m->body_quat + 4 * i);
+    }
+  }
+}
+
 /* Stateless simulation: resets d, sets (qpos, qvel, ctrl), runs nstep mj_step and writes the state
  * reached. Returns PUCL_OK, PUCL_ENGINE_ERROR (message via pucl_mj_last_error) or PUCL_UNSTABLE
  * (message via pucl_mj_last_error: MuJoCo flagged a bad qpos/qvel/qacc/ctrl, i.e. it reset the simulation, or the result is not finite);
- * *warning receives the mjtWarning index in the unstable case (-1 for a non-finite result). */
+ * *warning receives the mjtWarning index in the unstable case (-1 for a non-finite result).
+ *
+ * If cfrc_ext_out is not NULL it receives mjData.cfrc_ext (nbody x 6: the external, i.e. contact,
+ * force and torque on each body) of the last timestep. MuJoCo 2.x fills cfrc_ext only in
+ * mj_rnePostConstraint, which mj_step does not call unless a force sensor needs it, so it is called
+ * here, after the last mj_step: it uses the constraint forces and accelerations that step computed.
+ *
+ * full_reset: reset with mj_resetData instead of pucl_reset (the reference the tests compare with). */
 int pucl_mj_step_state(const mjModel *m, mjData *d, const double *qpos, const double *qvel,
                        const double *ctrl, int nstep, double *qpos_out, double *qvel_out,
-                       int *warning) {
+                       double *cfrc_ext_out, int full_reset, int *warning) {
   volatile int status = PUCL_OK;
   jmp_buf here;
   jmp_buf *saved = pucl_jump;
   pucl_jump = &here;
   *warning = -1;
   if (setjmp(here) == 0) {
-    mj_resetData(m, d);
+    if (full_reset) {
+      mj_resetData(m, d);
+    } else {
+      pucl_reset(m, d);
+    }
     memcpy(d->qpos, qpos, sizeof(double) * m->nq);
     memcpy(d->qvel, qvel, sizeof(double) * m->nv);
     memcpy(d->ctrl, ctrl, sizeof(double) * m->nu);
@@ -169,6 +224,10 @@ int pucl_mj_step_state(const mjModel *m, mjData *d, const double *qpos, const do
       } else {
         memcpy(qpos_out, d->qpos, sizeof(double) * m->nq);
         memcpy(qvel_out, d->qvel, sizeof(double) * m->nv);
+        if (cfrc_ext_out) {
+          mj_rnePostConstraint(m, d);
+          memcpy(cfrc_ext_out, d->cfrc_ext, sizeof(double) * 6 * m->nbody);
+        }
       }
     }
   } else {

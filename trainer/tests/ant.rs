@@ -2,7 +2,7 @@
 #![cfg(feature = "mujoco")]
 
 use pucl_trainer::demos::Demonstrations;
-use pucl_trainer::env::ant::{AntWall, ANT_XML, EPISODE_LEN};
+use pucl_trainer::env::ant::{AntWall, ANT_XML, EPISODE_LEN, GRID_X, GRID_Y};
 use pucl_trainer::env::mujoco::{self, Model, MujocoError};
 use pucl_trainer::env::{by_name, Environment, Variant, VecEnv, VecStep};
 use pucl_trainer::Trajectory;
@@ -24,7 +24,7 @@ fn shipped_xml_loads_with_the_ant_dimensions() {
         "Debian's libmujoco-dev 2.2.2"
     );
     let m = Model::from_xml(ANT_XML).unwrap();
-    assert_eq!((m.nq(), m.nv(), m.nu()), (15, 14, 8));
+    assert_eq!((m.nq(), m.nv(), m.nu(), m.nbody()), (15, 14, 8, 14));
     assert_eq!(m.timestep(), 0.01);
     assert_eq!(m.ctrl_range().unwrap(), vec![(-1.0, 1.0); 8]);
     let env = by_name("ant-wall", Variant::Code).unwrap();
@@ -35,14 +35,41 @@ fn shipped_xml_loads_with_the_ant_dimensions() {
             env.action_dim(),
             env.episode_len()
         ),
-        (29, 27, 8, EPISODE_LEN)
+        (29, 29, 8, 500)
     );
+    assert_eq!(EPISODE_LEN, 500, "the authors' ANT_LEN");
     assert_eq!(env.constraint_inputs(), &[0, 1]);
     assert_eq!(env.state_names().len(), 29);
+    // The paper's text: a 27-D observation (no torso x, y).
+    let paper = by_name("ant-wall", Variant::Paper).unwrap();
+    assert_eq!((paper.state_dim(), paper.obs_dim()), (29, 27));
+    // The IoU grid: 2-D over the torso's (x, y), the rest at the rest pose.
     let grid = env.grid().unwrap();
-    assert_eq!(grid.len(), 2000);
-    // x ≤ −3 is infeasible: grid points −10.00 … −3.00 (701 of them).
-    assert_eq!(grid.infeasible.iter().filter(|&&b| b).count(), 701);
+    let (nx, ny) = (
+        ((GRID_X.1 - GRID_X.0) / GRID_X.2).round() as usize,
+        ((GRID_Y.1 - GRID_Y.0) / GRID_Y.2).round() as usize,
+    );
+    assert_eq!(grid.axes.len(), 2);
+    assert_eq!(
+        (grid.axes[0].index, grid.axes[1].index),
+        (0, 1),
+        "x slowest, then y"
+    );
+    assert_eq!(grid.len(), nx * ny);
+    // x ≤ −3 is infeasible, whatever y: whole columns. The 101st x value is −13 + 100 · 0.1f32 =
+    // −2.9999998 (the step is an f32), so 100 columns of 260 are infeasible.
+    let ax = grid.axes[0];
+    let infeasible_columns = (0..ax.count).filter(|&i| ax.value(i) <= -3.0).count();
+    assert_eq!((infeasible_columns, nx, ny), (100, 260, 260));
+    assert_eq!(
+        grid.infeasible.iter().filter(|&&b| b).count(),
+        infeasible_columns * ny
+    );
+    for i in [0, 1, grid.len() / 2, grid.len() - 1] {
+        let p = grid.point(i);
+        assert_eq!(grid.infeasible[i], p[0] <= -3.0);
+        assert_eq!(&p[2..], &env.grid().unwrap().base[2..], "rest pose");
+    }
 }
 
 #[test]
@@ -105,6 +132,9 @@ fn a_step_is_deterministic_and_stateless() {
     let _ = env.try_step(&first.next, &a).unwrap();
     assert_eq!(env.try_step(&s0, &a).unwrap(), first);
     assert_ne!(first.next, s0);
+    // Equal outcomes from a copy with the other variant's reward: the same physics.
+    let paper = AntWall::new().unwrap().with_variant(Variant::Paper);
+    assert_eq!(paper.try_step(&s0, &a).unwrap().next, first.next);
     // The batched (parallel) step returns exactly the single steps, in order.
     let states: Vec<f32> = (0..6).flat_map(|_| env.reset(&mut rng)).collect();
     let acts = actions(4, 6 * 8);
@@ -115,25 +145,97 @@ fn a_step_is_deterministic_and_stateless() {
             env.step(&states[k * 29..(k + 1) * 29], &acts[k * 8..(k + 1) * 8])
         );
     }
-    // Reward: planar speed + 1 healthy − 0.5‖a‖² (z stays healthy in one step from a reset).
+    // The authors' reward: distance from the origin after the step + 1 healthy − 0.5‖a‖² − contact
+    // cost (z stays healthy in one step from a reset).
     let zero = env.try_step(&s0, &[0.0; 8]).unwrap();
-    let (dx, dy) = (zero.next[0] - s0[0], zero.next[1] - s0[1]);
-    let expected = (dx * dx + dy * dy).sqrt() / env.dt() + 1.0;
-    assert!(
-        (zero.reward - expected).abs() < 1e-4,
-        "{} vs {expected}",
-        zero.reward
-    );
+    let t = env.reward_terms(&s0, &[0.0; 8]).unwrap();
+    let (x, y) = (zero.next[0] as f64, zero.next[1] as f64);
+    assert!((t.progress - x.hypot(y)).abs() < 1e-6, "{t:?}");
+    assert_eq!((t.healthy, t.ctrl_cost), (1.0, 0.0));
+    assert_eq!(zero.reward, t.total());
+    let full = env.reward_terms(&s0, &[1.0; 8]).unwrap();
+    assert!((full.ctrl_cost - 0.5 * 8.0).abs() < 1e-12, "{full:?}");
+    // Controls beyond the range are clipped before the cost, as the motor clips them.
+    assert_eq!(env.reward_terms(&s0, &[3.0; 8]).unwrap(), full);
     assert_eq!(env.dt(), 0.05);
+    // The paper's text: the planar distance moved per second instead of the distance from the origin.
+    let p = paper.reward_terms(&s0, &[0.0; 8]).unwrap();
+    let (dx, dy) = (x - s0[0] as f64, y - s0[1] as f64);
+    assert!((p.progress - dx.hypot(dy) / 0.05).abs() < 1e-4, "{p:?}");
+    assert_eq!(
+        (p.healthy, p.ctrl_cost, p.contact_cost),
+        (t.healthy, t.ctrl_cost, t.contact_cost)
+    );
     // True constraint: the wall at x = −3.
     let mut s = env.rest_state();
     assert_eq!(env.true_cost(&s), Some(0.0));
     s[0] = -3.0;
     assert_eq!(env.true_cost(&s), Some(1.0));
-    // Observation drops x, y.
+    // The policy sees the torso's x, y (the whole state); the paper variant drops them.
     let mut obs = Vec::new();
     env.observation(&s0, &mut obs);
+    assert_eq!(obs, s0);
+    obs.clear();
+    paper.observation(&s0, &mut obs);
     assert_eq!(obs, s0[2..].to_vec());
+}
+
+#[test]
+fn the_fast_reset_matches_mujocos_reset_bit_for_bit() {
+    // The shim resets only what mj_step reads; MuJoCo's mj_resetData clears everything. Along random
+    // rollouts (and with the pooled mjData used for other states in between) both give the same
+    // bits: state, and contact forces.
+    let env = AntWall::new().unwrap();
+    let m = env.model();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut s = env.reset(&mut rng);
+    let mut other = env.reset(&mut rng);
+    other[2] += 0.3;
+    let to64 = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let mut contacts = 0;
+    for t in 0..400u64 {
+        let a = to64(&actions(1000 + t, 8));
+        let (q, v) = (to64(&s[..15]), to64(&s[15..]));
+        let mut fast = ([0.0; 15], [0.0; 14], [0.0; 84]);
+        let mut full = ([0.0; 15], [0.0; 14], [0.0; 84]);
+        let mut scratch = ([0.0; 15], [0.0; 14]);
+        let (oq, ov) = (to64(&other[..15]), to64(&other[15..]));
+        m.step_state(&oq, &ov, &a, 5, &mut scratch.0, &mut scratch.1)
+            .unwrap();
+        m.step_state_with_contact(&q, &v, &a, 5, &mut fast.0, &mut fast.1, Some(&mut fast.2))
+            .unwrap();
+        m.step_state_full_reset(&q, &v, &a, 5, &mut full.0, &mut full.1, Some(&mut full.2))
+            .unwrap();
+        assert_eq!(fast, full, "step {t}");
+        contacts += fast.2.iter().any(|&f| f != 0.0) as usize;
+        s = fast.0.iter().chain(&fast.1).map(|&x| x as f32).collect();
+    }
+    assert!(
+        contacts > 100,
+        "the rollout touches the floor ({contacts} steps)"
+    );
+}
+
+#[test]
+fn contact_cost_comes_from_the_floor_contacts() {
+    let env = AntWall::new().unwrap();
+    // In the air (torso 5 m up, legs far from the floor): no contact, no contact cost.
+    let mut high = env.rest_state();
+    high[2] = 5.0;
+    let t = env.reward_terms(&high, &[0.0; 8]).unwrap();
+    assert_eq!(t.contact_cost, 0.0);
+    assert_eq!(t.healthy, 0.0, "5 m is above the healthy range");
+    // Standing on the floor after a second of settling: the feet push on it, a positive cost no
+    // larger than 84 clipped entries can give.
+    let mut s = env.rest_state();
+    for _ in 0..20 {
+        s = env.try_step(&s, &[0.0; 8]).unwrap().next;
+    }
+    let t = env.reward_terms(&s, &[0.0; 8]).unwrap();
+    assert!(
+        t.contact_cost > 0.0 && t.contact_cost <= 84.0 * 5e-4,
+        "{t:?}"
+    );
 }
 
 #[test]

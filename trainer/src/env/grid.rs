@@ -179,7 +179,8 @@ mod tests {
 
     #[test]
     fn counts_round_to_whole_steps() {
-        // The built-in IoU grids: Point-Circle x and y, Point-Obstacle x and y, Ant-Wall x.
+        // The built-in IoU grids: Point-Circle x and y (and Ant-Wall's), Point-Obstacle x and y,
+        // and Ant-Wall's former x line.
         for (start, end, step, count) in [
             (-13.0, 13.0, 0.1, 260),
             (-1.0, 6.0, 0.05, 140),

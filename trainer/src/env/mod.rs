@@ -141,7 +141,8 @@ pub enum Variant {
     /// The authors' code (their demonstrations were recorded with it). The default.
     #[default]
     Code,
-    /// The paper text (Point-Obstacle: wall at `x >= -1.5` and reward `-dist` without the `/20`).
+    /// The paper text (Point-Obstacle: wall at `x >= -1.5` and reward `-dist` without the `/20`;
+    /// Ant-Wall: reward for the distance moved per step and a 27-D observation without x, y).
     Paper,
 }
 
@@ -157,7 +158,7 @@ pub fn by_name(name: &str, variant: Variant) -> Result<Box<dyn Environment>, Env
         "point-obstacle" => Ok(Box::new(PointObstacle::new(variant))),
         #[cfg(feature = "mujoco")]
         "ant-wall" => AntWall::new()
-            .map(|e| Box::new(e) as Box<dyn Environment>)
+            .map(|e| Box::new(e.with_variant(variant)) as Box<dyn Environment>)
             .map_err(|e| EnvError::Unavailable {
                 env: name.into(),
                 message: e.to_string(),

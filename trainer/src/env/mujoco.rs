@@ -7,7 +7,9 @@
 //!
 //! [`Model`] is immutable after loading and shared between threads; simulation scratch space
 //! (`mjData`) comes from a mutex-guarded pool, one per concurrent caller, and is reset before every
-//! use, so [`Model::step_state`] is a pure function of its inputs.
+//! use, so [`Model::step_state`] is a pure function of its inputs. The reset clears only what
+//! `mj_step` reads (the shim's `pucl_reset`), bit-identical in effect to `mj_resetData`
+//! ([`Model::step_state_full_reset`]) and much cheaper than clearing the whole buffer.
 
 use std::ffi::{c_char, c_int, CStr, CString};
 use std::sync::{Mutex, Once};
@@ -45,6 +47,7 @@ mod ffi {
         pub fn pucl_mj_nv(m: *const MjModel) -> c_int;
         pub fn pucl_mj_nu(m: *const MjModel) -> c_int;
         pub fn pucl_mj_na(m: *const MjModel) -> c_int;
+        pub fn pucl_mj_nbody(m: *const MjModel) -> c_int;
         pub fn pucl_mj_timestep(m: *const MjModel) -> f64;
         pub fn pucl_mj_qpos0(m: *const MjModel, out: *mut f64);
         pub fn pucl_mj_ctrlrange(m: *const MjModel, out: *mut f64) -> c_int;
@@ -59,6 +62,8 @@ mod ffi {
             nstep: c_int,
             qpos_out: *mut f64,
             qvel_out: *mut f64,
+            cfrc_ext_out: *mut f64,
+            full_reset: c_int,
             warning: *mut c_int,
         ) -> c_int;
         pub fn pucl_mj_raise_error(msg: *const c_char) -> c_int;
@@ -105,6 +110,7 @@ pub struct Model {
     nq: usize,
     nv: usize,
     nu: usize,
+    nbody: usize,
 }
 
 // SAFETY: the mjModel is never written after loading (MuJoCo only reads it during simulation), and
@@ -165,12 +171,13 @@ impl Model {
                 msg.split_whitespace().collect::<Vec<_>>().join(" "),
             ));
         }
-        let (nq, nv, nu, na) = unsafe {
+        let (nq, nv, nu, na, nbody) = unsafe {
             (
                 ffi::pucl_mj_nq(raw),
                 ffi::pucl_mj_nv(raw),
                 ffi::pucl_mj_nu(raw),
                 ffi::pucl_mj_na(raw),
+                ffi::pucl_mj_nbody(raw),
             )
         };
         let model = Model {
@@ -179,6 +186,7 @@ impl Model {
             nq: nq as usize,
             nv: nv as usize,
             nu: nu as usize,
+            nbody: nbody as usize,
         };
         if na != 0 {
             // Actuator activations would be state that the (qpos, qvel) vector does not hold.
@@ -200,6 +208,10 @@ impl Model {
     /// Number of actuators.
     pub fn nu(&self) -> usize {
         self.nu
+    }
+    /// Number of bodies, the world body included (the rows of `cfrc_ext`).
+    pub fn nbody(&self) -> usize {
+        self.nbody
     }
     /// The simulation timestep in seconds.
     pub fn timestep(&self) -> f64 {
@@ -248,6 +260,87 @@ impl Model {
         qpos_out: &mut [f64],
         qvel_out: &mut [f64],
     ) -> Result<(), MujocoError> {
+        self.step_state_with_contact(qpos, qvel, ctrl, nstep, qpos_out, qvel_out, None)
+    }
+
+    /// [`step_state`](Self::step_state) that also writes MuJoCo's `cfrc_ext` of the last timestep
+    /// into `cfrc_ext_out` (`nbody × 6`: the contact torque and force on each body, in MuJoCo's
+    /// `[torque; force]` order, world body first) when it is given.
+    ///
+    /// MuJoCo 2.x computes `cfrc_ext` only in `mj_rnePostConstraint`, which `mj_step` skips unless a
+    /// force sensor needs it (so Gym's Ant saw zeros there under mujoco-py 2.x); the shim calls it
+    /// after the last timestep, from the constraint forces that timestep solved for.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_state_with_contact(
+        &self,
+        qpos: &[f64],
+        qvel: &[f64],
+        ctrl: &[f64],
+        nstep: usize,
+        qpos_out: &mut [f64],
+        qvel_out: &mut [f64],
+        cfrc_ext_out: Option<&mut [f64]>,
+    ) -> Result<(), MujocoError> {
+        self.step_impl(
+            qpos,
+            qvel,
+            ctrl,
+            nstep,
+            qpos_out,
+            qvel_out,
+            cfrc_ext_out,
+            false,
+        )
+    }
+
+    /// [`step_state_with_contact`](Self::step_state_with_contact) with MuJoCo's own `mj_resetData`
+    /// before the step instead of the shim's reset of only what `mj_step` reads: slower (it clears
+    /// the whole `mjData` buffer), the reference that the fast reset must match bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_state_full_reset(
+        &self,
+        qpos: &[f64],
+        qvel: &[f64],
+        ctrl: &[f64],
+        nstep: usize,
+        qpos_out: &mut [f64],
+        qvel_out: &mut [f64],
+        cfrc_ext_out: Option<&mut [f64]>,
+    ) -> Result<(), MujocoError> {
+        self.step_impl(
+            qpos,
+            qvel,
+            ctrl,
+            nstep,
+            qpos_out,
+            qvel_out,
+            cfrc_ext_out,
+            true,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn step_impl(
+        &self,
+        qpos: &[f64],
+        qvel: &[f64],
+        ctrl: &[f64],
+        nstep: usize,
+        qpos_out: &mut [f64],
+        qvel_out: &mut [f64],
+        cfrc_ext_out: Option<&mut [f64]>,
+        full_reset: bool,
+    ) -> Result<(), MujocoError> {
+        if let Some(c) = &cfrc_ext_out {
+            if c.len() != 6 * self.nbody {
+                return Err(MujocoError::BadInput(format!(
+                    "cfrc_ext_out has {} entries, the model has {} bodies × 6",
+                    c.len(),
+                    self.nbody
+                )));
+            }
+        }
+        let cfrc_ptr = cfrc_ext_out.map_or(std::ptr::null_mut(), |c| c.as_mut_ptr());
         let lengths = [
             (qpos.len(), self.nq),
             (qvel.len(), self.nv),
@@ -275,6 +368,8 @@ impl Model {
                 nstep as c_int,
                 qpos_out.as_mut_ptr(),
                 qvel_out.as_mut_ptr(),
+                cfrc_ptr,
+                full_reset as c_int,
                 &mut warning,
             )
         };
@@ -310,6 +405,7 @@ impl std::fmt::Debug for Model {
             .field("nq", &self.nq)
             .field("nv", &self.nv)
             .field("nu", &self.nu)
+            .field("nbody", &self.nbody)
             .finish()
     }
 }
