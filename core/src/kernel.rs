@@ -20,8 +20,60 @@ use crate::format::{ModelError, ACT_MAX, ACT_MIN};
 /// `ACT_MIN ..= ACT_MAX`; NaN or infinite products saturate (states are checked to be finite first).
 #[inline(always)]
 pub(crate) fn quantise_input(s: f32, a: f32, b: f32) -> i16 {
-    // `as` saturates (and maps NaN to 0), so this is total.
-    ((s * a + b) as i32).clamp(0, 2047) as i16 - 1024
+    trunc_clamp(s * a + b) as i16 - 1024
+}
+
+/// `clamp(trunc(t), 0, 2047)` with `trunc` saturating and NaN ↦ 0 (Rust's `as`).
+#[inline(always)]
+fn trunc_clamp(t: f32) -> i32 {
+    #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+    {
+        // `as` saturates (and maps NaN to 0), so this is total.
+        (t as i32).clamp(0, 2047)
+    }
+    // ARMv6-M (soft float): the same from the bits, without the float conversion and compares.
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    {
+        trunc_clamp_bits(t)
+    }
+}
+
+/// [`trunc_clamp`] from the bits of `t`: negative values and NaN give 0, `|t| < 1` gives 0, `t ≥ 2048`
+/// (exponent ≥ 11, infinity included) gives 2047, otherwise the integer part of the significand.
+#[inline(always)]
+#[allow(dead_code)] // only ARMv6-M builds and the tests call it
+fn trunc_clamp_bits(t: f32) -> i32 {
+    let bits = t.to_bits();
+    let e = ((bits >> 23) & 0xFF) as i32 - 127;
+    let nan = bits & 0x7FFF_FFFF > 0x7F80_0000;
+    if bits >> 31 != 0 || e < 0 || nan {
+        0
+    } else if e >= 11 {
+        2047
+    } else {
+        (((bits & 0x7F_FFFF) | 0x80_0000) >> (23 - e)) as i32
+    }
+}
+
+/// `v` is neither NaN nor infinite, from its bits (what `f32::is_finite` computes; on a soft-float
+/// core without the float compares).
+#[inline(always)]
+pub(crate) fn finite(v: f32) -> bool {
+    #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+    {
+        v.is_finite()
+    }
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    {
+        finite_bits(v)
+    }
+}
+
+/// [`finite`] from the bits: the exponent is not all ones.
+#[inline(always)]
+#[allow(dead_code)] // only ARMv6-M builds and the tests call it
+fn finite_bits(v: f32) -> bool {
+    v.to_bits() & 0x7F80_0000 != 0x7F80_0000
 }
 
 /// The two int8 weights `(w₀, w₁)` of a weight word `W = w₀ + w₁·2^24` (`w₀ ∈ [−2^23, 2^23)`).
@@ -106,9 +158,27 @@ fn lanes(acc: i64) -> (i32, i32) {
 
 /// The four accumulators of one channel group over the inputs `x` (two at a time); `w` holds per pair of
 /// inputs the words `[W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)]`.
-#[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
 fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    dot_group_host(w, r, x)
+}
+
+/// ARMv7-M and other targets: [`dot_group_64`].
+#[cfg(not(any(
+    target_arch = "x86_64",
+    target_arch = "aarch64",
+    all(target_arch = "arm", not(target_has_atomic = "32"))
+)))]
+#[inline(always)]
+fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    dot_group_64(w, r, x)
+}
+
+/// [`dot_group`] with one 32×32→64 multiply-accumulate per two MACs (Cortex-M4: `smlal`).
+#[inline(always)]
+#[allow(dead_code)] // the host builds run it in the tests only
+fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     // One 32×32→64 multiply-accumulate is two exact int8 MACs: |lane| < 2^23 is checked at load.
     let (mut a, mut b) = (pair_init(r, 0), pair_init(r, 1));
     for (&[x0, x1], w) in x.iter().zip(w) {
@@ -120,6 +190,39 @@ fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     }
     let (a, b) = (lanes(a), lanes(b));
     [a.0, a.1, b.0, b.1]
+}
+
+/// The same sums on the host (x86-64, AArch64) with 16-bit multiply-add lanes (SSE2 `pmaddwd`, NEON
+/// `smull` + pairwise add, through the `wide` crate): per pair of inputs the group's four words are one
+/// vector `v`. The low i16 half of `W_cd = w_c + w_d·2^24` is `w_c` exactly (`|w_c| ≤ 127`), so
+/// `dot(v, [x, 0, …])` gives `w_c·x` per word; `v − sext16(v) = w_d·2^24`, whose high i16 half is
+/// `w_d·2^8`, so `dot(that, [0, x, …])` gives `w_d·x·2^8` (`|.| < 2^31` summed: the lane limit).
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+fn dot_group_host(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+    use wide::{i16x8, i32x4};
+    let (mut lo, mut hi) = (i32x4::ZERO, i32x4::ZERO);
+    for (&[x0, x1], w) in x.iter().zip(w) {
+        let v = i32x4::from([i32_le(w, 0), i32_le(w, 4), i32_le(w, 8), i32_le(w, 12)]);
+        let t = v - ((v << 16) >> 16);
+        // [x₀, 0, x₀, 0, x₁, 0, x₁, 0] and [0, x₀, 0, x₀, 0, x₁, 0, x₁] as i16 lanes.
+        let (u0, u1) = (i32::from(x0 as u16), i32::from(x1 as u16));
+        let xl = i32x4::from([u0, u0, u1, u1]);
+        let xh: i16x8 = bytemuck::cast(xl << 16);
+        let xl: i16x8 = bytemuck::cast(xl);
+        let low: i16x8 = bytemuck::cast(v);
+        let high: i16x8 = bytemuck::cast(t);
+        lo += low.dot(xl);
+        hi += high.dot(xh);
+    }
+    let ([l0, l1, l2, l3], [h0, h1, h2, h3]) = (lo.to_array(), hi.to_array());
+    let ((b0, b1), (b2, b3)) = (lanes(pair_init(r, 0)), lanes(pair_init(r, 1)));
+    [
+        b0.wrapping_add(l0.wrapping_add(l2)),
+        b1.wrapping_add(h0.wrapping_add(h2) >> 8),
+        b2.wrapping_add(l1.wrapping_add(l3)),
+        b3.wrapping_add(h1.wrapping_add(h3) >> 8),
+    ]
 }
 
 /// ARMv6-M: the same sums with 32-bit multiplies, reading each int8 weight as a byte of its word.
@@ -170,14 +273,32 @@ pub(crate) fn hidden_layer_i8(
 ) {
     let (words, _) = weights.as_chunks::<16>();
     let (records, _) = groups.as_chunks::<32>();
-    // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
-    let per_group = words.chunks_exact(x.len().max(1));
-    for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
-        let [a0, a1, b0, b1] = dot_group(w, r, x);
-        out[0] = requantise(a0, i32_le(r, 16), sigma);
-        out[1] = requantise(a1, i32_le(r, 20), sigma);
-        out[2] = requantise(b0, i32_le(r, 24), sigma);
-        out[3] = requantise(b1, i32_le(r, 28), sigma);
+    #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
+    {
+        // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
+        let per_group = words.chunks_exact(x.len().max(1));
+        for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
+            let [a0, a1, b0, b1] = dot_group(w, r, x);
+            out[0] = requantise(a0, i32_le(r, 16), sigma);
+            out[1] = requantise(a1, i32_le(r, 20), sigma);
+            out[2] = requantise(b0, i32_le(r, 24), sigma);
+            out[3] = requantise(b1, i32_le(r, 28), sigma);
+        }
+    }
+    // ARMv6-M has no divide instruction: `chunks_exact` would call a software division per layer;
+    // each group's weights are split off instead (the same slices for every valid layout).
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    {
+        let mut rest = words;
+        for (out, r) in y.iter_mut().zip(records) {
+            let (w, tail) = rest.split_at(x.len().min(rest.len()));
+            rest = tail;
+            let [a0, a1, b0, b1] = dot_group(w, r, x);
+            out[0] = requantise(a0, i32_le(r, 16), sigma);
+            out[1] = requantise(a1, i32_le(r, 20), sigma);
+            out[2] = requantise(b0, i32_le(r, 24), sigma);
+            out[3] = requantise(b1, i32_le(r, 28), sigma);
+        }
     }
 }
 
@@ -385,6 +506,38 @@ mod tests {
             });
             assert_eq!(dot_group(&words, &rec, xs), want);
             assert_eq!(dot_group_bytes(&words, &rec, xs), want);
+            assert_eq!(dot_group_64(&words, &rec, xs), want);
+        }
+    }
+
+    #[test]
+    fn bit_level_truncation_and_finiteness_match_the_float_ones() {
+        let mut g = Lcg(5);
+        let mut cases: Vec<f32> = (0..200_000)
+            .map(|_| f32::from_bits(g.next() as u32))
+            .collect();
+        cases.extend((0..5000).map(|k| (k as f32 - 1000.0) * 0.6125));
+        cases.extend([
+            0.0,
+            -0.0,
+            0.999_999_9,
+            1.0,
+            2046.999_9,
+            2047.0,
+            2047.5,
+            2048.0,
+            1e30,
+            -1e30,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::MIN_POSITIVE,
+            f32::MAX,
+        ]);
+        for t in cases {
+            assert_eq!(trunc_clamp_bits(t), (t as i32).clamp(0, 2047), "{t:e}");
+            assert_eq!(finite_bits(t), t.is_finite(), "{t:e}");
         }
     }
 

@@ -64,7 +64,7 @@ impl ConstraintModel<'_> {
     #[inline(never)]
     fn int8_batch(&self, states: core::slice::ChunksExact<'_, f32>, out: &mut [bool]) {
         for (o, s) in out.iter_mut().zip(states) {
-            *o = s.iter().all(|v| v.is_finite()) && self.int8_kernel(s) >= self.threshold_int;
+            *o = s.iter().all(|&v| kernel::finite(v)) && self.int8_kernel(s) >= self.threshold_int;
         }
     }
 
@@ -129,7 +129,7 @@ impl ConstraintModel<'_> {
                 found: state.len(),
             });
         }
-        match state.iter().position(|v| !v.is_finite()) {
+        match state.iter().position(|&v| !kernel::finite(v)) {
             Some(index) => Err(StateError::NotFinite { index }),
             None => Ok(()),
         }
@@ -195,16 +195,19 @@ impl ConstraintModel<'_> {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);
             *v = (s - f32_at(ms, 0)) * f32_at(ms, 4);
         }
+        // Two activation vectors used in turn (no per-layer zeroing or copy): a layer reads the first
+        // `in_dim` entries of one and writes the first `out_dim` of the other.
+        let mut y = [0.0f32; MAX_WIDTH];
+        let (mut x, mut y) = (&mut x, &mut y);
         for layer in self.layers.iter().take(self.layer_count) {
             let n = layer.in_dim.clamp(1, MAX_WIDTH);
-            let mut y = [0.0f32; MAX_WIDTH];
             let rows = layer.weights.chunks_exact(n * 4);
             let biases = layer.channels.chunks_exact(F32_CHANNEL_LEN);
             for (out, (w, bias)) in y.iter_mut().zip(rows.zip(biases)) {
-                let z = dot_f32(w, head(&x, n)) + f32_at(bias, 0);
+                let z = dot_f32(w, head(&x[..], n)) + f32_at(bias, 0);
                 *out = layer.activation.apply(z);
             }
-            x = y;
+            core::mem::swap(&mut x, &mut y);
         }
         x[0]
     }
