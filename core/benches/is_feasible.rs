@@ -142,7 +142,7 @@ impl BurnMlp {
                 h = activation::leaky_relu(h, f64::from(*slope));
             }
         }
-        let logits = h.into_data().to_vec::<f32>().expect("f32");
+        let logits = h.into_data().try_into_vec::<f32>().expect("f32");
         logits.iter().map(|&l| l > self.threshold).collect()
     }
 }
