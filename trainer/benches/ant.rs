@@ -18,13 +18,20 @@ use std::time::{Duration, Instant};
 
 const COPIES: usize = 16;
 
-fn env_steps(c: &mut Criterion) {
+/// The environment, `COPIES` reset states, random actions for them and the random stream that drew
+/// them (seed 0).
+fn setup() -> (AntWall, Vec<f32>, Vec<f32>, ChaCha8Rng) {
     let env = AntWall::new().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let states: Vec<f32> = (0..COPIES).flat_map(|_| env.reset(&mut rng)).collect();
     let actions: Vec<f32> = (0..COPIES * 8)
         .map(|_| rng.random_range(-1.0f32..1.0))
         .collect();
+    (env, states, actions, rng)
+}
+
+fn env_steps(c: &mut Criterion) {
+    let (env, states, actions, _) = setup();
     let mut group = c.benchmark_group("ant-wall-env");
     group
         .sample_size(10)
@@ -90,12 +97,7 @@ fn rate(seconds: f64, steps: usize, mut f: impl FnMut()) -> f64 {
 /// The summary: env steps/s (16 parallel copies), policy rollout steps/s (forward + sampling +
 /// env, no update) and PPO steps/s (rollout + update), each the median of several rounds.
 fn summary() {
-    let env = AntWall::new().unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let states: Vec<f32> = (0..COPIES).flat_map(|_| env.reset(&mut rng)).collect();
-    let actions: Vec<f32> = (0..COPIES * 8)
-        .map(|_| rng.random_range(-1.0f32..1.0))
-        .collect();
+    let (env, states, actions, mut rng) = setup();
     let before = load();
     let env_rate = rate(5.0, 50 * COPIES, || {
         for _ in 0..50 {
