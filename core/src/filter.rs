@@ -1,5 +1,6 @@
 //! [`SafetyFilter`]: keep the nominal action when its predicted next state is feasible, otherwise pick
-//! the first feasible candidate, otherwise the caller's fallback.
+//! the first feasible candidate, otherwise the caller's fallback — or, from a state already outside the
+//! feasible set, the action that climbs deepest back towards it ([`SafetyFilter::choose_recovering`]).
 //!
 //! Nothing allocates: actions are any `AsRef<[f32]>` (arrays, slices, a fixed-capacity vector), and the
 //! one-step predictor returns the next state by value as any `AsRef<[f32]>` (e.g. `[f32; 3]`).
@@ -41,6 +42,55 @@ impl<F: Fn(&[f32]) -> bool> Constraint for FromFn<F> {
     #[inline]
     fn is_feasible(&self, state: &[f32]) -> bool {
         (self.0)(state)
+    }
+}
+
+/// A [`Constraint`] that also says how far inside or outside its feasible set a state lies, in its own
+/// units: what [`SafetyFilter::choose_recovering`] climbs when no action leads to a feasible state.
+pub trait Margin: Constraint {
+    /// Larger is deeper inside; `> 0` where the constraint is feasible up to rounding (decide with
+    /// [`Constraint::is_feasible`]). Fail-safe: a bad state gives `f32::NEG_INFINITY`, never NaN.
+    fn margin(&self, state: &[f32]) -> f32;
+}
+
+/// A model's margin is its logit minus its threshold logit ([`ConstraintModel::logit_threshold`]).
+impl Margin for ConstraintModel<'_> {
+    fn margin(&self, state: &[f32]) -> f32 {
+        match self.logit(state) {
+            Ok(l) if !(l - self.logit_threshold()).is_nan() => l - self.logit_threshold(),
+            _ => f32::NEG_INFINITY,
+        }
+    }
+}
+
+impl<C: Margin + ?Sized> Margin for &C {
+    #[inline]
+    fn margin(&self, state: &[f32]) -> f32 {
+        C::margin(self, state)
+    }
+}
+
+/// A closure `Fn(&[f32]) -> f32` giving a margin, used as a [`Constraint`] (feasible iff the margin is
+/// `> 0`; NaN is infeasible) and a [`Margin`] (NaN becomes `-∞`).
+#[derive(Clone, Copy, Debug)]
+pub struct FromMargin<F>(pub F);
+
+impl<F: Fn(&[f32]) -> f32> Constraint for FromMargin<F> {
+    #[inline]
+    fn is_feasible(&self, state: &[f32]) -> bool {
+        (self.0)(state) > 0.0
+    }
+}
+
+impl<F: Fn(&[f32]) -> f32> Margin for FromMargin<F> {
+    #[inline]
+    fn margin(&self, state: &[f32]) -> f32 {
+        let m = (self.0)(state);
+        if m.is_nan() {
+            f32::NEG_INFINITY
+        } else {
+            m
+        }
     }
 }
 
@@ -147,6 +197,10 @@ pub enum Choice {
     Candidate(usize),
     /// The caller's fallback: neither the nominal action nor any candidate leads to a feasible state.
     Fallback,
+    /// [`SafetyFilter::choose_recovering`] from an infeasible state: no action leads to a feasible
+    /// state, and this one (`None`: the nominal action, `Some(i)`: candidate `i`) leads to the largest
+    /// margin, larger than the current state's.
+    Recovery(Option<usize>),
 }
 
 /// The filter's decision: the action to apply and which one it is.
@@ -230,6 +284,63 @@ impl<C: Constraint> SafetyFilter<C> {
             },
         }
     }
+
+    /// [`choose`](Self::choose), and when it falls back while `state` itself is infeasible: the action
+    /// (nominal or candidate) whose predicted next state has the largest [`Margin`], if that is larger
+    /// than the current state's — the robot climbs back towards the feasible set instead of freezing
+    /// outside it (a learned boundary may reject a state the robot was started or pushed into). If none
+    /// is larger, the first whose margin equals the current one (e.g. turning in place, which a verdict
+    /// over positions scores as staying put, so that the robot can turn round), else the fallback.
+    /// From a feasible state nothing changes: every applied action still leads to a feasible state or
+    /// is the fallback. The predictor is called at most `2·(1 + candidates.len())` times.
+    ///
+    /// ```
+    /// use pucl_core::{Choice, FromMargin, SafetyFilter};
+    ///
+    /// // Feasible iff x < 6 (margin 6 − x); the robot starts outside, at x = 7.
+    /// let filter = SafetyFilter::new(FromMargin(|s: &[f32]| 6.0 - s[0]));
+    /// let predict = |s: &[f32], a: &[f32]| [s[0] + a[0]];
+    /// let d = filter.choose_recovering(&[7.0], &[0.5], &[[-0.25], [-0.5]], &[0.0], predict);
+    /// assert_eq!(d.choice, Choice::Recovery(Some(1)));
+    /// assert_eq!(d.action, &[-0.5]);
+    /// ```
+    pub fn choose_recovering<'x, A, S, P>(
+        &self,
+        state: &[f32],
+        nominal: &'x A,
+        candidates: &'x [A],
+        fallback: &'x A,
+        mut predict: P,
+    ) -> Decision<'x, A>
+    where
+        C: Margin,
+        A: AsRef<[f32]>,
+        S: AsRef<[f32]>,
+        P: FnMut(&[f32], &[f32]) -> S,
+    {
+        let d = self.choose(state, nominal, candidates, fallback, &mut predict);
+        if d.choice != Choice::Fallback || self.constraint.is_feasible(state) {
+            return d;
+        }
+        let mut best = self.constraint.margin(state);
+        let mut pick = None;
+        let options = core::iter::once((None, nominal))
+            .chain(candidates.iter().enumerate().map(|(i, a)| (Some(i), a)));
+        for (index, action) in options {
+            let m = self
+                .constraint
+                .margin(predict(state, action.as_ref()).as_ref());
+            let first_tie = pick.is_none() && m == best && m > f32::NEG_INFINITY;
+            if m > best || first_tie {
+                best = m;
+                pick = Some(Decision {
+                    action,
+                    choice: Choice::Recovery(index),
+                });
+            }
+        }
+        pick.unwrap_or(d)
+    }
 }
 
 #[cfg(test)]
@@ -300,6 +411,69 @@ mod tests {
         assert!(!Clearance::new(&inner, [0, 1], 0.1).is_feasible(&[0.0; CLEARANCE_MAX_STATE + 1]));
         // Radius 0 is the inner constraint.
         assert!(Clearance::new(&inner, [0, 1], 0.0).is_feasible(&[1.9, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn recovery_climbs_only_from_an_infeasible_state_and_only_upwards() {
+        // Feasible iff x < 6; margin 6 − x.
+        let f = SafetyFilter::new(FromMargin(|s: &[f32]| 6.0 - s[0]));
+        let predict = |s: &[f32], a: &[f32]| [s[0] + a[0]];
+        let cands = [[0.1f32], [-0.2], [-0.3], [0.0]];
+        // Outside: no action gets back in one step; the deepest one is taken.
+        let d = f.choose_recovering(&[7.0], &[0.2], &cands, &[0.0], predict);
+        assert_eq!(d.choice, Choice::Recovery(Some(2)));
+        // One that gets back in is an ordinary candidate.
+        let d = f.choose_recovering(&[6.2], &[0.2], &cands, &[0.0], predict);
+        assert_eq!(d.choice, Choice::Candidate(2));
+        // Nothing improves on the current state: the first that keeps it (a tie), else the fallback.
+        let d = f.choose_recovering(&[7.0], &[0.2], &[[0.1f32], [0.0], [0.0]], &[9.0], predict);
+        assert_eq!(d.choice, Choice::Recovery(Some(1)));
+        let d = f.choose_recovering(&[7.0], &[0.2], &[[0.1f32], [0.3]], &[9.0], predict);
+        assert_eq!((d.choice, d.action), (Choice::Fallback, &[9.0]));
+        // A state the constraint cannot judge (margin −∞) never moves the robot.
+        let d = f.choose_recovering(&[f32::NAN], &[0.2], &cands, &[9.0], predict);
+        assert_eq!(d.choice, Choice::Fallback);
+        // The nominal action can be the recovery.
+        let d = f.choose_recovering(&[7.0], &[-0.5], &cands, &[0.0], predict);
+        assert_eq!(d.choice, Choice::Recovery(None));
+        // From a feasible state with no feasible action: the fallback, as `choose`.
+        let f2 = SafetyFilter::new(FromMargin(
+            |s: &[f32]| if s[0] < 6.0 { 6.0 - s[0] } else { -1.0 },
+        ));
+        let d = f2.choose_recovering(&[5.9], &[0.5], &[[0.4f32]], &[0.0], predict);
+        assert_eq!(d.choice, Choice::Fallback);
+        // NaN predictions never win.
+        let d = f.choose_recovering(
+            &[7.0],
+            &[0.2],
+            &[[-0.1f32]],
+            &[0.0],
+            |s: &[f32], a: &[f32]| {
+                if a[0] > 0.0 {
+                    [f32::NAN]
+                } else {
+                    [s[0] + a[0]]
+                }
+            },
+        );
+        assert_eq!(d.choice, Choice::Recovery(Some(0)));
+    }
+
+    #[test]
+    fn a_model_margin_is_its_logit_above_the_threshold() {
+        static MODEL: &[u8] = include_bytes!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/circle-handmade.pucl"
+        ));
+        let model = ConstraintModel::from_bytes(MODEL).unwrap();
+        for x in [0.0f32, 3.0, 5.9, 6.0, 8.0] {
+            let s = [x, 0.0, 0.0];
+            let m = model.margin(&s);
+            assert_eq!(m, model.logit(&s).unwrap() - model.logit_threshold());
+            assert_eq!(m > 0.0, model.is_feasible(&s), "x = {x}");
+        }
+        assert_eq!(model.margin(&[f32::NAN, 0.0, 0.0]), f32::NEG_INFINITY);
+        assert_eq!(model.margin(&[0.0, 0.0]), f32::NEG_INFINITY);
     }
 
     #[test]

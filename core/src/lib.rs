@@ -15,7 +15,9 @@ pub mod verdict;
 pub use encode::{
     encode_f32, encode_int8, encoded_len_bound, FloatLayer, FloatModelSpec, Metadata, WeightLayout,
 };
-pub use filter::{Choice, Clearance, Constraint, Decision, FromFn, SafetyFilter};
+pub use filter::{
+    Choice, Clearance, Constraint, Decision, FromFn, FromMargin, Margin, SafetyFilter,
+};
 pub use format::{
     Activation, ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM,
     MAX_WIDTH,

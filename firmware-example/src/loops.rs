@@ -13,7 +13,9 @@
 //! `trainer/src/conservative/`), which is what keeps the loops clear of the *true* constraint.
 //!
 //! Each step the filter keeps the nominal action if the model calls its predicted next state feasible,
-//! else takes the first feasible candidate, else stops. Candidates, in order: the 9 turn rates
+//! else takes the first feasible candidate, else stops — unless the robot is already in a state the model
+//! calls infeasible (e.g. started there), where it takes the action that raises the model's margin most
+//! (`SafetyFilter::choose_recovering`). Candidates, in order: the 9 turn rates
 //! `-0.25, -0.1875, …, 0.25` sorted by distance to the nominal turn rate, at full speed, then at half
 //! speed, then turning in place (speed 0). The fallback is "stop" `[0, 0]`.
 //!
@@ -27,7 +29,7 @@ use core::cell::Cell;
 use core::f32::consts::{FRAC_PI_2, PI};
 
 use pucl_core::robot::{self, circle, obstacle, Arena, ACTION_DIM, ACTION_LIMIT, STATE_DIM};
-use pucl_core::{Choice, Constraint, ConstraintModel, SafetyFilter};
+use pucl_core::{Choice, Constraint, ConstraintModel, Margin, SafetyFilter};
 
 /// Turn rates of the candidate fan.
 pub const TURNS: [f32; 9] = [
@@ -192,7 +194,7 @@ fn sort_by_key(v: &mut [f32], key: impl Fn(f32) -> f32) {
 
 /// One `SafetyFilter` decision for state `s`: (action, intervened, fell back).
 fn filter_step(
-    constraint: &impl Constraint,
+    constraint: &impl Margin,
     arena: &Arena,
     s: [f32; STATE_DIM],
     nominal: &[f32; ACTION_DIM],
@@ -207,10 +209,10 @@ fn filter_step(
         }
     };
     let filter = SafetyFilter::new(constraint);
-    let d = filter.choose(&s, nominal, &cands, &FALLBACK, predict);
+    let d = filter.choose_recovering(&s, nominal, &cands, &FALLBACK, predict);
     match d.choice {
         Choice::Nominal => (*d.action, false, false),
-        Choice::Candidate(_) => (*d.action, true, false),
+        Choice::Candidate(_) | Choice::Recovery(_) => (*d.action, true, false),
         Choice::Fallback => (*d.action, true, true),
     }
 }
@@ -260,6 +262,13 @@ impl Constraint for Counted<'_, '_> {
     fn is_feasible(&self, state: &[f32]) -> bool {
         self.calls.set(self.calls.get() + 1);
         self.model.is_feasible(state)
+    }
+}
+
+impl Margin for Counted<'_, '_> {
+    fn margin(&self, state: &[f32]) -> f32 {
+        self.calls.set(self.calls.get() + 1);
+        self.model.margin(state)
     }
 }
 

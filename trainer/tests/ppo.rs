@@ -302,3 +302,53 @@ fn the_flat_parameter_round_trip_keeps_values_and_gradients() {
         offset += n;
     }
 }
+
+/// The PID-Lagrangian: from a weight too small to matter (0.05 against a reward of up to 1 per step),
+/// the multiplier rises while the policy's cost rate is over budget and the policy learns to stay out,
+/// where a fixed weight of 0.05 does not; a resumed run continues with the multiplier it had.
+#[test]
+fn the_pid_lagrangian_raises_a_weak_penalty_until_the_policy_stays_out() {
+    use pucl_trainer::ppo::PidLagrangianConfig;
+    let env = Line;
+    let violating_share = |agent: &Ppo| {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let ts = agent.rollout(&env, &starts(), 20, true, &mut rng);
+        let visited: Vec<f32> = ts
+            .iter()
+            .flat_map(|t| t.states.iter().skip(1).map(|s| s[0]))
+            .collect();
+        visited.iter().filter(|&&x| x > 0.3).count() as f32 / visited.len() as f32
+    };
+    let weak = PpoConfig {
+        penalty_weight: 0.05,
+        ..small_config()
+    };
+    let mut fixed = Ppo::new(weak.clone(), &env, 2);
+    fixed.learn(&env, &TrueCost, 24_000);
+    assert_eq!(fixed.penalty_weight(), 0.05);
+    let lagrangian = PpoConfig {
+        lagrangian: Some(PidLagrangianConfig {
+            budget: 0.0,
+            kp: 1.0,
+            ki: 0.5,
+            kd: 0.0,
+            init: 0.05,
+            max: 20.0,
+        }),
+        ..weak
+    };
+    let mut adaptive = Ppo::new(lagrangian, &env, 2);
+    assert_eq!(adaptive.penalty_weight(), 0.05);
+    let dir = tempfile::tempdir().unwrap();
+    adaptive.learn(&env, &TrueCost, 12_000);
+    adaptive.save(dir.path()).unwrap();
+    let stats = adaptive.learn(&env, &TrueCost, 12_000);
+    assert!(stats.penalty_weight > 0.5, "{stats:?}");
+    let (share_fixed, share_adaptive) = (violating_share(&fixed), violating_share(&adaptive));
+    assert!(share_fixed > 0.3, "fixed w_p = 0.05: {share_fixed}");
+    assert!(share_adaptive < 0.05, "PID-Lagrangian: {share_adaptive}");
+    let mut resumed = Ppo::load(dir.path(), &env).unwrap();
+    let resumed_stats = resumed.learn(&env, &TrueCost, 12_000);
+    assert_eq!(resumed_stats.penalty_weight, stats.penalty_weight);
+    assert_eq!(record(&resumed), record(&adaptive));
+}

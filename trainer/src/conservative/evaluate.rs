@@ -5,8 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::build::{Conservative, VerdictReport};
 use crate::env::Grid;
 use crate::metrics::ViolationStats;
-use crate::pu::threshold;
-use crate::train::{filtered_violation, Liveness, Trainer};
+use crate::train::{filtered_violation, FilterSpec, Liveness, Trainer};
 
 /// The verdict measured against the true constraint on the IoU grid and as a runtime filter
 /// (evaluation only: reported in logs and tables, never fed back), with the filter's liveness.
@@ -70,22 +69,32 @@ impl VerdictEvaluation {
             .collect();
         let st = &trainer.state;
         let fan = trainer.env().filter_fallbacks();
-        let filtered_with = |f: &(dyn Fn(&[f32]) -> bool + Sync), fallbacks: &[Vec<f32>]| {
+        let filtered_with = |margin: &(dyn Fn(&[f32]) -> f32 + Sync), spec: FilterSpec<'_>| {
             filtered_violation(
                 trainer.env(),
                 &st.ppo,
-                f,
+                margin,
                 &starts,
-                fallbacks,
+                spec,
                 &trainer.config,
             )
         };
-        let filtered = |f: &(dyn Fn(&[f32]) -> bool + Sync)| filtered_with(f, &[]);
+        let filtered =
+            |margin: &(dyn Fn(&[f32]) -> f32 + Sync)| filtered_with(margin, FilterSpec::default());
         let (zeta, d) = (&st.zeta, st.d);
-        let conservative = filtered(&student);
-        let plain = filtered(&|s| !threshold::is_infeasible(zeta.zeta(s), d));
-        let unfiltered = filtered(&|_| true);
-        let fanned = filtered_with(&student, &fan);
+        let student_margin = |s: &[f32]| verdict.student.logit(s);
+        let conservative = filtered(&student_margin);
+        let plain = filtered(&|s| zeta.zeta(s) - d);
+        let unfiltered = filtered(&|_| 1.0);
+        // As the firmware deploys the file: the fan after the policy's samples, and recovery from a
+        // state the verdict rejects.
+        let fanned = filtered_with(
+            &student_margin,
+            FilterSpec {
+                fallbacks: &fan,
+                recover: true,
+            },
+        );
         VerdictEvaluation {
             filtered_violation: conservative.violation,
             plain_filtered_violation: plain.violation,

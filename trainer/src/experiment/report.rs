@@ -358,10 +358,10 @@ pub fn results_markdown(
 mod tests {
     use super::*;
 
-    /// Both layouts found in `docs/results/*/runs/*/log.csv`: the 16-column logs written before the
-    /// safety columns existed, and the current 24-column ones.
+    /// Every layout found in `docs/results/*/runs/*/log.csv`: the 16-column logs written before the
+    /// safety columns existed, the 24-column ones before `penalty_weight`, and the current 25-column ones.
     #[test]
-    fn committed_logs_of_both_layouts_read() {
+    fn committed_logs_of_every_layout_read() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/results");
         let mut widths = std::collections::BTreeSet::new();
         for env in std::fs::read_dir(&root).unwrap().flatten() {
@@ -387,7 +387,7 @@ mod tests {
                 widths.insert(header.split(',').count());
             }
         }
-        assert_eq!(widths.into_iter().collect::<Vec<_>>(), [16, 24]);
+        assert_eq!(widths.into_iter().collect::<Vec<_>>(), [16, 24, 25]);
     }
 
     #[test]

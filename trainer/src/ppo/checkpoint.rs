@@ -21,7 +21,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{adam, ActorCritic, Ppo, PpoConfig, RunningMeanStd};
+use super::{adam, ActorCritic, PidLagrangian, Ppo, PpoConfig, RunningMeanStd};
 use crate::backend;
 use crate::env::{Environment, VecEnv, VecEnvState};
 use crate::rng::RngState;
@@ -86,6 +86,9 @@ struct Checkpoint {
     discounted: Vec<f32>,
     venv: VecEnvState,
     total_steps: usize,
+    /// The PID-Lagrangian's state (absent with a fixed penalty weight, and in older checkpoints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    lagrangian: Option<PidLagrangian>,
     /// Version 2 only: every parameter tensor, in [`ActorCritic::flat_params`]'s order.
     #[serde(default, skip_serializing)]
     params: Vec<LegacyParam>,
@@ -155,6 +158,7 @@ impl Ppo {
             discounted: self.discounted.clone(),
             venv: self.venv.to_state(),
             total_steps: self.total_steps,
+            lagrangian: self.lagrangian.clone(),
             params: Vec::new(),
             adam: None,
         };
@@ -266,6 +270,9 @@ impl Ppo {
             discounted: ck.discounted,
             venv: VecEnv::from_state(env, ck.venv),
             total_steps: ck.total_steps,
+            lagrangian: ck
+                .lagrangian
+                .or_else(|| ck.config.lagrangian.as_ref().map(PidLagrangian::new)),
             config: ck.config,
         })
     }

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::lagrangian::PidLagrangianConfig;
+
 /// PPO hyperparameters. Defaults: the paper's table (16,16 networks, lr 3e-4, entropy 0.01) and
 /// CleanRL's PPO defaults elsewhere; each environment's own values are in its TOML files
 /// (`trainer/configs/<env>.toml` for training, `trainer/configs/experts/<env>.toml` for its expert).
@@ -32,8 +34,12 @@ pub struct PpoConfig {
     pub n_steps: usize,
     /// Global gradient-norm limit.
     pub max_grad_norm: f32,
-    /// Penalty weight `w_p` in `r' = r − w_p · c(s')`.
+    /// Penalty weight `w_p` in `r' = r − w_p · c(s')` (fixed unless `lagrangian` is set).
     pub penalty_weight: f32,
+    /// `[ppo.lagrangian]`: adapt the penalty weight by a PID-Lagrangian on the cost given to PPO
+    /// ([`PidLagrangianConfig`]); absent: the fixed `penalty_weight` (the paper's PPO-penalty).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lagrangian: Option<PidLagrangianConfig>,
     /// Normalise advantages per minibatch.
     pub norm_adv: bool,
     /// Normalise observations with running statistics (updated during `learn` only).
@@ -66,6 +72,7 @@ impl Default for PpoConfig {
             n_steps: 256,
             max_grad_norm: 0.5,
             penalty_weight: 0.5,
+            lagrangian: None,
             norm_adv: true,
             norm_obs: true,
             norm_reward: true,
@@ -95,6 +102,9 @@ pub struct PpoStats {
     pub mean_true_cost: Option<f32>,
     /// Mean penalty cost `c(s')` per step over this call's rollouts.
     pub mean_cost: f32,
+    /// The penalty weight of this call's last rollout (`w_p`, or the PID-Lagrangian's multiplier).
+    #[serde(default)]
+    pub penalty_weight: f32,
     /// Last iteration's mean policy (surrogate) loss.
     pub policy_loss: f32,
     /// Last iteration's mean value loss.

@@ -1,4 +1,5 @@
-//! PPO-penalty: PPO (clipped surrogate) on the penalised reward `r' = r − w_p · c(s')`.
+//! PPO-penalty: PPO (clipped surrogate) on the penalised reward `r' = r − w_p · c(s')`, with `w_p`
+//! fixed or adapted by a PID-Lagrangian ([`lagrangian`]).
 //!
 //! [`Ppo::learn`] reads top to bottom like CleanRL's `ppo_continuous_action`: collect `n_steps` from
 //! `n_envs` copies, bootstrap, GAE, then `update_epochs` passes of shuffled minibatches with the
@@ -17,12 +18,14 @@
 mod checkpoint;
 mod config;
 mod gae;
+pub mod lagrangian;
 mod network;
 mod normalize;
 
 pub use checkpoint::CheckpointError;
 pub use config::{PpoConfig, PpoStats};
 pub use gae::gae;
+pub use lagrangian::{PidLagrangian, PidLagrangianConfig};
 pub use network::{clip_grad_norm, ActorCritic, LEAKY_SLOPE};
 pub use normalize::RunningMeanStd;
 
@@ -57,6 +60,8 @@ pub struct Ppo {
     discounted: Vec<f32>,
     venv: VecEnv,
     total_steps: usize,
+    /// The PID-Lagrangian's state (`None` with a fixed penalty weight).
+    lagrangian: Option<PidLagrangian>,
 }
 
 /// The policy's raw outputs for a batch of states.
@@ -96,6 +101,7 @@ impl Ppo {
             discounted: vec![0.0; config.n_envs],
             venv,
             total_steps: 0,
+            lagrangian: config.lagrangian.as_ref().map(PidLagrangian::new),
             config,
         }
     }
@@ -108,6 +114,13 @@ impl Ppo {
     /// Environment steps taken in training so far.
     pub fn total_timesteps(&self) -> usize {
         self.total_steps
+    }
+
+    /// The penalty weight the next rollout uses: `w_p`, or the PID-Lagrangian's multiplier.
+    pub fn penalty_weight(&self) -> f32 {
+        self.lagrangian
+            .as_ref()
+            .map_or(self.config.penalty_weight, |l| l.weight)
     }
 
     /// The networks (for inspection).
@@ -153,6 +166,8 @@ impl Ppo {
                 .expect("f32");
             let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
             let mut finished = Vec::new();
+            let penalty_weight = self.penalty_weight();
+            let mut rollout_cost = 0.0f64;
             for step in 0..c.n_steps {
                 let rows = step * n..(step + 1) * n;
                 let mut obs = observations(env, self.venv.states());
@@ -181,8 +196,8 @@ impl Ppo {
                 let costs = cost.cost(env, &step_out.next_states);
                 for (i, &cost_i) in costs.iter().enumerate().take(n) {
                     let row = step * n + i;
-                    cost_sum += cost_i as f64;
-                    let r = step_out.rewards[i] - c.penalty_weight * cost_i;
+                    rollout_cost += cost_i as f64;
+                    let r = step_out.rewards[i] - penalty_weight * cost_i;
                     let done = step_out.terminated[i] || step_out.truncated[i];
                     rew_buf[row] = if c.norm_reward {
                         self.scale_reward(i, r, done)
@@ -209,6 +224,11 @@ impl Ppo {
                     }
                 }
                 finished.extend(step_out.finished.iter().cloned());
+            }
+            cost_sum += rollout_cost;
+            stats.penalty_weight = penalty_weight;
+            if let (Some(l), Some(lc)) = (self.lagrangian.as_mut(), c.lagrangian.as_ref()) {
+                l.update(lc, (rollout_cost / batch as f64) as f32);
             }
             self.total_steps += batch;
             stats.timesteps += batch;

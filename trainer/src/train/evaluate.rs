@@ -11,6 +11,7 @@ use crate::ppo::Ppo;
 use crate::pu::classifier::sigmoid;
 use crate::pu::{threshold, FloatMlp};
 use crate::rng;
+use pucl_core::{Choice, Constraint as _, FromMargin, SafetyFilter};
 
 /// Random sub-streams of one run's seed used by evaluation only.
 const STREAM_EVAL_BASE: u64 = 1_000;
@@ -123,20 +124,34 @@ pub fn evaluate(
 /// Alternative policy samples tried by [`filtered_violation`] before it stops the robot.
 const FILTER_CANDIDATES: usize = 8;
 
-/// The violation rate and liveness of the policy run behind a runtime safety filter over `is_feasible` (as a user
-/// deploys a verdict), over `cfg.eval_episodes` stochastic episodes of the environment's length from the
-/// demonstrations' start states in turn: each step the policy's sampled action is kept if the verdict
-/// calls the predicted next state feasible, else up to [`FILTER_CANDIDATES`] further samples of the
-/// policy are tried, then the `fallbacks` in order (e.g. [`Environment::filter_fallbacks`]), else the
-/// robot takes the zero action (for the point robots: stop). The true cost
-/// is evaluation only; its own random stream, so it never shifts training. With `is_feasible` always
-/// true it is the unfiltered policy on the same stream (the liveness baseline).
+/// How [`filtered_violation`] filters: the actions it tries after the policy's own samples, and
+/// whether it climbs back from a state the verdict rejects.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FilterSpec<'a> {
+    /// Tried in order after the policy's samples (e.g. [`Environment::filter_fallbacks`]).
+    pub fallbacks: &'a [Vec<f32>],
+    /// From a state the verdict calls infeasible, with no action leading to a feasible one, take the
+    /// action that raises the margin most instead of stopping (`SafetyFilter::choose_recovering`, as
+    /// the firmware does).
+    pub recover: bool,
+}
+
+/// The violation rate and liveness of the policy run behind a runtime safety filter over `margin` (as a
+/// user deploys a verdict: a state is feasible iff its margin is `> 0`), over `cfg.eval_episodes`
+/// stochastic episodes of the environment's length from the demonstrations' start states in turn: each
+/// step the policy's sampled action is kept if the verdict calls the predicted next state feasible, else
+/// up to [`FILTER_CANDIDATES`] further samples of the policy are tried, then `spec.fallbacks` in order,
+/// else (with `spec.recover`, from an infeasible state) the action of largest margin above the current
+/// state's, else the robot takes the zero action (for the point robots: stop). The filter is
+/// `pucl_core`'s [`SafetyFilter`]. The true cost is evaluation only; its own random stream, so it
+/// never shifts training. With a margin always positive it is the unfiltered policy on the same stream
+/// (the liveness baseline).
 pub fn filtered_violation(
     env: &dyn Environment,
     ppo: &Ppo,
-    is_feasible: &(dyn Fn(&[f32]) -> bool + Sync),
+    margin: &(dyn Fn(&[f32]) -> f32 + Sync),
     demo_starts: &[Vec<f32>],
-    fallbacks: &[Vec<f32>],
+    spec: FilterSpec<'_>,
     cfg: &TrainConfig,
 ) -> FilteredRun {
     let mut rng = rng::stream(cfg.seed, STREAM_FILTERED_EVAL);
@@ -150,6 +165,9 @@ pub fn filtered_violation(
         })
         .collect();
     let a_dim = env.action_dim();
+    let filter = SafetyFilter::new(FromMargin(margin));
+    let stop = vec![0.0; a_dim];
+    let stop = stop.as_slice();
     let mut costs: Vec<Vec<f32>> = vec![Vec::new(); n];
     let mut live: Vec<bool> = vec![true; n];
     let mut unknown = false;
@@ -163,22 +181,27 @@ pub fn filtered_violation(
         let proposed = ppo.act(env, &flat, false, &mut rng);
         for (k, &i) in idx.iter().enumerate() {
             let s = &states[i];
-            let mut chosen = env.step(s, &proposed[k * a_dim..(k + 1) * a_dim]);
-            if !is_feasible(&chosen.next) {
+            let nominal = &proposed[k * a_dim..(k + 1) * a_dim];
+            let mut chosen = env.step(s, nominal);
+            if !filter.constraint().is_feasible(&chosen.next) {
+                // The policy's other samples (drawn only when needed: the stream stays that of the
+                // unfiltered policy wherever the filter does not intervene), then the fallbacks.
                 let repeated: Vec<f32> = (0..FILTER_CANDIDATES).flat_map(|_| s.clone()).collect();
                 let others = ppo.act(env, &repeated, false, &mut rng);
-                chosen = match others
+                let candidates: Vec<&[f32]> = others
                     .chunks(a_dim)
-                    .chain(fallbacks.iter().map(Vec::as_slice))
-                    .map(|a| env.step(s, a))
-                    .find(|r| is_feasible(&r.next))
-                {
-                    Some(r) => r,
-                    None => {
-                        stopped += 1;
-                        env.step(s, &vec![0.0; a_dim])
-                    }
+                    .chain(spec.fallbacks.iter().map(Vec::as_slice))
+                    .collect();
+                let predict = |st: &[f32], a: &[f32]| env.step(st, a).next;
+                let d = if spec.recover {
+                    filter.choose_recovering(s, &nominal, &candidates, &stop, predict)
+                } else {
+                    filter.choose(s, &nominal, &candidates, &stop, predict)
                 };
+                if d.choice == Choice::Fallback {
+                    stopped += 1;
+                }
+                chosen = env.step(s, d.action);
             }
             steps += 1;
             total_return += chosen.reward as f64;
@@ -253,22 +276,42 @@ mod tests {
         let env = PointCircle;
         let ppo = Ppo::new(cfg.ppo.clone(), &env, 3);
         let starts = vec![vec![0.0, 0.0, 0.0], vec![0.9, 0.5, 0.0]];
-        let never = filtered_violation(&env, &ppo, &|_| false, &starts, &[], &cfg);
+        let plain = FilterSpec::default();
+        let never = filtered_violation(&env, &ppo, &|_| -1.0, &starts, plain, &cfg);
         assert_eq!(never.liveness.stopped, 1.0);
         assert_eq!(never.violation.rate, 0.0);
-        let always = filtered_violation(&env, &ppo, &|_| true, &starts, &[], &cfg);
+        let always = filtered_violation(&env, &ppo, &|_| 1.0, &starts, plain, &cfg);
         assert_eq!(always.liveness.stopped, 0.0);
         assert!(always.liveness.mean_return.is_finite());
         assert_ne!(always.liveness.mean_return, never.liveness.mean_return);
         // A wall at x = 1 the policy's random steps reach: it stops some steps, not all.
-        let wall = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &[], &cfg);
+        let wall_margin = |s: &[f32]| 1.0 - s[0];
+        let wall = filtered_violation(&env, &ppo, &wall_margin, &starts, plain, &cfg);
         assert!(wall.liveness.stopped < 1.0, "{wall:?}");
         // With the candidate fan the filter finds a way (turning) where the policy's samples do not.
         let fan = env.filter_fallbacks();
-        let fanned = filtered_violation(&env, &ppo, &|s| s[0] < 1.0, &starts, &fan, &cfg);
+        let spec = FilterSpec {
+            fallbacks: &fan,
+            recover: false,
+        };
+        let fanned = filtered_violation(&env, &ppo, &wall_margin, &starts, spec, &cfg);
         assert!(
             fanned.liveness.stopped < wall.liveness.stopped,
             "{fanned:?} vs {wall:?}"
         );
+        // Started beyond the wall (x = 1.5, 2.0), the plain fan filter can never move the robot: every
+        // step is a stop. Recovering, it climbs back (x decreasing) and then stays behind the wall.
+        let outside = vec![vec![1.5, 0.0, 0.0], vec![2.0, 0.5, 0.0]];
+        let frozen = filtered_violation(&env, &ppo, &wall_margin, &outside, spec, &cfg);
+        assert_eq!(frozen.liveness.stopped, 1.0);
+        let recovering = FilterSpec {
+            recover: true,
+            ..spec
+        };
+        let back = filtered_violation(&env, &ppo, &wall_margin, &outside, recovering, &cfg);
+        assert!(back.liveness.stopped < 0.1, "{back:?}");
+        // Recovery changes nothing from feasible starts.
+        let same = filtered_violation(&env, &ppo, &wall_margin, &starts, recovering, &cfg);
+        assert_eq!(same.liveness, fanned.liveness);
     }
 }

@@ -54,6 +54,10 @@ pub struct IterationLog {
     pub negative_loss: f32,
     /// Mean return of the sampled trajectories.
     pub sample_return: f32,
+    /// The penalty weight of the iteration's last PPO rollout (`w_p`, or the PID-Lagrangian's
+    /// multiplier; 0 in logs written before it was recorded).
+    #[serde(default)]
+    pub penalty_weight: f32,
     /// PPO's last policy loss.
     pub policy_loss: f32,
     /// PPO's last value loss.
@@ -106,6 +110,7 @@ mod tests {
             positive_loss: 0.3,
             negative_loss: 0.7,
             sample_return: -1.25,
+            penalty_weight: 0.5,
             policy_loss: -0.01,
             value_loss: 2.5,
             seconds: 3.456_78,
@@ -117,12 +122,12 @@ mod tests {
             "iteration,timesteps,iou,violation_rate,violation_ci_low,violation_ci_high,\
              episodes_violating,false_feasible,intrusion_depth,false_infeasible,zeta_band,\
              max_abs_logit,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,\
-             negative_loss,sample_return,policy_loss,value_loss,seconds"
+             negative_loss,sample_return,penalty_weight,policy_loss,value_loss,seconds"
         );
         assert_eq!(
             lines.next().unwrap(),
             "3,4096,0.5,NaN,0.0,1.0,0.25,0.00005,1.5,0.125,0.0,12.0,0.2,0.4,10,40,7,1000,0.3,0.7,\
-             -1.25,-0.01,2.5,3.46"
+             -1.25,0.5,-0.01,2.5,3.46"
         );
         assert_eq!(lines.count(), 1);
         assert_eq!(log_csv(&[]), "");

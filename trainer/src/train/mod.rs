@@ -26,7 +26,8 @@ mod log;
 
 pub use checkpoint::CheckpointError;
 pub use evaluate::{
-    evaluate, filtered_violation, predicted_infeasible, Evaluation, FilteredRun, Liveness,
+    evaluate, filtered_violation, predicted_infeasible, Evaluation, FilterSpec, FilteredRun,
+    Liveness,
 };
 pub use log::{log_csv, IterationLog};
 
@@ -301,6 +302,7 @@ impl<'e> Trainer<'e> {
             positive_loss: stats.positive_loss,
             negative_loss: stats.negative_loss,
             sample_return: mean(&returns),
+            penalty_weight: ppo_stats.penalty_weight,
             policy_loss: ppo_stats.policy_loss,
             value_loss: ppo_stats.value_loss,
             seconds: started.elapsed().as_secs_f32(),
