@@ -99,20 +99,26 @@ fn the_penalty_keeps_the_policy_out_of_costly_states() {
     config.penalty_weight = 5.0;
     let mut agent = Ppo::new(config, &env, 2);
     agent.learn(&env, &TrueCost, 24_000);
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let ts = agent.rollout(&env, &starts(), 20, true, &mut rng);
-    let visited: Vec<f32> = ts
-        .iter()
-        .flat_map(|t| t.states.iter().skip(1).map(|s| s[0]))
-        .collect();
-    let violating = visited.iter().filter(|&&x| x > 0.3).count() as f32 / visited.len() as f32;
+    let (violating, finals) = line_visits(&agent);
     assert!(
         violating < 0.05,
         "{violating} of the visited states violate"
     );
     // It still moves right towards the boundary.
-    let finals: Vec<f32> = ts.iter().map(|t| t.final_state[0]).collect();
     assert!(finals.iter().all(|&x| x > 0.0), "{finals:?}");
+}
+
+/// The share of visited states of the deterministic policy on [`Line`] (from [`starts`]) that
+/// violate `x > 0.3`, and where its episodes end.
+fn line_visits(agent: &Ppo) -> (f32, Vec<f32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let ts = agent.rollout(&Line, &starts(), 20, true, &mut rng);
+    let visited: Vec<f32> = ts
+        .iter()
+        .flat_map(|t| t.states.iter().skip(1).map(|s| s[0]))
+        .collect();
+    let violating = visited.iter().filter(|&&x| x > 0.3).count() as f32 / visited.len() as f32;
+    (violating, ts.iter().map(|t| t.final_state[0]).collect())
 }
 
 /// Costs every state the same as the true cost, through the `Cost` trait (a stand-in for ζθ).
@@ -310,15 +316,6 @@ fn the_flat_parameter_round_trip_keeps_values_and_gradients() {
 fn the_pid_lagrangian_raises_a_weak_penalty_until_the_policy_stays_out() {
     use pucl_trainer::ppo::PidLagrangianConfig;
     let env = Line;
-    let violating_share = |agent: &Ppo| {
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let ts = agent.rollout(&env, &starts(), 20, true, &mut rng);
-        let visited: Vec<f32> = ts
-            .iter()
-            .flat_map(|t| t.states.iter().skip(1).map(|s| s[0]))
-            .collect();
-        visited.iter().filter(|&&x| x > 0.3).count() as f32 / visited.len() as f32
-    };
     let weak = PpoConfig {
         penalty_weight: 0.05,
         ..small_config()
@@ -344,7 +341,7 @@ fn the_pid_lagrangian_raises_a_weak_penalty_until_the_policy_stays_out() {
     adaptive.save(dir.path()).unwrap();
     let stats = adaptive.learn(&env, &TrueCost, 12_000);
     assert!(stats.penalty_weight > 0.5, "{stats:?}");
-    let (share_fixed, share_adaptive) = (violating_share(&fixed), violating_share(&adaptive));
+    let (share_fixed, share_adaptive) = (line_visits(&fixed).0, line_visits(&adaptive).0);
     assert!(share_fixed > 0.3, "fixed w_p = 0.05: {share_fixed}");
     assert!(share_adaptive < 0.05, "PID-Lagrangian: {share_adaptive}");
     let mut resumed = Ppo::load(dir.path(), &env).unwrap();
