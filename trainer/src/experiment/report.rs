@@ -267,8 +267,10 @@ pub fn results_markdown(
              stopped: fraction of those steps where no candidate was feasible and the robot stopped; \
              return kept: the filtered policy's mean task return over the unfiltered one's, same \
              episodes (liveness: a filter that stops the robot violates nothing); fan filter: the same \
-             filter with the environment's fallback actions tried before it stops (the point robots: \
-             the firmware's 26-action fan), as a user deploys `pucl_core::SafetyFilter`.\n\n",
+             filter with the environment's fallback actions tried before it stops, nearest the \
+             policy's action first (the point robots: the firmware's 26-action fan), and recovery \
+             from a state the verdict rejects, as a user deploys \
+             `pucl_core::SafetyFilter::choose_recovering`.\n\n",
         );
         s.push_str(
             "| method | IoU plain → conservative | false-feasible % | intrusion depth | false-infeasible % | filtered violation % | episodes violating % (filtered) | stopped % (filtered) | return kept % | fan filter: violation % / stopped % | held-out feasible % | spread % |\n",

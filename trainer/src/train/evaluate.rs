@@ -128,7 +128,8 @@ const FILTER_CANDIDATES: usize = 8;
 /// whether it climbs back from a state the verdict rejects.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct FilterSpec<'a> {
-    /// Tried in order after the policy's samples (e.g. [`Environment::filter_fallbacks`]).
+    /// Tried after the policy's samples, nearest the proposed action first (e.g.
+    /// [`Environment::filter_fallbacks`]).
     pub fallbacks: &'a [Vec<f32>],
     /// From a state the verdict calls infeasible, with no action leading to a feasible one, take the
     /// action that raises the margin most instead of stopping (`SafetyFilter::choose_recovering`, as
@@ -140,7 +141,8 @@ pub struct FilterSpec<'a> {
 /// user deploys a verdict: a state is feasible iff its margin is `> 0`), over `cfg.eval_episodes`
 /// stochastic episodes of the environment's length from the demonstrations' start states in turn: each
 /// step the policy's sampled action is kept if the verdict calls the predicted next state feasible, else
-/// up to [`FILTER_CANDIDATES`] further samples of the policy are tried, then `spec.fallbacks` in order,
+/// up to [`FILTER_CANDIDATES`] further samples of the policy are tried, then `spec.fallbacks` nearest the
+/// proposed action first (minimal intervention, as the firmware orders its fan),
 /// else (with `spec.recover`, from an infeasible state) the action of largest margin above the current
 /// state's, else the robot takes the zero action (for the point robots: stop). The filter is
 /// `pucl_core`'s [`SafetyFilter`]. The true cost is evaluation only; its own random stream, so it
@@ -188,10 +190,14 @@ pub fn filtered_violation(
                 // unfiltered policy wherever the filter does not intervene), then the fallbacks.
                 let repeated: Vec<f32> = (0..FILTER_CANDIDATES).flat_map(|_| s.clone()).collect();
                 let others = ppo.act(env, &repeated, false, &mut rng);
-                let candidates: Vec<&[f32]> = others
-                    .chunks(a_dim)
-                    .chain(spec.fallbacks.iter().map(Vec::as_slice))
-                    .collect();
+                // The fallbacks nearest the proposed action first (minimal intervention; a stable
+                // sort keeps the given order among equals).
+                let mut fan: Vec<&[f32]> = spec.fallbacks.iter().map(Vec::as_slice).collect();
+                let off = |a: &[f32]| -> f32 {
+                    a.iter().zip(nominal).map(|(x, y)| (x - y) * (x - y)).sum()
+                };
+                fan.sort_by(|a, b| off(a).total_cmp(&off(b)));
+                let candidates: Vec<&[f32]> = others.chunks(a_dim).chain(fan).collect();
                 let predict = |st: &[f32], a: &[f32]| env.step(st, a).next;
                 let d = if spec.recover {
                     filter.choose_recovering(s, &nominal, &candidates, &stop, predict)
