@@ -381,6 +381,11 @@ fn run(cli: Cli) -> Result<()> {
             let name = config.env.clone();
             let env = by_name(&name, config.variant)?;
             let out = out.unwrap_or_else(|| PathBuf::from(format!("models/demos/{name}.csv")));
+            // Before the training, so that a bad output folder loses nothing.
+            if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("cannot create '{}'", parent.display()))?;
+            }
             eprintln!(
                 "training {name} expert: {} member(s) × {} steps, seeds {seed}..{}",
                 config.members,

@@ -157,6 +157,42 @@ fn builtin_expert_configs_are_the_ones_that_recorded_the_committed_demonstration
     assert!(ExpertConfig::builtin("point-square", &[]).is_err());
 }
 
+/// `--out` into a folder that does not exist yet: the folder is made before the training (which a
+/// missing folder used to waste: the error came only when the demonstrations were written).
+#[test]
+fn cli_expert_makes_the_output_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("new/folder/demos.csv");
+    let tiny = [
+        "timesteps=512",
+        "demos=2",
+        "demo_len=10",
+        "members=1",
+        "ppo.n_envs=4",
+        "ppo.n_steps=64",
+    ];
+    let mut args = vec!["expert", "--env", "point-circle"];
+    for t in &tiny {
+        args.extend(["--set", t]);
+    }
+    let out_text = out.display().to_string();
+    args.extend(["--out", &out_text]);
+    // A 512-step expert is below Point-Circle's acceptance (the exit says so), but it writes its
+    // demonstrations first.
+    let (_, stderr) = pucl(&args);
+    assert!(out.exists(), "{stderr}");
+    assert!(out.with_extension("summary.csv").exists(), "{stderr}");
+    let blocked = dir.path().join("file");
+    std::fs::write(&blocked, "").unwrap();
+    let under_file = blocked.join("demos.csv").display().to_string();
+    let (ok, stderr) = pucl(&["expert", "--env", "point-circle", "--out", &under_file]);
+    assert!(!ok && stderr.contains("cannot create"), "{stderr}");
+    assert!(
+        !stderr.contains("training"),
+        "fails before training: {stderr}"
+    );
+}
+
 fn pucl(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_pucl"))
         .args(args)
