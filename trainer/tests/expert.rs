@@ -149,6 +149,7 @@ fn builtin_expert_configs_are_the_ones_that_recorded_the_committed_demonstration
         ant.ppo,
         PpoConfig {
             penalty_weight: 5.0,
+            target_kl: Some(0.03),
             ..train.ppo
         }
     );
