@@ -56,10 +56,18 @@ pub trait Margin: Constraint {
 /// A model's margin is its logit minus its threshold logit ([`ConstraintModel::logit_threshold`]).
 impl Margin for ConstraintModel<'_> {
     fn margin(&self, state: &[f32]) -> f32 {
-        match self.logit(state) {
-            Ok(l) if !(l - self.logit_threshold()).is_nan() => l - self.logit_threshold(),
-            _ => f32::NEG_INFINITY,
-        }
+        self.logit(state)
+            .map_or(f32::NEG_INFINITY, |l| not_nan(l - self.logit_threshold()))
+    }
+}
+
+/// `m`, with NaN (no verdict possible) as `-∞`: a margin is never NaN.
+#[inline]
+fn not_nan(m: f32) -> f32 {
+    if m.is_nan() {
+        f32::NEG_INFINITY
+    } else {
+        m
     }
 }
 
@@ -85,12 +93,7 @@ impl<F: Fn(&[f32]) -> f32> Constraint for FromMargin<F> {
 impl<F: Fn(&[f32]) -> f32> Margin for FromMargin<F> {
     #[inline]
     fn margin(&self, state: &[f32]) -> f32 {
-        let m = (self.0)(state);
-        if m.is_nan() {
-            f32::NEG_INFINITY
-        } else {
-            m
-        }
+        not_nan((self.0)(state))
     }
 }
 

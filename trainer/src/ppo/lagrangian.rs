@@ -31,7 +31,7 @@ pub struct PidLagrangianConfig {
 }
 
 /// The PID-Lagrangian's state between rollouts (checkpointed with the agent).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PidLagrangian {
     /// The integral term `I`.
     pub integral: f32,
