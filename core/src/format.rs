@@ -198,11 +198,19 @@ impl Activation {
     /// Applies the activation to `x`.
     #[inline]
     pub fn apply(self, x: f32) -> f32 {
-        if x >= 0.0 {
-            x
-        } else {
-            x * self.negative_slope()
-        }
+        leaky(x, self.negative_slope())
+    }
+}
+
+/// `z` for `z ≥ 0`, else `z · slope` (NaN stays NaN). Both sides are computed, then selected: a
+/// branch on the sign would mispredict on about half of a layer's channels.
+#[inline(always)]
+pub(crate) fn leaky(z: f32, slope: f32) -> f32 {
+    let negative = z * slope;
+    if z >= 0.0 {
+        z
+    } else {
+        negative
     }
 }
 

@@ -4,7 +4,7 @@
 
 use super::{ConstraintModel, StateError};
 use crate::format::{
-    f32_at, ModelKind, F32_CHANNEL_LEN, INT8_GROUP, MAX_LAYERS, MAX_SCRATCH, MAX_WIDTH,
+    f32_at, leaky, ModelKind, F32_CHANNEL_LEN, INT8_GROUP, MAX_LAYERS, MAX_SCRATCH, MAX_WIDTH,
 };
 use crate::kernel;
 use crate::verdict::is_feasible_logit;
@@ -201,16 +201,101 @@ impl ConstraintModel<'_> {
         let (mut x, mut y) = (&mut x, &mut y);
         for layer in self.layers.iter().take(self.layer_count) {
             let n = layer.in_dim.clamp(1, MAX_WIDTH);
-            let rows = layer.weights.chunks_exact(n * 4);
-            let biases = layer.channels.chunks_exact(F32_CHANNEL_LEN);
-            for (out, (w, bias)) in y.iter_mut().zip(rows.zip(biases)) {
-                let z = dot_f32(w, head(&x[..], n)) + f32_at(bias, 0);
-                *out = layer.activation.apply(z);
-            }
+            f32_layer(
+                layer.weights,
+                layer.channels,
+                head(&x[..], n),
+                layer.activation.negative_slope(),
+                &mut y[..],
+            );
             core::mem::swap(&mut x, &mut y);
         }
         x[0]
     }
+}
+
+/// One f32 layer over the inputs `x`: `y[o] = φ(dot_f32(w_o, x) + b_o)` for every stored row `o`
+/// (`weights` row-major, `x.len()` little-endian f32 per row; `biases` one [`F32_CHANNEL_LEN`] record
+/// per row; `φ` the LeakyReLU of `slope`, `slope = 1` the identity), as many rows as `weights`,
+/// `biases` and `y` all hold. On the host four rows at a time in vector lanes ([`rows4`]); every
+/// row's sum is formed in [`dot_f32`]'s order either way, so the bits do not depend on the path.
+#[inline]
+fn f32_layer(weights: &[u8], biases: &[u8], x: &[f32], slope: f32, y: &mut [f32]) {
+    let n = x.len();
+    let (mut w, _) = weights.as_chunks::<4>();
+    let (mut b, _) = biases.as_chunks::<F32_CHANNEL_LEN>();
+    let mut o = 0;
+    // Four rows at a time in vector lanes where the rows are whole blocks of eight, or shorter than
+    // one (a hidden layer of width 8k, a first layer of fewer than eight inputs).
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    if n.is_multiple_of(8) || n < 8 {
+        while let (Some((quad, w_rest)), Some((bq, b_rest)), Some(yq)) = (
+            w.split_at_checked(4 * n),
+            b.split_first_chunk::<4>(),
+            y.get_mut(o..o + 4),
+        ) {
+            let out = rows4(quad, x, bq.map(f32::from_le_bytes), slope);
+            for (d, v) in yq.iter_mut().zip(out) {
+                *d = v;
+            }
+            (w, b, o) = (w_rest, b_rest, o + 4);
+        }
+    }
+    while let (Some((row, w_rest)), Some((bias, b_rest)), Some(out)) =
+        (w.split_at_checked(n), b.split_first(), y.get_mut(o))
+    {
+        *out = leaky(
+            dot_f32(row.as_flattened(), x) + f32::from_le_bytes(*bias),
+            slope,
+        );
+        (w, b, o) = (w_rest, b_rest, o + 1);
+    }
+}
+
+/// Four consecutive rows of [`f32_layer`] (`quad`: `4·n` weights, `n = x.len()` a multiple of
+/// eight or less than eight) in `f32x4` lanes. Per row the eight partial sums of [`dot_f32`] are two
+/// vectors (products `8j … 8j+3` and `8j+4 … 8j+7`); their sum is transposed so that lane `r` holds
+/// row `r`, and the combination, the products after the last block, the bias and the activation are
+/// then one vector operation for the four rows — each lane the same IEEE operations in the same order
+/// as the row-by-row path.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+fn rows4(quad: &[[u8; 4]], x: &[f32], bias: [f32; 4], slope: f32) -> [f32; 4] {
+    use wide::f32x4;
+    let f = |b: &[u8; 4]| f32::from_le_bytes(*b);
+    let n = x.len();
+    let (x8, x_rest) = x.as_chunks::<8>();
+    let nb = x8.len();
+    let mut sum = f32x4::ZERO;
+    if nb > 0 {
+        // `n = 8·nb`: row r's block j is block `r·nb + j` of the quad.
+        let (blocks, _) = quad.as_chunks::<8>();
+        let mut lo = [f32x4::ZERO; 4];
+        let mut hi = [f32x4::ZERO; 4];
+        for (j, xb) in x8.iter().enumerate() {
+            let xl = f32x4::from([xb[0], xb[1], xb[2], xb[3]]);
+            let xh = f32x4::from([xb[4], xb[5], xb[6], xb[7]]);
+            for r in 0..4 {
+                if let Some(wb) = blocks.get(r * nb + j) {
+                    lo[r] += f32x4::from([f(&wb[0]), f(&wb[1]), f(&wb[2]), f(&wb[3])]) * xl;
+                    hi[r] += f32x4::from([f(&wb[4]), f(&wb[5]), f(&wb[6]), f(&wb[7])]) * xh;
+                }
+            }
+        }
+        // a[r] lane k = s_k + s_{k+4} of row r; transposed, lane r of term k is the same number.
+        let [a0, a1, a2, a3] = core::array::from_fn(|r| (lo[r] + hi[r]).to_array());
+        for (((p, q), u), v) in a0.into_iter().zip(a1).zip(a2).zip(a3) {
+            sum += f32x4::from([p, q, u, v]);
+        }
+    }
+    // The products after the last whole block (all of them when `x` is shorter than eight).
+    for (i, &xi) in x_rest.iter().enumerate() {
+        let wi = core::array::from_fn::<f32, 4, _>(|r| quad.get(r * n + 8 * nb + i).map_or(0.0, f));
+        sum += f32x4::from(wi) * f32x4::splat(xi);
+    }
+    let z = sum + f32x4::from(bias);
+    let negative = z * f32x4::splat(slope);
+    z.simd_ge(f32x4::ZERO).select(z, negative).to_array()
 }
 
 /// `s[from ..]`, total (empty when `from` is past the end).
@@ -283,6 +368,39 @@ mod tests {
             res += w[k] * x[k];
         }
         res
+    }
+
+    #[test]
+    fn f32_layer_gives_the_bits_of_the_row_by_row_pass() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            f32::from_bits((seed as u32 & 0x807F_FFFF) | ((110 + (seed >> 40) as u32 % 36) << 23))
+        };
+        for n in [1usize, 2, 3, 7, 8, 9, 16, 17, 24, 64] {
+            for rows in [1usize, 3, 4, 5, 8, 9, 16] {
+                for slope in [0.01f32, 1.0, 0.0] {
+                    let w: Vec<f32> = (0..n * rows).map(|_| next()).collect();
+                    let b: Vec<f32> = (0..rows).map(|_| next()).collect();
+                    let x: Vec<f32> = (0..n).map(|_| next()).collect();
+                    let wb: Vec<u8> = w.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    let bb: Vec<u8> = b.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    let mut y = [f32::NAN; 20];
+                    super::f32_layer(&wb, &bb, &x, slope, &mut y);
+                    for o in 0..rows {
+                        let z = nalgebra_order(&w[o * n..(o + 1) * n], &x) + b[o];
+                        let want = if z >= 0.0 { z } else { z * slope };
+                        assert_eq!(y[o].to_bits(), want.to_bits(), "n {n} rows {rows} row {o}");
+                    }
+                    assert!(
+                        y[rows..].iter().all(|v| v.is_nan()),
+                        "only the stored rows are written"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
