@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates every figure and table of docs/results/ (issues 6, 7 and 11): five constraint learners
-# (pu, pu-no-memory, pucl, mecl, bc2) × ten seeds (0-9) on Point-Circle and Point-Obstacle, and PU vs
-# MECL × two seeds on Ant-Wall, with the budgets this project's 2-core machine allows (Point-Circle
+# (pu, pu-no-memory, pucl, mecl, bc2) × ten seeds (0-9) on Point-Circle and Point-Obstacle, and pucl,
+# PU and MECL × five seeds (0-4) on Ant-Wall, with the budgets this project's 2-core machine allows (Point-Circle
 # 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5 steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
 # continues where it stopped. Each run also records the conservative verdict `pucl train` would export
 # (verdict.json) and keeps its final checkpoint (gitignored), from which a missing verdict.json is rebuilt
@@ -20,7 +20,7 @@ SEEDS="${PUCL_SEEDS:-10}"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
     [ -f models/demos/ant-wall.csv ] || "$PUCL" expert --env ant-wall
-    "$PUCL" experiment --env ant-wall --methods pu,mecl --seeds 2 --out docs/results/ant-wall "$@"
+    "$PUCL" experiment --env ant-wall --methods pucl,pu,mecl --seeds 5 --out docs/results/ant-wall "$@"
 fi
 # The learned constraint of Point-Circle seed 1 at every iteration (the memory's failure case, docs/results/README.md).
 "$PUCL" experiment --env point-circle --methods pu,pu-no-memory --seeds 1 --first-seed 1 --iterations 10 \
