@@ -370,15 +370,20 @@ mod tests {
         res
     }
 
-    #[test]
-    fn f32_layer_gives_the_bits_of_the_row_by_row_pass() {
-        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = || {
+    /// A xorshift stream of f32 values with exponents `low .. low + span` (both signs): mixed
+    /// magnitudes, so that a different summation order would show in the bits.
+    fn mixed_floats(mut seed: u64, low: u32, span: u32) -> impl FnMut() -> f32 {
+        move || {
             seed ^= seed << 13;
             seed ^= seed >> 7;
             seed ^= seed << 17;
-            f32::from_bits((seed as u32 & 0x807F_FFFF) | ((110 + (seed >> 40) as u32 % 36) << 23))
-        };
+            f32::from_bits((seed as u32 & 0x807F_FFFF) | ((low + (seed >> 40) as u32 % span) << 23))
+        }
+    }
+
+    #[test]
+    fn f32_layer_gives_the_bits_of_the_row_by_row_pass() {
+        let mut next = mixed_floats(0x9E37_79B9_7F4A_7C15, 110, 36);
         for n in [1usize, 2, 3, 7, 8, 9, 16, 17, 24, 64] {
             for rows in [1usize, 3, 4, 5, 8, 9, 16] {
                 for slope in [0.01f32, 1.0, 0.0] {
@@ -405,14 +410,7 @@ mod tests {
 
     #[test]
     fn dot_f32_sums_in_nalgebras_order() {
-        let mut seed = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            // Mixed magnitudes, so that a different summation order would show.
-            f32::from_bits((seed as u32 & 0x807F_FFFF) | ((100 + (seed >> 40) as u32 % 56) << 23))
-        };
+        let mut next = mixed_floats(0x2545_F491_4F6C_DD1D, 100, 56);
         for n in [1usize, 2, 3, 7, 8, 9, 15, 16, 17, 33, 63, 64] {
             for _ in 0..200 {
                 let w: Vec<f32> = (0..n).map(|_| next()).collect();
