@@ -192,12 +192,19 @@ pub fn filtered_violation(
                 let others = ppo.act(env, &repeated, false, &mut rng);
                 // The fallbacks nearest the proposed action first (minimal intervention; a stable
                 // sort keeps the given order among equals).
-                let mut fan: Vec<&[f32]> = spec.fallbacks.iter().map(Vec::as_slice).collect();
                 let off = |a: &[f32]| -> f32 {
                     a.iter().zip(nominal).map(|(x, y)| (x - y) * (x - y)).sum()
                 };
-                fan.sort_by(|a, b| off(a).total_cmp(&off(b)));
-                let candidates: Vec<&[f32]> = others.chunks(a_dim).chain(fan).collect();
+                let mut fan: Vec<(f32, &[f32])> = spec
+                    .fallbacks
+                    .iter()
+                    .map(|a| (off(a), a.as_slice()))
+                    .collect();
+                fan.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let candidates: Vec<&[f32]> = others
+                    .chunks(a_dim)
+                    .chain(fan.into_iter().map(|(_, a)| a))
+                    .collect();
                 let predict = |st: &[f32], a: &[f32]| env.step(st, a).next;
                 let d = if spec.recover {
                     filter.choose_recovering(s, &nominal, &candidates, &stop, predict)
