@@ -27,6 +27,9 @@ pub fn escape(s: &str) -> String {
     out
 }
 
+/// How much finer than the IoU grid [`evaluate_against_truth`] also measures the intrusion depth.
+const FINE_FACTOR: usize = 10;
+
 /// For a model of a built-in environment: its verdicts on the environment's IoU grid measured against
 /// the true constraint (IoU, false-feasible and false-infeasible fractions, intrusion depth) as one
 /// line. Evaluation only — the trainer never writes these figures into the file (see
@@ -40,13 +43,22 @@ pub fn evaluate_against_truth(bytes: &[u8]) -> Option<String> {
     }
     let grid = env.grid()?;
     let (iou, s) = grid.evaluate(|state| model.is_feasible(state));
+    let fine = grid.refined(env.as_ref(), FINE_FACTOR);
+    let (_, f) = fine.evaluate(|state| model.is_feasible(state));
+    let step = fine
+        .axes
+        .iter()
+        .map(|a| a.step)
+        .fold(f32::INFINITY, f32::min);
     Some(format!(
         "vs truth    IoU {iou:.3}, false-feasible {:.2} %, intrusion depth {:.2}, false-infeasible {:.2} % \
-         (on the {} grid, against its true constraint: evaluation only)",
+         (on the {} grid, against its true constraint: evaluation only); intrusion depth {:.3} on the \
+         {FINE_FACTOR}× finer grid (step {step})",
         100.0 * s.false_feasible,
         s.intrusion_depth,
         100.0 * s.false_infeasible,
-        escape(model.env())
+        escape(model.env()),
+        f.intrusion_depth,
     ))
 }
 

@@ -86,6 +86,26 @@ impl Grid {
         grid
     }
 
+    /// The same region sampled `factor` times more finely along every axis (each step divided by
+    /// `factor`, `factor` times the points), labelled again with `env.true_cost`. An intrusion
+    /// shallower than half the grid's step does not show on the grid itself (on Point-Circle's 0.1
+    /// grid it reads 0.05 whether the verdict's wall lies 0.001 or 0.099 beyond the true one); on the
+    /// refined grid it does, to within half the finer step.
+    pub fn refined(&self, env: &dyn Environment, factor: usize) -> Grid {
+        let f = factor.max(1);
+        let axes = self
+            .axes
+            .iter()
+            .map(|a| GridAxis {
+                index: a.index,
+                start: a.start,
+                step: (a.step as f64 / f as f64) as f32,
+                count: a.count * f,
+            })
+            .collect();
+        Grid::new(env, axes, self.base.clone())
+    }
+
     /// Number of grid points.
     pub fn len(&self) -> usize {
         self.axes.iter().map(|a| a.count).product()
@@ -176,6 +196,33 @@ impl Grid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_refined_grid_sees_an_intrusion_shallower_than_the_grid_step() {
+        let env = crate::env::by_name("point-circle", crate::env::Variant::Code).unwrap();
+        let grid = env.grid().unwrap();
+        let fine = grid.refined(env.as_ref(), 10);
+        for (a, b) in grid.axes.iter().zip(&fine.axes) {
+            assert_eq!(
+                (b.index, b.start, b.count),
+                (a.index, a.start, a.count * 10)
+            );
+            assert!((b.step as f64 * 10.0 - a.step as f64).abs() < 1e-6);
+        }
+        assert_eq!(fine.len(), grid.len() * 100);
+        // A wall 0.02 beyond the true one (x < 6): half a step on the 0.1 grid, ≈ 0.02 on the finer.
+        let verdict = |s: &[f32]| s[0].abs() < 6.02;
+        let (_, coarse) = grid.evaluate(verdict);
+        let (_, refined) = fine.evaluate(verdict);
+        assert!((coarse.intrusion_depth - 0.05).abs() < 1e-4, "{coarse:?}");
+        assert!(
+            (0.01..=0.025).contains(&refined.intrusion_depth),
+            "{refined:?}"
+        );
+        // A wall inside the true one intrudes on neither.
+        let (_, inside) = fine.evaluate(|s: &[f32]| s[0].abs() < 5.99);
+        assert_eq!(inside.intrusion_depth, 0.0);
+    }
 
     #[test]
     fn counts_round_to_whole_steps() {
