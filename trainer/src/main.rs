@@ -323,11 +323,11 @@ fn train(args: TrainArgs) -> Result<()> {
     }
     if let Some(v) = &report.verdict {
         println!(
-            "conservative verdict: {} members, margin {:.2}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
+            "conservative verdict: {} members, margin {}, {:.1} % of held-out demonstration states feasible (calibrated to {:.1} %), \
              members disagree on {:.2} % of the box; vs truth (evaluation only): IoU {:.3}, false-feasible {:.2} %, \
              intrusion depth {:.2}, false-infeasible {:.2} %; the final policy behind it as a runtime filter violates on {:.2} % \
              of steps (behind the plain ζθ: {:.2} %), stopped on {:.2} % (plain: {:.2} %), mean return {:.1} (plain: {:.1}, unfiltered: {:.1}); with the environment's fallback actions (the firmware's fan for the point robots): violates on {:.2} %, stopped on {:.2} %, mean return {:.1}",
-            v.report.members, v.report.margin, 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
+            v.report.members, margin_text(&v.report), 100.0 * v.report.held_out_feasible, 100.0 * v.report.calibration,
             100.0 * v.report.spread, v.iou, 100.0 * v.false_feasible, v.intrusion_depth, 100.0 * v.false_infeasible,
             100.0 * v.filtered_violation.rate, 100.0 * v.plain_filtered_violation.rate,
             100.0 * v.filtered_liveness.stopped, 100.0 * v.plain_filtered_liveness.stopped,
@@ -337,6 +337,19 @@ fn train(args: TrainArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The verdict's margin: one figure, or with cells of their own the range over the cells.
+fn margin_text(r: &pucl_trainer::conservative::VerdictReport) -> String {
+    let [lo, hi] = r.margin_range;
+    if lo < hi {
+        format!(
+            "{:.2}–{:.2} by cell ({:.2} where a cell has too few held-out states)",
+            lo, hi, r.margin
+        )
+    } else {
+        format!("{:.2}", r.margin)
+    }
 }
 
 fn inspect(model: &std::path::Path, json: bool, key: Option<&std::path::Path>) -> Result<()> {

@@ -29,8 +29,13 @@ pub struct VerdictReport {
     pub held_out_feasible: f32,
     /// Fraction of the box samples where the members disagree.
     pub spread: f32,
-    /// The state-space margin of the verdict (state units; baked into the distilled network).
+    /// The state-space margin of the verdict (state units; baked into the distilled network); with
+    /// cells, the margin of the cells without one of their own.
     pub margin: f32,
+    /// The smallest and the largest margin over the cells (both `margin` with one cell; NaN in
+    /// figures recorded before cells existed).
+    #[serde(default = "nan_pair")]
+    pub margin_range: [f32; 2],
     /// Fraction of the box samples where the distilled network and the ensemble agree.
     pub student_agreement: f32,
     /// Fraction of the box samples the ensemble calls feasible.
@@ -42,6 +47,10 @@ pub struct VerdictReport {
     /// started cannot move behind the filter: `pucl train` warns.
     #[serde(default = "crate::metrics::nan")]
     pub starts_feasible: f32,
+}
+
+fn nan_pair() -> [f32; 2] {
+    [f32::NAN; 2]
 }
 
 /// The conservative verdict: the ensemble and the one network distilled from it.
@@ -151,6 +160,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         members,
         inputs: input.zeta.inputs.clone(),
         margin: 0.0,
+        cells: None,
     };
     // Held-out states: those of the demonstration trajectories some bootstrap member did not see.
     let mut out_of_bag = vec![false; input.demos.len()];
@@ -164,7 +174,8 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         .filter(|(_, &o)| o)
         .flat_map(|(t, _)| t.iter())
         .collect();
-    calibrate(&mut ensemble, &held, cfg.calibration);
+    let cells = (cfg.margin_cells > 1).then(|| (lo.clone(), hi.clone(), cfg.margin_cells));
+    calibrate(&mut ensemble, &held, cfg.calibration, cells);
     // Distillation samples: uniform in the box, plus the run's data where the boundary matters.
     let mut rng = rng::stream(input.seed, STREAM_DISTIL);
     let uniform = sampler.draw(cfg.distil_samples, &mut rng);
@@ -258,6 +269,13 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         input.demos.len(),
     );
     let margin = ensemble.margin;
+    let margin_range = ensemble.cells.as_ref().map_or([margin; 2], |c| {
+        c.margins
+            .iter()
+            .fold([f32::INFINITY, f32::NEG_INFINITY], |[a, b], &m| {
+                [a.min(m), b.max(m)]
+            })
+    });
     Ok(Conservative {
         ensemble,
         student,
@@ -267,6 +285,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
             held_out_feasible,
             spread,
             margin,
+            margin_range,
             student_agreement,
             box_feasible,
             seconds: started.elapsed().as_secs_f32(),

@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use super::ensemble::{eroded, Ensemble};
+use super::ensemble::{eroded, Cells, Ensemble};
 
 /// Step and largest value of the margin search.
 const MARGIN_STEP: f32 = 0.05;
@@ -14,7 +14,20 @@ const MARGIN_MAX: f32 = 2.0;
 /// thresholds (from `logit(d)`) so that they keep at least `level` of the held-out states feasible,
 /// then the largest margin (a multiple of [`MARGIN_STEP`], at most [`MARGIN_MAX`]) at which the whole
 /// verdict — every member, eroded — still keeps `level` of them feasible.
-pub(crate) fn calibrate(ensemble: &mut Ensemble, held: &[&Vec<f32>], level: f32) {
+///
+/// With `cells` (a partition of the box into `per_axis` cells along each input), every cell that
+/// holds at least [`min_cell_states`] held-out states then widens its own margin from that one, step
+/// by step, for as long as doing so rejects none of *its* held-out states that the one margin keeps:
+/// the verdict keeps exactly the held-out states it kept before, and where the members' boundary runs
+/// far beyond the demonstrations (a wall they ride, with no negative near it) the cell's margin pulls
+/// it back to them. (Calibrating each cell at `level` on its own states instead lets a cell give up
+/// the 5 % of its states that form one path — a stretch of the circle — and erode through it.)
+pub(crate) fn calibrate(
+    ensemble: &mut Ensemble,
+    held: &[&Vec<f32>],
+    level: f32,
+    cells: Option<(Vec<f32>, Vec<f32>, usize)>,
+) {
     if held.is_empty() {
         return;
     }
@@ -40,24 +53,58 @@ pub(crate) fn calibrate(ensemble: &mut Ensemble, held: &[&Vec<f32>], level: f32)
         })
         .collect();
     let delta = (-calibrated_threshold(&mut boot, level)).max(0.0);
-    let need = (level as f64 * held.len() as f64).ceil() as usize;
-    let mut margin = 0.0;
-    let steps = (MARGIN_MAX / MARGIN_STEP).round() as usize;
-    for i in 1..=steps {
-        let r = i as f32 * MARGIN_STEP;
-        let kept = held
+    let inputs = &ensemble.inputs;
+    let kept = |states: &[&Vec<f32>], r: f32| -> usize {
+        states
             .par_iter()
-            .filter(|s| eroded(s, &ensemble.inputs, r, |p| score(p, delta)) > 0.0)
-            .count();
-        if kept < need {
-            break;
+            .filter(|s| eroded(s, inputs, r, |p| score(p, delta)) > 0.0)
+            .count()
+    };
+    // The largest margin, from `from` up in steps, at which at least `need` of `states` stay feasible.
+    let largest_margin = |states: &[&Vec<f32>], from: usize, need: usize| -> f32 {
+        let mut margin = from as f32 * MARGIN_STEP;
+        let steps = (MARGIN_MAX / MARGIN_STEP).round() as usize;
+        for i in from + 1..=steps {
+            let r = i as f32 * MARGIN_STEP;
+            if kept(states, r) < need {
+                break;
+            }
+            margin = r;
         }
-        margin = r;
-    }
+        margin
+    };
+    let need = (level as f64 * held.len() as f64).ceil() as usize;
+    let margin = largest_margin(held, 0, need);
+    let from = (margin / MARGIN_STEP).round() as usize;
+    let cells = cells.map(|(lo, hi, per_axis)| {
+        let mut cells = Cells {
+            lo,
+            hi,
+            per_axis,
+            margins: vec![margin; per_axis.pow(inputs.len() as u32)],
+        };
+        let mut members: Vec<Vec<&Vec<f32>>> = vec![Vec::new(); cells.margins.len()];
+        for &s in held {
+            members[cells.index(s, inputs)].push(s);
+        }
+        for (m, states) in cells.margins.iter_mut().zip(&members) {
+            if states.len() >= min_cell_states(level) {
+                *m = largest_margin(states, from, kept(states, margin));
+            }
+        }
+        cells
+    });
     for m in ensemble.members.iter_mut().skip(1) {
         m.threshold -= delta;
     }
     ensemble.margin = margin;
+    ensemble.cells = cells;
+}
+
+/// The fewest held-out states a cell needs for a margin of its own: as many as the calibration level
+/// needs to reject one of them (20 at 0.95), so that a cell's margin does not rest on a state or two.
+pub(crate) fn min_cell_states(level: f32) -> usize {
+    (1.0 / (1.0 - level as f64).max(1e-6)).ceil() as usize
 }
 
 /// The largest logit threshold `t` with at least `level` of `held_out` strictly above it: the midpoint

@@ -41,6 +41,15 @@ pub struct ConservativeConfig {
     /// still calls states feasible, where none went it does not, and the held-out calibration then
     /// decides how far beyond the demonstrations the verdict reaches.
     pub background: f32,
+    /// Cells per classifier input into which the box is divided for the margin (1: one margin for
+    /// the whole box). With more, each cell that holds enough held-out demonstration states
+    /// (`conservative/calibrate.rs`) gets the largest margin that keeps `calibration` of *its* states
+    /// feasible. One margin is set by the region where the members' boundary runs closest to the
+    /// demonstrations; elsewhere — e.g. along a wall the demonstrations ride but no negative came near
+    /// — the boundary can lie far beyond them, and a cell's own margin pulls it back to them.
+    /// (Not written when 1, so that configurations saved before it existed still match.)
+    #[serde(skip_serializing_if = "is_one")]
+    pub margin_cells: usize,
     /// Hidden widths of the distilled network (default: the run's classifier's). The ensemble's
     /// agreement region is a more detailed shape than one member's boundary.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -54,6 +63,10 @@ fn is_zero(v: &f32) -> bool {
     *v == 0.0
 }
 
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
 impl Default for ConservativeConfig {
     fn default() -> Self {
         ConservativeConfig {
@@ -64,6 +77,7 @@ impl Default for ConservativeConfig {
             distil_boundary: 0.0,
             member_label_smoothing: 0.0,
             background: 0.0,
+            margin_cells: 1,
             student_hidden: None,
             student_epochs: None,
         }
@@ -110,6 +124,13 @@ impl ConservativeConfig {
             "conservative.background",
             "in [0, 100]",
             b,
+        )?;
+        let k = self.margin_cells;
+        require(
+            (1..=32).contains(&k),
+            "conservative.margin_cells",
+            "in 1..=32",
+            k,
         )?;
         let n = self.distil_samples;
         require(

@@ -22,8 +22,40 @@ pub struct Ensemble {
     /// Which state entries the margin erodes along (the classifier's inputs).
     pub inputs: Vec<usize>,
     /// The margin in state units: a state is feasible only if every member calls every point of the
-    /// stencil around it (offsets `−margin, 0, +margin` along each input) feasible.
+    /// stencil around it (offsets `−margin, 0, +margin` along each input) feasible. With [`Cells`],
+    /// the margin of the cells that hold too few held-out states for their own.
     pub margin: f32,
+    /// Margins calibrated cell by cell (`None`: [`Ensemble::margin`] everywhere).
+    pub cells: Option<Cells>,
+}
+
+/// A regular partition of the box along the classifier's inputs, with one margin per cell.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cells {
+    /// Lower bounds of the box, one per input.
+    pub lo: Vec<f32>,
+    /// Upper bounds of the box, one per input.
+    pub hi: Vec<f32>,
+    /// Cells per input.
+    pub per_axis: usize,
+    /// The margin of each cell (row-major over the inputs, the first input slowest).
+    pub margins: Vec<f32>,
+}
+
+impl Cells {
+    /// The cell of `s` (states outside the box belong to the nearest cell).
+    pub fn index(&self, s: &[f32], inputs: &[usize]) -> usize {
+        let k = self.per_axis;
+        inputs.iter().enumerate().fold(0, |acc, (j, &i)| {
+            let w = self.hi[j] - self.lo[j];
+            let c = if w > 0.0 && s[i].is_finite() {
+                (((s[i] - self.lo[j]) / w * k as f32).floor().max(0.0) as usize).min(k - 1)
+            } else {
+                0
+            };
+            acc * k + c
+        })
+    }
 }
 
 impl Ensemble {
@@ -35,9 +67,16 @@ impl Ensemble {
             .fold(f32::INFINITY, f32::min)
     }
 
+    /// The margin that applies at `s` (its cell's, or the one margin).
+    pub fn margin_at(&self, s: &[f32]) -> f32 {
+        self.cells
+            .as_ref()
+            .map_or(self.margin, |c| c.margins[c.index(s, &self.inputs)])
+    }
+
     /// The score eroded by the margin: the smallest [`Ensemble::score_at`] over the stencil around `s`.
     pub fn score(&self, s: &[f32]) -> f32 {
-        eroded(s, &self.inputs, self.margin, |p| self.score_at(p))
+        eroded(s, &self.inputs, self.margin_at(s), |p| self.score_at(p))
     }
 
     /// The ensemble's verdict (with the margin).

@@ -18,7 +18,12 @@
 //!    states): the states of the trajectories some bootstrap member did not see. The bootstrap
 //!    members' thresholds start at logit(d) and are lowered together just enough that they keep
 //!    `calibration` of those states feasible; then the margin is the largest (in steps of 0.05 state
-//!    units, at most 2) at which the whole verdict still keeps `calibration` of them feasible.
+//!    units, at most 2) at which the whole verdict still keeps `calibration` of them feasible. With
+//!    `margin_cells > 1` the box is divided into cells and each cell with enough held-out states
+//!    widens its own margin beyond that one for as long as it rejects none of its held-out states
+//!    that the one margin keeps: one margin is set where the members' boundary runs closest to the
+//!    demonstrations, and elsewhere — along a wall the demonstrations ride with no negative near it —
+//!    the boundary can lie far beyond them.
 //!    (Raising thresholds to a demonstration quantile instead cuts through every region where
 //!    demonstrations and policy samples mix — there ζ ≈ f/2 by design — and, in development, rejected
 //!    half of the held-out states.)

@@ -50,6 +50,20 @@ impl Toy {
 }
 
 fn toy(seed: u64) -> Toy {
+    toy_from(seed, |rng| {
+        (0..600)
+            .map(|_| {
+                vec![
+                    rng.random_range(0.5..3.0f32),
+                    rng.random_range(-2.0..2.0f32),
+                ]
+            })
+            .collect()
+    })
+}
+
+/// [`toy`]'s demonstrations with other unlabeled states.
+fn toy_from(seed: u64, negatives: impl Fn(&mut rand_chacha::ChaCha8Rng) -> Vec<Vec<f32>>) -> Toy {
     let mut rng = rng::stream(seed, 0);
     let demos: Vec<Vec<Vec<f32>>> = (0..12)
         .map(|t| {
@@ -59,14 +73,7 @@ fn toy(seed: u64) -> Toy {
                 .collect()
         })
         .collect();
-    let negatives: Vec<Vec<f32>> = (0..600)
-        .map(|_| {
-            vec![
-                rng.random_range(0.5..3.0f32),
-                rng.random_range(-2.0..2.0f32),
-            ]
-        })
-        .collect();
+    let negatives = negatives(&mut rng);
     let config = ClassifierConfig {
         hidden: vec![8],
         lr: 0.03,
@@ -166,6 +173,9 @@ fn config_ranges() {
     assert!(bad(&|c| c.distil_tolerance = 0.5));
     assert!(bad(&|c| c.background = -1.0));
     assert!(bad(&|c| c.background = f32::NAN));
+    assert!(bad(&|c| c.margin_cells = 0));
+    assert!(bad(&|c| c.margin_cells = 33));
+    assert!(!bad(&|c| c.margin_cells = 4));
     assert!(!bad(&|c| c.members = 0));
 }
 
@@ -190,4 +200,102 @@ fn boundary_states_straddle_the_verdict_change() {
     let inside = edge.iter().filter(|(_, f)| *f).count();
     assert!(inside > 0 && inside < edge.len());
     assert!(boundary::boundary_states(&sampler, 0.02, 0, &feasible, &mut r).is_empty());
+}
+
+#[test]
+fn cells_partition_the_box_and_hold_states_outside_it_in_the_nearest_cell() {
+    let cells = super::ensemble::Cells {
+        lo: vec![0.0, -1.0],
+        hi: vec![4.0, 1.0],
+        per_axis: 4,
+        margins: vec![0.0; 16],
+    };
+    let inputs = [0, 2];
+    let at = |x: f32, y: f32| cells.index(&[x, 99.0, y], &inputs);
+    assert_eq!(at(0.0, -1.0), 0);
+    assert_eq!(at(0.99, 0.0), 2);
+    assert_eq!(at(1.0, -1.0), 4);
+    assert_eq!(at(3.99, 0.99), 15);
+    assert_eq!(
+        at(4.0, 1.0),
+        15,
+        "the upper bounds belong to the last cells"
+    );
+    assert_eq!(at(-5.0, -7.0), 0);
+    assert_eq!(at(9.0, 0.6), 15);
+    assert_eq!(at(f32::NAN, 0.6), 3);
+}
+
+/// Two walls: along the top the negatives lie right above the demonstrations (y ∈ [2.3, 3]), on the
+/// right they keep a gap (x ≥ 1.5), so the plain wall there lies far beyond the demonstrations
+/// (x ≤ −0.1). The one margin is set by the tight top wall; margins of their own let the cells of the
+/// demonstrations erode the right wall back towards them — never below the one margin, and without
+/// rejecting a demonstration state the one margin keeps.
+#[test]
+fn cell_margins_pull_an_extrapolated_wall_back_to_the_demonstrations() {
+    let toy = toy_from(5, |rng| {
+        let mut v: Vec<Vec<f32>> = (0..400)
+            .map(|_| {
+                vec![
+                    rng.random_range(1.5..3.0f32),
+                    rng.random_range(-2.0..2.0f32),
+                ]
+            })
+            .collect();
+        v.extend((0..400).map(|_| {
+            vec![
+                rng.random_range(-3.0..-0.1f32),
+                rng.random_range(2.3..3.0f32),
+            ]
+        }));
+        v
+    });
+    let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
+    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
+    let verdict = |margin_cells: usize| {
+        let cfg = ConservativeConfig {
+            members: 4,
+            margin_cells,
+            distil_samples: 3000,
+            student_epochs: Some(40),
+            ..ConservativeConfig::default()
+        };
+        toy.verdict(&cfg, &box_states)
+    };
+    let one = verdict(1);
+    let cells = verdict(3);
+    assert_eq!(one.report.margin_range, [one.report.margin; 2]);
+    assert!(one.ensemble.cells.is_none());
+    let [lo, hi] = cells.report.margin_range;
+    assert_eq!(
+        cells.report.margin, one.report.margin,
+        "the one margin is unchanged"
+    );
+    assert!(
+        lo >= cells.report.margin && hi > cells.report.margin,
+        "{:?}",
+        cells.report
+    );
+    // The wall along y: the largest feasible x, with the one margin and with the cells'.
+    let wall = |v: &Conservative, y: f32| {
+        (0..=400)
+            .map(|i| -3.0 + 6.0 * i as f32 / 400.0)
+            .filter(|&x| v.ensemble.is_feasible(&[x, y]))
+            .fold(f32::NEG_INFINITY, f32::max)
+    };
+    for y in [-1.0f32, 0.0, 1.0] {
+        let (w1, wc) = (wall(&one, y), wall(&cells, y));
+        assert!(
+            wc < w1,
+            "y {y}: one margin {w1}, cells {wc}; {:?} {:?}",
+            cells.report,
+            cells.ensemble.cells
+        );
+    }
+    // Every demonstration state the one-margin ensemble keeps, the cells' keeps.
+    for s in &positives {
+        if one.ensemble.is_feasible(s) {
+            assert!(cells.ensemble.is_feasible(s), "{s:?}");
+        }
+    }
 }
