@@ -224,18 +224,26 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         epochs: cfg.student_epochs.unwrap_or(input.classifier.epochs),
         ..input.classifier.clone()
     };
-    let mut student = train_classifier(input, student_config, &pos, &train_neg, &mut rng);
-
-    // The student's threshold: at most `distil_tolerance` of the verdict's infeasible samples above it.
-    // (Lowering it further to keep `calibration` of the held-out states feasible, tried in
-    // development, let the student's approximation error undo the margin where the members agree
-    // on a wall: safety first, the held-out figure is reported instead.)
-    let mut neg_logits: Vec<f32> = neg.par_iter().map(|s| student.logit(s)).collect();
-    neg_logits.sort_by(|a, b| b.total_cmp(a));
-    let allowed = (cfg.distil_tolerance as f64 * neg_logits.len() as f64).floor() as usize;
-    let t_s = neg_logits[allowed.min(neg_logits.len() - 1)];
-    let last = student.layers.last_mut().expect("a network has layers");
-    last.bias[0] -= t_s;
+    // The student, trained in rounds of `student_epochs` until it agrees with the ensemble on
+    // `distil_agreement` of the uniform samples (at most `distil_rounds` rounds).
+    let mut trainee = Classifier::new(
+        student_config,
+        input.zeta.inputs.clone(),
+        input.zeta.norm.clone(),
+        &backend::autodiff_device(),
+        &mut rng,
+    );
+    let mut student;
+    let mut rounds = 0;
+    loop {
+        trainee.train(&pos, &train_neg, &mut rng);
+        rounds += 1;
+        student = thresholded(trainee.to_float(), &neg, cfg.distil_tolerance);
+        let agreement = agreement(&student, &uniform, &uniform_margin);
+        if rounds >= cfg.distil_rounds.max(1) || agreement >= cfg.distil_agreement {
+            break;
+        }
+    }
 
     // Measurements (no truth involved).
     let frac = crate::metrics::fraction;
@@ -247,14 +255,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         uniform.par_iter().filter(|s| ensemble.disagree(s)).count(),
         uniform.len(),
     );
-    let student_agreement = frac(
-        uniform
-            .par_iter()
-            .zip(&uniform_margin)
-            .filter(|(s, &m)| (student.logit(s) > 0.0) == (m > 0.0))
-            .count(),
-        uniform.len(),
-    );
+    let student_agreement = agreement(&student, &uniform, &uniform_margin);
     let box_feasible = frac(
         uniform_margin.iter().filter(|&&m| m > 0.0).count(),
         uniform.len(),
@@ -292,6 +293,33 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
             starts_feasible,
         },
     })
+}
+
+/// `student` with its threshold folded into the output bias: at most `tolerance` of the verdict's
+/// infeasible samples `neg` above it. (Lowering it further to keep `calibration` of the held-out
+/// states feasible, tried in development, let the student's approximation error undo the margin where
+/// the members agree on a wall: safety first, the held-out figure is reported instead.)
+fn thresholded(mut student: FloatMlp, neg: &[Vec<f32>], tolerance: f32) -> FloatMlp {
+    let mut neg_logits: Vec<f32> = neg.par_iter().map(|s| student.logit(s)).collect();
+    neg_logits.sort_by(|a, b| b.total_cmp(a));
+    let allowed = (tolerance as f64 * neg_logits.len() as f64).floor() as usize;
+    let t_s = neg_logits[allowed.min(neg_logits.len() - 1)];
+    let last = student.layers.last_mut().expect("a network has layers");
+    last.bias[0] -= t_s;
+    student
+}
+
+/// Fraction of `samples` where `student` (feasible iff logit > 0) and the ensemble (feasible iff its
+/// eroded score, `margins`, is > 0) agree.
+fn agreement(student: &FloatMlp, samples: &[Vec<f32>], margins: &[f32]) -> f32 {
+    crate::metrics::fraction(
+        samples
+            .par_iter()
+            .zip(margins)
+            .filter(|(s, &m)| (student.logit(s) > 0.0) == (m > 0.0))
+            .count(),
+        samples.len(),
+    )
 }
 
 /// Bootstrap member `k`: resampled demonstration trajectories and negatives, its own initialisation,

@@ -16,6 +16,15 @@ pub struct ConservativeConfig {
     pub distil_samples: usize,
     /// Fraction of the ensemble's infeasible samples the distilled network may call feasible.
     pub distil_tolerance: f32,
+    /// Train the distilled network again (another `student_epochs` passes, at most `distil_rounds`
+    /// rounds in all) while it agrees with the ensemble on fewer than this fraction of the uniform
+    /// samples (0: one round). A student that has not learned the verdict errs both ways, and on
+    /// its permissive side it walks through the members' agreement.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub distil_agreement: f32,
+    /// The most rounds of distillation (see `distil_agreement`).
+    #[serde(skip_serializing_if = "is_one")]
+    pub distil_rounds: usize,
     /// Extra distillation states along the ensemble's boundary, as a fraction of `distil_samples`
     /// (0: none): both states of nearby pairs the ensemble judges differently
     /// (`conservative/boundary.rs`). The student's threshold is still set on the uniform samples
@@ -75,6 +84,8 @@ impl Default for ConservativeConfig {
             distil_samples: 20_000,
             distil_tolerance: 0.001,
             distil_boundary: 0.0,
+            distil_agreement: 0.0,
+            distil_rounds: 1,
             member_label_smoothing: 0.0,
             background: 0.0,
             margin_cells: 1,
@@ -124,6 +135,20 @@ impl ConservativeConfig {
             "conservative.background",
             "in [0, 100]",
             b,
+        )?;
+        let a = self.distil_agreement;
+        require(
+            (0.0..=1.0).contains(&a),
+            "conservative.distil_agreement",
+            "in [0, 1]",
+            a,
+        )?;
+        let r = self.distil_rounds;
+        require(
+            (1..=100).contains(&r),
+            "conservative.distil_rounds",
+            "in 1..=100",
+            r,
         )?;
         let k = self.margin_cells;
         require(
