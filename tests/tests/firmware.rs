@@ -186,11 +186,8 @@ fn closed_loops_keep_the_true_constraint_where_the_nominal_controller_violates_i
 }
 
 /// The trained models the firmware embeds, used bare (the conservative verdict `pucl train` exports; no
-/// margin of the firmware's own). Point-Obstacle: no true violation and the robot reaches the goal.
-/// Point-Circle: the filter keeps the robot circling and cuts the violations of the unfiltered
-/// controller, but does not remove them: its model's edge lies within a few hundredths beyond the
-/// right wall near y ≈ −4 (9 of 400 steps, x ≤ 6.021; issue 12, `docs/results/README.md`); so the QEMU
-/// run below embeds the hand-made circle model, and this test asserts only what holds.
+/// margin of the firmware's own): no true violation in either loop, the Point-Obstacle robot reaches
+/// the goal and the Point-Circle robot keeps circling.
 #[test]
 fn trained_models_used_bare() {
     let circle_bytes = read("models/point-circle.pucl");
@@ -208,16 +205,18 @@ fn trained_models_used_bare() {
     let last = visited.last().unwrap();
     assert!(obstacle::distance_to_goal(last[0], last[1]) <= obstacle::GOAL_RADIUS);
 
-    let r = loops::run(Scenario::Circle, Some(&circle));
+    let mut visited = Vec::new();
+    let r = loops::run_observed(Scenario::Circle, Some(&circle), |s| visited.push(*s));
     let nominal = loops::run(Scenario::Circle, None);
+    assert!(nominal.violations > 0, "{nominal:?}");
     assert!(
         r.success && r.steps == loops::CIRCLE_STEPS,
         "the filtered robot keeps circling: {r:?}"
     );
-    assert!(
-        r.violations < nominal.violations,
-        "the filter cuts the violations: {r:?} vs {nominal:?}"
-    );
+    assert_eq!(r.violations, 0, "{r:?}");
+    assert!(visited
+        .iter()
+        .all(|s| !Scenario::Circle.violates(s[0], s[1])));
 }
 
 #[test]
@@ -274,11 +273,11 @@ fn firmware_runs_on_cortex_m4_and_m0_under_qemu() {
     );
 
     let script = repo_root().join("firmware-example/run.sh");
-    // The trained Point-Obstacle model (the measured one); the hand-made circle model, because the
-    // trained one, used bare, still lets the circle robot violate (see `trained_models_used_bare`).
+    // The shipped trained models, as `run.sh` embeds them without variables (the Point-Obstacle one is
+    // the measured one).
     let out = Command::new("bash")
         .arg(&script)
-        .env("PUCL_CIRCLE_MODEL", "core/tests/data/circle-handmade.pucl")
+        .env("PUCL_CIRCLE_MODEL", "models/point-circle.pucl")
         .env("PUCL_OBSTACLE_MODEL", "models/point-obstacle.pucl")
         // The firmware's own flags come from firmware-example/.cargo/config.toml and build.rs.
         .env_remove("RUSTFLAGS")
