@@ -173,6 +173,8 @@ fn config_ranges() {
     assert!(bad(&|c| c.distil_tolerance = 0.5));
     assert!(bad(&|c| c.background = -1.0));
     assert!(bad(&|c| c.background = f32::NAN));
+    assert!(bad(&|c| c.distil_agreement = 1.5));
+    assert!(bad(&|c| c.distil_rounds = 0));
     assert!(bad(&|c| c.margin_cells = 0));
     assert!(bad(&|c| c.margin_cells = 33));
     assert!(!bad(&|c| c.margin_cells = 4));
@@ -298,4 +300,35 @@ fn cell_margins_pull_an_extrapolated_wall_back_to_the_demonstrations() {
             assert!(cells.ensemble.is_feasible(s), "{s:?}");
         }
     }
+}
+
+/// A student distilled for one round of few epochs agrees less with the ensemble than one trained
+/// again until it reaches the asked agreement (or the rounds run out); a student that agrees after its
+/// first round is not trained again (the same network).
+#[test]
+fn distillation_rounds_train_the_student_until_it_agrees() {
+    let toy = toy(5);
+    let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
+    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
+    let verdict = |distil_agreement: f32, distil_rounds: usize| {
+        let cfg = ConservativeConfig {
+            members: 4,
+            distil_samples: 3000,
+            student_epochs: Some(2),
+            distil_agreement,
+            distil_rounds,
+            ..ConservativeConfig::default()
+        };
+        toy.verdict(&cfg, &box_states)
+    };
+    let one = verdict(0.0, 1);
+    let more = verdict(1.0, 6);
+    assert!(
+        more.report.student_agreement > one.report.student_agreement,
+        "{:?} vs {:?}",
+        more.report,
+        one.report
+    );
+    let reached = verdict(0.5, 6);
+    assert_eq!(reached.student.layers, one.student.layers);
 }
