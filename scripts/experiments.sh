@@ -16,6 +16,8 @@ PUCL="${PUCL:-target/release/pucl}"
 METHODS="${PUCL_METHODS:-pucl,pu,pu-no-memory,mecl,bc2}"
 SEEDS="${PUCL_SEEDS:-10}"
 "$PUCL" experiment --env point-circle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle "$@"
+# The shipped Point-Circle default (PU under the conservative verdict with a margin per cell) over ten seeds.
+"$PUCL" experiment --env point-circle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-cells "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
