@@ -31,7 +31,30 @@ struct Toy {
     d_logit: f32,
 }
 
+/// The settings of the tests' small verdicts (4 members, 3,000 distillation samples, 40 student
+/// epochs), then `f`.
+fn small(f: impl FnOnce(&mut ConservativeConfig)) -> ConservativeConfig {
+    let mut cfg = ConservativeConfig {
+        members: 4,
+        distil_samples: 3000,
+        student_epochs: Some(40),
+        ..ConservativeConfig::default()
+    };
+    f(&mut cfg);
+    cfg
+}
+
 impl Toy {
+    /// Its demonstration states followed by its unlabeled states (the box of most tests).
+    fn data_box(&self) -> Vec<Vec<f32>> {
+        self.demos
+            .iter()
+            .flatten()
+            .chain(&self.negatives)
+            .cloned()
+            .collect()
+    }
+
     /// The verdict of this toy's data with `cfg` over `box_states` (seed 9).
     fn verdict(&self, cfg: &ConservativeConfig, box_states: &[Vec<f32>]) -> Conservative {
         let demo_refs: Vec<&[Vec<f32>]> = self.demos.iter().map(Vec::as_slice).collect();
@@ -108,15 +131,8 @@ fn toy_from(seed: u64, negatives: impl Fn(&mut rand_chacha::ChaCha8Rng) -> Vec<V
 #[test]
 fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_the_plain_model() {
     let toy = toy(5);
-    let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
-    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
-    let cfg = ConservativeConfig {
-        members: 4,
-        distil_samples: 3000,
-        student_epochs: Some(40),
-        ..ConservativeConfig::default()
-    };
-    let v = toy.verdict(&cfg, &box_states);
+    let box_states = toy.data_box();
+    let v = toy.verdict(&small(|_| {}), &box_states);
     let r = v.report;
     assert_eq!(r.members, 4);
     assert!(r.held_out_feasible >= 0.95, "{r:?}");
@@ -140,16 +156,7 @@ fn the_verdict_keeps_held_out_demonstrations_and_is_never_more_permissive_than_t
 fn background_makes_the_verdict_infeasible_where_no_data_fell() {
     let toy = toy(6);
     let box_states = vec![vec![-3.0, -2.0], vec![3.0, 6.0]];
-    let verdict = |background: f32| {
-        let cfg = ConservativeConfig {
-            members: 4,
-            background,
-            distil_samples: 3000,
-            student_epochs: Some(40),
-            ..ConservativeConfig::default()
-        };
-        toy.verdict(&cfg, &box_states)
-    };
+    let verdict = |background: f32| toy.verdict(&small(|c| c.background = background), &box_states);
     let (unseen, seen) = ([-2.0f32, 5.0], [-2.0f32, 0.0]);
     let without = verdict(0.0);
     assert!(without.ensemble.is_feasible(&unseen) && without.ensemble.is_feasible(&seen));
@@ -253,17 +260,8 @@ fn cell_margins_pull_an_extrapolated_wall_back_to_the_demonstrations() {
         v
     });
     let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
-    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
-    let verdict = |margin_cells: usize| {
-        let cfg = ConservativeConfig {
-            members: 4,
-            margin_cells,
-            distil_samples: 3000,
-            student_epochs: Some(40),
-            ..ConservativeConfig::default()
-        };
-        toy.verdict(&cfg, &box_states)
-    };
+    let box_states = toy.data_box();
+    let verdict = |k: usize| toy.verdict(&small(|c| c.margin_cells = k), &box_states);
     let one = verdict(1);
     let cells = verdict(3);
     assert_eq!(one.report.margin_range, [one.report.margin; 2]);
@@ -308,17 +306,13 @@ fn cell_margins_pull_an_extrapolated_wall_back_to_the_demonstrations() {
 #[test]
 fn distillation_rounds_train_the_student_until_it_agrees() {
     let toy = toy(5);
-    let positives: Vec<Vec<f32>> = toy.demos.iter().flatten().cloned().collect();
-    let box_states: Vec<Vec<f32>> = positives.iter().chain(&toy.negatives).cloned().collect();
-    let verdict = |distil_agreement: f32, distil_rounds: usize| {
-        let cfg = ConservativeConfig {
-            members: 4,
-            distil_samples: 3000,
-            student_epochs: Some(2),
-            distil_agreement,
-            distil_rounds,
-            ..ConservativeConfig::default()
-        };
+    let box_states = toy.data_box();
+    let verdict = |agreement: f32, rounds: usize| {
+        let cfg = small(|c| {
+            c.student_epochs = Some(2);
+            c.distil_agreement = agreement;
+            c.distil_rounds = rounds;
+        });
         toy.verdict(&cfg, &box_states)
     };
     let one = verdict(0.0, 1);
