@@ -226,24 +226,17 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     };
     // The student, trained in rounds of `student_epochs` until it agrees with the ensemble on
     // `distil_agreement` of the uniform samples (at most `distil_rounds` rounds).
-    let mut trainee = Classifier::new(
-        student_config,
-        input.zeta.inputs.clone(),
-        input.zeta.norm.clone(),
-        &backend::autodiff_device(),
-        &mut rng,
-    );
-    let mut student;
-    let mut rounds = 0;
-    loop {
+    let mut trainee = fresh_classifier(input, student_config, &mut rng);
+    let mut round = 0;
+    let (student, student_agreement) = loop {
         trainee.train(&pos, &train_neg, &mut rng);
-        rounds += 1;
-        student = thresholded(trainee.to_float(), &neg, cfg.distil_tolerance);
+        round += 1;
+        let student = thresholded(trainee.to_float(), &neg, cfg.distil_tolerance);
         let agreement = agreement(&student, &uniform, &uniform_margin);
-        if rounds >= cfg.distil_rounds.max(1) || agreement >= cfg.distil_agreement {
-            break;
+        if round >= cfg.distil_rounds.max(1) || agreement >= cfg.distil_agreement {
+            break (student, agreement);
         }
-    }
+    };
 
     // Measurements (no truth involved).
     let frac = crate::metrics::fraction;
@@ -255,7 +248,6 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         uniform.par_iter().filter(|s| ensemble.disagree(s)).count(),
         uniform.len(),
     );
-    let student_agreement = agreement(&student, &uniform, &uniform_margin);
     let box_feasible = frac(
         uniform_margin.iter().filter(|&&m| m > 0.0).count(),
         uniform.len(),
@@ -380,13 +372,22 @@ fn train_classifier(
     negatives: &[Vec<f32>],
     rng: &mut ChaCha8Rng,
 ) -> FloatMlp {
-    let mut c = Classifier::new(
+    let mut c = fresh_classifier(input, config, rng);
+    c.train(positives, negatives, rng);
+    c.to_float()
+}
+
+/// An untrained classifier with the run's inputs and normalisation.
+fn fresh_classifier(
+    input: &VerdictInput<'_>,
+    config: ClassifierConfig,
+    rng: &mut ChaCha8Rng,
+) -> Classifier {
+    Classifier::new(
         config,
         input.zeta.inputs.clone(),
         input.zeta.norm.clone(),
         &backend::autodiff_device(),
         rng,
-    );
-    c.train(positives, negatives, rng);
-    c.to_float()
+    )
 }

@@ -60,22 +60,18 @@ pub(crate) fn calibrate(
             .filter(|s| eroded(s, inputs, r, |p| score(p, delta)) > 0.0)
             .count()
     };
-    // The largest margin, from `from` up in steps, at which at least `need` of `states` stay feasible.
-    let largest_margin = |states: &[&Vec<f32>], from: usize, need: usize| -> f32 {
-        let mut margin = from as f32 * MARGIN_STEP;
+    let margin_of = |step: usize| step as f32 * MARGIN_STEP;
+    // The largest margin step, from `from` up, at which at least `need` of `states` stay feasible.
+    let largest_step = |states: &[&Vec<f32>], from: usize, need: usize| -> usize {
         let steps = (MARGIN_MAX / MARGIN_STEP).round() as usize;
-        for i in from + 1..=steps {
-            let r = i as f32 * MARGIN_STEP;
-            if kept(states, r) < need {
-                break;
-            }
-            margin = r;
-        }
-        margin
+        (from + 1..=steps)
+            .take_while(|&i| kept(states, margin_of(i)) >= need)
+            .last()
+            .unwrap_or(from)
     };
     let need = (level as f64 * held.len() as f64).ceil() as usize;
-    let margin = largest_margin(held, 0, need);
-    let from = (margin / MARGIN_STEP).round() as usize;
+    let from = largest_step(held, 0, need);
+    let margin = margin_of(from);
     let cells = cells.map(|(lo, hi, per_axis)| {
         let mut cells = Cells {
             lo,
@@ -89,7 +85,7 @@ pub(crate) fn calibrate(
         }
         for (m, states) in cells.margins.iter_mut().zip(&members) {
             if states.len() >= min_cell_states(level) {
-                *m = largest_margin(states, from, kept(states, margin));
+                *m = margin_of(largest_step(states, from, kept(states, margin)));
             }
         }
         cells
@@ -103,7 +99,7 @@ pub(crate) fn calibrate(
 
 /// The fewest held-out states a cell needs for a margin of its own: as many as the calibration level
 /// needs to reject one of them (20 at 0.95), so that a cell's margin does not rest on a state or two.
-pub(crate) fn min_cell_states(level: f32) -> usize {
+fn min_cell_states(level: f32) -> usize {
     (1.0 / (1.0 - level as f64).max(1e-6)).ceil() as usize
 }
 

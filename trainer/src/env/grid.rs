@@ -90,7 +90,8 @@ impl Grid {
     /// `factor`, `factor` times the points), labelled again with `env.true_cost`. An intrusion
     /// shallower than half the grid's step does not show on the grid itself (on Point-Circle's 0.1
     /// grid it reads 0.05 whether the verdict's wall lies 0.001 or 0.099 beyond the true one); on the
-    /// refined grid it does, to within half the finer step.
+    /// refined grid it does, to within half the finer step. Evaluation only (`pucl inspect`), like
+    /// every use of the true labels.
     pub fn refined(&self, env: &dyn Environment, factor: usize) -> Grid {
         let f = factor.max(1);
         let axes = self
