@@ -16,6 +16,10 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::{Duration, Instant};
 
+/// The trainer's allocator (`backend::Allocator`: faster for burn's per-op buffers).
+#[global_allocator]
+static ALLOCATOR: pucl_trainer::backend::Allocator = pucl_trainer::backend::Allocator;
+
 const COPIES: usize = 16;
 
 /// The environment, `COPIES` reset states, random actions for them and the random stream that drew

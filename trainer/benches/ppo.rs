@@ -11,6 +11,10 @@ use pucl_trainer::env::PointCircle;
 use pucl_trainer::{backend, Ppo, PpoConfig, TrueCost};
 use std::time::Duration;
 
+/// The trainer's allocator (`backend::Allocator`: faster for burn's per-op buffers).
+#[global_allocator]
+static ALLOCATOR: pucl_trainer::backend::Allocator = pucl_trainer::backend::Allocator;
+
 fn ppo_steps(c: &mut Criterion) {
     let env = PointCircle;
     let config = PpoConfig::default();

@@ -8,6 +8,13 @@
 
 pub use burn::tensor::Device;
 
+/// The global allocator of the `pucl` binary and the benchmarks (`#[global_allocator] static A:
+/// Allocator = Allocator;`; the library itself sets none). burn's autodiff allocates and frees
+/// several buffers per graph op, and a PPO update on small networks is mostly per-op overhead:
+/// with mimalloc instead of glibc's malloc the Point-Circle PPO benchmark runs ≈ 25 % more steps per
+/// second, with bit-identical results (the allocator does not touch any float).
+pub use mimalloc::MiMalloc as Allocator;
+
 /// Name of the backend in use (for logs and benchmarks).
 #[cfg(not(feature = "backend-ndarray"))]
 pub const NAME: &str = "flex";

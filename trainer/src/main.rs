@@ -10,6 +10,10 @@ use pucl_trainer::expert::{self, ExpertConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// The trainer's allocator (`backend::Allocator`: faster for burn's per-op buffers).
+#[global_allocator]
+static ALLOCATOR: pucl_trainer::backend::Allocator = pucl_trainer::backend::Allocator;
+
 #[derive(Parser)]
 #[command(
     name = "pucl",
