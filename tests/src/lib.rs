@@ -63,6 +63,8 @@ pub fn tiny_circle_config(iterations: usize) -> TrainConfig {
         "conservative.members=3".into(),
         "conservative.distil_samples=2000".into(),
         "conservative.student_epochs=3".into(),
+        // One small round of the policy trained against the verdict (evaluation only).
+        "conservative.policy_timesteps=2048".into(),
         "seed=11".into(),
     ]
     .into();

@@ -339,6 +339,13 @@ fn train(args: TrainArgs) -> Result<()> {
             100.0 * v.fan_filtered_violation.rate, 100.0 * v.fan_filtered_liveness.stopped,
             v.fan_filtered_liveness.mean_return
         );
+        if let (Some(p), Some(l)) = (&v.verdict_policy_violation, &v.verdict_policy_liveness) {
+            println!(
+                "the final policy trained further against the verdict (conservative.policy_timesteps), unfiltered: \
+                 violates on {:.2} % of steps (95 % CI {:.2}–{:.2} %, {:.0} % of episodes), mean return {:.1}",
+                100.0 * p.rate, 100.0 * p.ci_low, 100.0 * p.ci_high, 100.0 * p.episodes_violating, l.mean_return
+            );
+        }
     }
     Ok(())
 }

@@ -6,6 +6,10 @@ use std::path::Path;
 use std::process::Command;
 
 fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
+    experiment_of("pu,mecl", out, jobs, extra)
+}
+
+fn experiment_of(methods: &str, out: &Path, jobs: &str, extra: &[&str]) -> String {
     let demos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/demos/point-circle.csv");
     let result = Command::new(env!("CARGO_BIN_EXE_pucl"))
         .args([
@@ -13,7 +17,7 @@ fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
             "--env",
             "point-circle",
             "--methods",
-            "pu,mecl",
+            methods,
             "--seeds",
             "2",
         ])
@@ -34,6 +38,8 @@ fn experiment(out: &Path, jobs: &str, extra: &[&str]) -> String {
             "conservative.distil_samples=2000",
             "--set",
             "conservative.student_epochs=3",
+            "--set",
+            "conservative.policy_timesteps=0",
             "--set",
             "eval_episodes=2",
             "--jobs",
@@ -165,6 +171,61 @@ fn tiny_experiment_writes_consistent_outputs() {
     fs::remove_file(out.join("results.md")).unwrap();
     experiment(&out, "2", &["--aggregate-only"]);
     assert_eq!(fs::read_to_string(out.join("results.md")).unwrap(), table);
+}
+
+/// A finished experiment asked again with other `[conservative]` settings: the training is reused (the
+/// logs stay), the verdicts are rebuilt with them and the runs' configurations say so. (BC2 learns a
+/// constraint in two tiny iterations; the paper's PU needs a trajectory that beats its demonstration.)
+/// `conservative.policy_timesteps` in a run's saved configuration.
+fn verdict_steps(run: &Path) -> Option<i64> {
+    let text = fs::read_to_string(run.join("config.toml")).unwrap();
+    let config: toml::Table = text.parse().unwrap();
+    config
+        .get("conservative")?
+        .get("policy_timesteps")?
+        .as_integer()
+}
+
+#[test]
+fn other_verdict_settings_reuse_the_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results");
+    let logs = |p: &Path| -> Vec<String> {
+        ["bc2-seed0", "bc2-seed1", "mecl-seed0", "mecl-seed1"]
+            .iter()
+            .map(|r| fs::read_to_string(p.join(format!("runs/{r}/log.csv"))).unwrap())
+            .collect()
+    };
+    experiment_of("bc2,mecl", &out, "2", &[]);
+    assert_eq!(verdict_steps(&out.join("runs/bc2-seed0")), None);
+    let before = logs(&out);
+    let verdict_before = fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap();
+    experiment_of(
+        "bc2,mecl",
+        &out,
+        "2",
+        &["--set", "conservative.policy_timesteps=2048"],
+    );
+    assert_eq!(logs(&out), before, "the training was not reused");
+    for seed in ["0", "1"] {
+        let run = out.join(format!("runs/bc2-seed{seed}"));
+        assert_eq!(verdict_steps(&run), Some(2048));
+        let verdict: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(run.join("verdict.json")).unwrap()).unwrap();
+        let rate = verdict["verdict_policy_violation"]["rate"].as_f64();
+        assert!(
+            rate.is_some_and(|r| (0.0..=1.0).contains(&r)),
+            "seed {seed}: {verdict}"
+        );
+    }
+    let verdict_after = fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap();
+    assert_ne!(verdict_before, verdict_after);
+    assert_eq!(verdict_steps(&out.join("runs/mecl-seed0")), Some(2048));
+    let table = fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(
+        table.contains("The policy trained against the verdict"),
+        "{table}"
+    );
 }
 
 #[test]

@@ -136,6 +136,7 @@ fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
         "conservative.members=3",
         "conservative.distil_samples=2000",
         "conservative.student_epochs=3",
+        "conservative.policy_timesteps=0",
         "seed=11",
     ];
     let mut args: Vec<&str> = vec!["--env", "point-circle", "--demos", "slow.csv"];

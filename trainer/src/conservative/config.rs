@@ -66,6 +66,16 @@ pub struct ConservativeConfig {
     /// Passes over the distillation samples (default: the run's classifier epochs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub student_epochs: Option<usize>,
+    /// Evaluation only (never changes the exported file): PPO steps for which a copy of the final
+    /// policy is trained further with the exported verdict as its cost (`w_p` as in training), whose
+    /// unfiltered violations are then reported beside the runtime filter's — the policy a user would
+    /// train against the file instead of filtering. 0: not measured. (Not written when 0.)
+    #[serde(skip_serializing_if = "is_zero_usize")]
+    pub policy_timesteps: usize,
+}
+
+fn is_zero_usize(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_zero(v: &f32) -> bool {
@@ -91,6 +101,7 @@ impl Default for ConservativeConfig {
             margin_cells: 1,
             student_hidden: None,
             student_epochs: None,
+            policy_timesteps: 0,
         }
     }
 }
@@ -156,6 +167,13 @@ impl ConservativeConfig {
             "conservative.margin_cells",
             "in 1..=32",
             k,
+        )?;
+        let p = self.policy_timesteps;
+        require(
+            p <= 100_000_000,
+            "conservative.policy_timesteps",
+            "at most 100000000",
+            p,
         )?;
         let n = self.distil_samples;
         require(

@@ -3,7 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::build::{Conservative, VerdictReport};
-use crate::env::Grid;
+use crate::cost::Cost;
+use crate::env::{Environment, Grid};
 use crate::metrics::ViolationStats;
 use crate::train::{filtered_violation, FilterSpec, Liveness, Trainer};
 
@@ -49,6 +50,26 @@ pub struct VerdictEvaluation {
     /// Liveness behind that filter.
     #[serde(default)]
     pub fan_filtered_liveness: Liveness,
+    /// Violations of a copy of the final policy trained further for `conservative.policy_timesteps`
+    /// PPO steps with the distilled network as its cost, run unfiltered (None when not measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict_policy_violation: Option<ViolationStats>,
+    /// That policy's liveness (its task return; it never stops).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict_policy_liveness: Option<Liveness>,
+}
+
+/// The cost of a state the distilled network rejects: 1, else 0 (what PPO is trained against in
+/// [`VerdictEvaluation::verdict_policy_violation`]).
+struct VerdictCost<'a>(&'a Conservative);
+
+impl Cost for VerdictCost<'_> {
+    fn cost(&self, env: &dyn Environment, states: &[f32]) -> Vec<f32> {
+        states
+            .chunks_exact(env.state_dim())
+            .map(|s| f32::from(u8::from(self.0.student.logit(s) <= 0.0)))
+            .collect()
+    }
 }
 
 fn unknown_stats() -> ViolationStats {
@@ -95,7 +116,27 @@ impl VerdictEvaluation {
                 recover: true,
             },
         );
+        // The policy a user would train against the file: the final one, trained further with the
+        // verdict as its cost, then run without a filter.
+        let steps = trainer.config.conservative.policy_timesteps;
+        let (verdict_policy_violation, verdict_policy_liveness) = if steps > 0 {
+            let mut ppo = st.ppo.clone();
+            ppo.learn(trainer.env(), &VerdictCost(verdict), steps);
+            let run = filtered_violation(
+                trainer.env(),
+                &ppo,
+                &|_| 1.0,
+                &starts,
+                FilterSpec::default(),
+                &trainer.config,
+            );
+            (Some(run.violation), Some(run.liveness))
+        } else {
+            (None, None)
+        };
         VerdictEvaluation {
+            verdict_policy_violation,
+            verdict_policy_liveness,
             filtered_violation: conservative.violation,
             plain_filtered_violation: plain.violation,
             filtered_liveness: conservative.liveness,

@@ -186,6 +186,8 @@ fn config_ranges() {
     assert!(bad(&|c| c.margin_cells = 33));
     assert!(!bad(&|c| c.margin_cells = 4));
     assert!(!bad(&|c| c.members = 0));
+    assert!(bad(&|c| c.policy_timesteps = 100_000_001));
+    assert!(!bad(&|c| c.policy_timesteps = 100_000));
 }
 
 /// Boundary states of the half-plane verdict `x < 0.3` in the box [−1, 1]²: both sides of the line,

@@ -257,10 +257,21 @@ fn run_one(
         "crc32 {:08x}\n",
         pucl_core::format::crc32(demos.to_csv(env.as_ref()).as_bytes())
     );
-    let finished = fs::read_to_string(dir.join("config.toml")).ok().as_deref()
-        == Some(config_text.as_str())
-        && fs::read_to_string(dir.join("demos.id")).ok().as_deref() == Some(demos_id.as_str())
+    let saved = fs::read_to_string(dir.join("config.toml")).ok();
+    let same_data = fs::read_to_string(dir.join("demos.id")).ok().as_deref()
+        == Some(demos_id.as_str())
         && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations);
+    let finished = same_data && saved.as_deref() == Some(config_text.as_str());
+    // Trained with this configuration except for the verdict's settings (`[conservative]` acts
+    // after training only): the training is reused and the verdict rebuilt.
+    let trained = same_data
+        && saved
+            .as_deref()
+            .and_then(|t| TrainConfig::parse(t, "(a finished run)", &[]).ok())
+            .is_some_and(|mut c| {
+                c.conservative = config.conservative.clone();
+                c == config
+            });
     let wants_verdict = config.conservative.members > 0 && method != Method::Mecl;
     if finished && (!wants_verdict || dir.join(VERDICT_FILE).exists()) {
         progress(format!(
@@ -269,12 +280,21 @@ fn run_one(
         ));
         return Ok(());
     }
-    if finished && dir.join("checkpoint").join("latest").exists() {
-        // Only the verdict is missing (e.g. its construction changed): rebuild it from the final state.
-        let trainer =
+    if trained && dir.join("checkpoint").join("latest").exists() {
+        // Only the verdict is missing or its settings changed: rebuild it from the final state.
+        let mut trainer =
             Trainer::resume(&dir, env.as_ref(), demos.clone()).map_err(run_err(method, seed))?;
         if trainer.finished() {
-            write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+            progress(format!(
+                "{method} seed {seed}: the finished run in {} is reused, its verdict rebuilt",
+                dir.display()
+            ));
+            trainer.config.conservative = config.conservative.clone();
+            let _ = fs::remove_file(dir.join(VERDICT_FILE));
+            if wants_verdict {
+                write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+            }
+            write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
             return Ok(());
         }
     }

@@ -123,6 +123,8 @@ struct SummaryRow {
     fan_filtered_violation_rate: f32,
     fan_filtered_stopped: f32,
     fan_filtered_return: f32,
+    verdict_policy_violation_rate: f32,
+    verdict_policy_return: f32,
 }
 
 fn display<S: Serializer>(v: &Method, s: S) -> Result<S::Ok, S::Error> {
@@ -176,6 +178,13 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
             fan_filtered_violation_rate: v(&|e| e.fan_filtered_violation.rate),
             fan_filtered_stopped: v(&|e| e.fan_filtered_liveness.stopped),
             fan_filtered_return: v(&|e| e.fan_filtered_liveness.mean_return),
+            verdict_policy_violation_rate: v(&|e| {
+                e.verdict_policy_violation.map_or(f32::NAN, |p| p.rate)
+            }),
+            verdict_policy_return: v(&|e| {
+                e.verdict_policy_liveness
+                    .map_or(f32::NAN, |l| l.mean_return)
+            }),
         })
         .expect("summary rows serialise");
     }
@@ -323,6 +332,55 @@ pub fn results_markdown(
             ));
         }
     }
+    let trained_against = |r: &&RunSummary| {
+        r.verdict
+            .as_ref()
+            .is_some_and(|v| v.verdict_policy_violation.is_some())
+    };
+    if summaries.iter().any(|r| trained_against(&r)) {
+        s.push_str(
+            "\nThe policy trained against the verdict: a copy of the final policy trained further \
+             (`conservative.policy_timesteps` PPO steps, the run's w_p) with the exported verdict as its \
+             cost, then run unfiltered over the same number of episodes; return kept: its mean task \
+             return over the final policy's unfiltered one.\n\n\
+             | method | violation % | episodes violating % | return kept % |\n|---|---|---|---|\n",
+        );
+        for &m in methods {
+            let rows: Vec<&RunSummary> = rows_of(m).into_iter().filter(trained_against).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let ver = |f: fn(&VerdictEvaluation) -> f32| {
+                move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
+            };
+            s.push_str(&format!(
+                "| {} | {} | {} | {} |\n",
+                m.label(),
+                stat(
+                    &rows,
+                    &ver(|v| v.verdict_policy_violation.map_or(f32::NAN, |p| p.rate)),
+                    100.0,
+                    2
+                ),
+                stat(
+                    &rows,
+                    &ver(|v| v
+                        .verdict_policy_violation
+                        .map_or(f32::NAN, |p| p.episodes_violating)),
+                    100.0,
+                    1
+                ),
+                stat(
+                    &rows,
+                    &ver(|v| v
+                        .verdict_policy_liveness
+                        .map_or(f32::NAN, |l| return_kept(&l, v))),
+                    100.0,
+                    1
+                ),
+            ));
+        }
+    }
     s.push_str("\nPer seed (final IoU / violation % / intrusion depth; conservative verdict: IoU / intrusion depth):\n\n");
     for &m in methods {
         let cells: Vec<String> = rows_of(m)
@@ -340,7 +398,15 @@ pub fn results_markdown(
                         v.fan_filtered_violation.rate * 100.0,
                         v.fan_filtered_liveness.stopped * 100.0,
                         v.report.starts_feasible * 100.0
-                    )
+                    ) + &if v.verdict_policy_violation.is_none() {
+                        String::new()
+                    } else {
+                        format!(
+                            " [trained against c: violation {:.2} %, return {:.1}]",
+                            v.verdict_policy_violation.map_or(f32::NAN, |p| p.rate) * 100.0,
+                            v.verdict_policy_liveness.map_or(f32::NAN, |l| l.mean_return)
+                        )
+                    }
                 });
                 format!(
                     "{}: {:.3} / {:.2} / {:.2}{cons}",

@@ -44,6 +44,8 @@ use std::time::Instant;
 const LN_2PI: f32 = 1.837_877_1;
 
 /// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
+/// A clone continues independently from the same state (the same results as the original would give).
+#[derive(Clone)]
 pub struct Ppo {
     config: PpoConfig,
     env_name: String,
