@@ -4,8 +4,8 @@
 # PU and MECL × five seeds (0-4) on Ant-Wall, with the budgets this project's 2-core machine allows (Point-Circle
 # 10 iterations × 1e5 steps; Point-Obstacle 1e6 + 9 × 2e5 steps; Ant-Wall its built-in 1e6 + 9 × 1.5e5). Finished runs are reused, so an interrupted invocation
 # continues where it stopped. Each run also records the conservative verdict `pucl train` would export
-# (verdict.json) and keeps its final checkpoint (gitignored), from which a missing verdict.json is rebuilt
-# without training again. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
+# (verdict.json) and keeps its final checkpoint (gitignored), from which a missing verdict.json — or one
+# whose [conservative] settings changed — is rebuilt without training again. Needs libmujoco-dev for Ant-Wall (PUCL_SKIP_ANT=1 skips it). Extra
 # arguments go to every `pucl experiment` call (e.g. --jobs 4).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -18,7 +18,11 @@ SEEDS="${PUCL_SEEDS:-10}"
 "$PUCL" experiment --env point-circle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle "$@"
 # The shipped Point-Circle default (PU under the conservative verdict with a margin per cell) over ten seeds.
 "$PUCL" experiment --env point-circle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-cells "$@"
+# The same for this project's learner (the training of point-circle/'s pucl runs, the verdicts of today's defaults).
+"$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-pucl-cells "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
+# The shipped Point-Obstacle default over ten seeds, with checkpoints (point-obstacle/'s runs have none).
+"$PUCL" experiment --env point-obstacle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle-verdict "$@"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
     [ -f models/demos/ant-wall.csv ] || "$PUCL" expert --env ant-wall
