@@ -145,6 +145,11 @@ fn return_kept(filtered: &Liveness, v: &VerdictEvaluation) -> f32 {
     }
 }
 
+/// A verdict figure of a run, for [`stat`] (NaN for a run without a verdict).
+fn ver(f: fn(&VerdictEvaluation) -> f32) -> impl Fn(&RunSummary) -> f64 {
+    move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f64::from(f(v)))
+}
+
 /// `summary.csv`: one row per run (the conservative columns NaN for a run without a verdict).
 pub fn summary_csv(summaries: &[RunSummary]) -> String {
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -293,9 +298,6 @@ pub fn results_markdown(
             if rows.is_empty() {
                 continue;
             }
-            let ver = |f: fn(&VerdictEvaluation) -> f32| {
-                move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
-            };
             s.push_str(&format!(
                 "| {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} → {} | {} / {} | {} | {} |\n",
                 m.label(),
@@ -350,9 +352,6 @@ pub fn results_markdown(
             if rows.is_empty() {
                 continue;
             }
-            let ver = |f: fn(&VerdictEvaluation) -> f32| {
-                move |r: &RunSummary| r.verdict.as_ref().map_or(f64::NAN, |v| f(v) as f64)
-            };
             s.push_str(&format!(
                 "| {} | {} | {} | {} |\n",
                 m.label(),
