@@ -349,3 +349,25 @@ fn the_pid_lagrangian_raises_a_weak_penalty_until_the_policy_stays_out() {
     assert_eq!(resumed_stats.penalty_weight, stats.penalty_weight);
     assert_eq!(record(&resumed), record(&adaptive));
 }
+
+/// A clone continues from the same state independently: trained on, the clone and the original give
+/// the same policy, and training the clone leaves the original as it was.
+#[test]
+fn a_clone_trains_on_as_the_original_would() {
+    let env = Line;
+    let mut agent = Ppo::new(small_config(), &env, 4);
+    agent.learn(&env, &NoCost, 2_000);
+    let (before, std_before) = (mean_return(&agent, &env), agent.std());
+    let mut copy = agent.clone();
+    copy.learn(&env, &TrueCost, 4_000);
+    assert_ne!(copy.std(), std_before, "the clone did not train");
+    assert_eq!(
+        (mean_return(&agent, &env), agent.std()),
+        (before, std_before),
+        "training the clone changed the original"
+    );
+    agent.learn(&env, &TrueCost, 4_000);
+    assert_eq!(agent.std(), copy.std());
+    assert_eq!(mean_return(&agent, &env), mean_return(&copy, &env));
+    assert_eq!(agent.total_timesteps(), copy.total_timesteps());
+}
