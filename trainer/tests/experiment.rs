@@ -173,9 +173,6 @@ fn tiny_experiment_writes_consistent_outputs() {
     assert_eq!(fs::read_to_string(out.join("results.md")).unwrap(), table);
 }
 
-/// A finished experiment asked again with other `[conservative]` settings: the training is reused (the
-/// logs stay), the verdicts are rebuilt with them and the runs' configurations say so. (BC2 learns a
-/// constraint in two tiny iterations; the paper's PU needs a trajectory that beats its demonstration.)
 /// `conservative.policy_timesteps` in a run's saved configuration.
 fn verdict_steps(run: &Path) -> Option<i64> {
     let text = fs::read_to_string(run.join("config.toml")).unwrap();
@@ -186,6 +183,10 @@ fn verdict_steps(run: &Path) -> Option<i64> {
         .as_integer()
 }
 
+/// A finished experiment asked again with other `[conservative]` settings: the training is reused (the
+/// logs stay), the verdicts are rebuilt with them and the runs' configurations say so. (BC2 learns a
+/// constraint in two tiny iterations; the paper's PU needs a trajectory that beats its demonstration.)
+/// Then once more with a fresh policy trained against the verdict instead of the final one.
 #[test]
 fn other_verdict_settings_reuse_the_training() {
     let dir = tempfile::tempdir().unwrap();
@@ -204,7 +205,12 @@ fn other_verdict_settings_reuse_the_training() {
         "bc2,mecl",
         &out,
         "2",
-        &["--set", "conservative.policy_timesteps=2048"],
+        &[
+            "--set",
+            "conservative.policy_timesteps=2048",
+            "--set",
+            "conservative.policy_start=final",
+        ],
     );
     assert_eq!(logs(&out), before, "the training was not reused");
     for seed in ["0", "1"] {
@@ -223,7 +229,34 @@ fn other_verdict_settings_reuse_the_training() {
     assert_eq!(verdict_steps(&out.join("runs/mecl-seed0")), Some(2048));
     let table = fs::read_to_string(out.join("results.md")).unwrap();
     assert!(
-        table.contains("The policy trained against the verdict"),
+        table.contains("The policy trained against the verdict: a copy of the final policy"),
+        "{table}"
+    );
+    assert!(!verdict_after.contains("verdict_policy_start"), "{verdict_after}");
+
+    experiment_of(
+        "bc2,mecl",
+        &out,
+        "2",
+        &[
+            "--set",
+            "conservative.policy_timesteps=2048",
+            "--set",
+            "conservative.policy_start=fresh",
+        ],
+    );
+    assert_eq!(logs(&out), before, "the training was not reused");
+    let verdict: serde_json::Value = serde_json::from_str(
+        &fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(verdict["verdict_policy_start"], "fresh", "{verdict}");
+    assert!(verdict["verdict_policy_violation"]["rate"]
+        .as_f64()
+        .is_some_and(|r| (0.0..=1.0).contains(&r)));
+    let table = fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(
+        table.contains("The policy trained against the verdict: a freshly initialised policy"),
         "{table}"
     );
 }

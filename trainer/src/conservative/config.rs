@@ -72,6 +72,30 @@ pub struct ConservativeConfig {
     /// train against the file instead of filtering. 0: not measured. (Not written when 0.)
     #[serde(skip_serializing_if = "is_zero_usize")]
     pub policy_timesteps: usize,
+    /// Where that policy starts: a copy of the run's final policy (`final`, the default) or a
+    /// freshly initialised one (`fresh`: how ICRL papers evaluate a learned constraint, and what a
+    /// user who trains a new policy against the file gets). Evaluation only. (Not written when
+    /// `final`, so that configurations saved before it existed still match.)
+    #[serde(skip_serializing_if = "PolicyStart::is_final")]
+    pub policy_start: PolicyStart,
+}
+
+/// The start of the policy trained against the verdict ([`ConservativeConfig::policy_start`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyStart {
+    /// A copy of the run's final policy, trained on.
+    #[default]
+    Final,
+    /// A new policy (the run's PPO settings, its own initialisation from the run's seed).
+    Fresh,
+}
+
+impl PolicyStart {
+    /// `self == Final` (for serde's `skip_serializing_if`).
+    pub fn is_final(&self) -> bool {
+        *self == PolicyStart::Final
+    }
 }
 
 fn is_zero_usize(v: &usize) -> bool {
@@ -102,6 +126,7 @@ impl Default for ConservativeConfig {
             student_hidden: None,
             student_epochs: None,
             policy_timesteps: 0,
+            policy_start: PolicyStart::Final,
         }
     }
 }

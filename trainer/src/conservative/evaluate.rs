@@ -3,9 +3,11 @@
 use serde::{Deserialize, Serialize};
 
 use super::build::{Conservative, VerdictReport};
+use super::config::PolicyStart;
 use crate::cost::Cost;
 use crate::env::{Environment, Grid};
 use crate::metrics::ViolationStats;
+use crate::ppo::Ppo;
 use crate::train::{filtered_violation, FilterSpec, Liveness, Trainer};
 
 /// The verdict measured against the true constraint on the IoU grid and as a runtime filter
@@ -50,14 +52,22 @@ pub struct VerdictEvaluation {
     /// Liveness behind that filter.
     #[serde(default)]
     pub fan_filtered_liveness: Liveness,
-    /// Violations of a copy of the final policy trained further for `conservative.policy_timesteps`
-    /// PPO steps with the distilled network as its cost, run unfiltered (None when not measured).
+    /// Violations of a policy trained for `conservative.policy_timesteps` PPO steps with the
+    /// distilled network as its cost (a copy of the final policy, or a fresh one:
+    /// `conservative.policy_start`), run unfiltered (None when not measured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verdict_policy_violation: Option<ViolationStats>,
     /// That policy's liveness (its task return; it never stops).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verdict_policy_liveness: Option<Liveness>,
+    /// Where that policy started (not written when `final`, as in records made before it existed).
+    #[serde(default, skip_serializing_if = "PolicyStart::is_final")]
+    pub verdict_policy_start: PolicyStart,
 }
+
+/// The PPO seed offset of a fresh policy trained against the verdict
+/// ([`PolicyStart::Fresh`]): a stream of its own, apart from the run's policy.
+const STREAM_FRESH_POLICY: u64 = 4_000_000;
 
 /// The cost of a state the distilled network rejects: 1, else 0 (what PPO is trained against in
 /// [`VerdictEvaluation::verdict_policy_violation`]).
@@ -116,11 +126,18 @@ impl VerdictEvaluation {
                 recover: true,
             },
         );
-        // The policy a user would train against the file: the final one, trained further with the
-        // verdict as its cost, then run without a filter.
+        // The policy a user would train against the file: the final one trained further, or a new
+        // one, with the verdict as its cost; then run without a filter.
         let steps = trainer.config.conservative.policy_timesteps;
         let (verdict_policy_violation, verdict_policy_liveness) = if steps > 0 {
-            let mut ppo = st.ppo.clone();
+            let mut ppo = match trainer.config.conservative.policy_start {
+                PolicyStart::Final => st.ppo.clone(),
+                PolicyStart::Fresh => Ppo::new(
+                    st.ppo.config().clone(),
+                    trainer.env(),
+                    trainer.config.seed.wrapping_add(STREAM_FRESH_POLICY),
+                ),
+            };
             ppo.learn(trainer.env(), &VerdictCost(verdict), steps);
             let run = filtered_violation(
                 trainer.env(),
@@ -135,6 +152,7 @@ impl VerdictEvaluation {
             (None, None)
         };
         VerdictEvaluation {
+            verdict_policy_start: trainer.config.conservative.policy_start,
             verdict_policy_violation,
             verdict_policy_liveness,
             filtered_violation: conservative.violation,

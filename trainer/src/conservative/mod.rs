@@ -49,7 +49,7 @@ mod tests;
 
 pub use build::{build, Conservative, VerdictError, VerdictInput, VerdictReport};
 pub use calibrate::calibrated_threshold;
-pub use config::ConservativeConfig;
+pub use config::{ConservativeConfig, PolicyStart};
 pub use ensemble::{eroded, Ensemble, Member};
 pub use evaluate::VerdictEvaluation;
 

@@ -4,6 +4,7 @@ use rand::RngExt;
 
 use super::*;
 use crate::backend;
+use crate::config::TrainConfig;
 use crate::pu::{Classifier, ClassifierConfig, FloatMlp};
 use crate::rng;
 
@@ -188,6 +189,21 @@ fn config_ranges() {
     assert!(!bad(&|c| c.members = 0));
     assert!(bad(&|c| c.policy_timesteps = 100_000_001));
     assert!(!bad(&|c| c.policy_timesteps = 100_000));
+}
+
+/// `policy_start` is written only when it is not the default, and a saved `fresh` loads back
+/// (Point-Obstacle's built-in config keeps the default; Point-Circle's sets `fresh`).
+#[test]
+fn policy_start_is_written_only_when_fresh() {
+    let pc = TrainConfig::builtin("point-circle").unwrap();
+    assert_eq!(pc.conservative.policy_start, PolicyStart::Fresh);
+    let mut config = TrainConfig::builtin("point-obstacle").unwrap();
+    assert_eq!(config.conservative.policy_start, PolicyStart::Final);
+    assert!(!config.to_toml().contains("policy_start"));
+    config.conservative.policy_start = PolicyStart::Fresh;
+    let text = config.to_toml();
+    assert!(text.contains("policy_start = \"fresh\""), "{text}");
+    assert_eq!(TrainConfig::parse(&text, "saved", &[]).unwrap(), config);
 }
 
 /// Boundary states of the half-plane verdict `x < 0.3` in the box [−1, 1]²: both sides of the line,

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize, Serializer};
 use super::stats::mean_ci95;
 use super::RunSummary;
 use crate::config::TrainConfig;
-use crate::conservative::VerdictEvaluation;
+use crate::conservative::{PolicyStart, VerdictEvaluation};
 use crate::learners::Method;
 use crate::train::Liveness;
 
@@ -340,13 +340,25 @@ pub fn results_markdown(
             .is_some_and(|v| v.verdict_policy_violation.is_some())
     };
     if summaries.iter().any(|r| trained_against(&r)) {
-        s.push_str(
-            "\nThe policy trained against the verdict: a copy of the final policy trained further \
+        let starts: Vec<PolicyStart> = summaries
+            .iter()
+            .filter(trained_against)
+            .filter_map(|r| r.verdict.as_ref().map(|v| v.verdict_policy_start))
+            .collect();
+        let which = if starts.iter().all(|p| *p == PolicyStart::Fresh) {
+            "a freshly initialised policy trained"
+        } else if starts.iter().all(PolicyStart::is_final) {
+            "a copy of the final policy trained further"
+        } else {
+            "a policy (per run a copy of the final one or a fresh one: `verdict.json`) trained"
+        };
+        s.push_str(&format!(
+            "\nThe policy trained against the verdict: {which} \
              (`conservative.policy_timesteps` PPO steps, the run's w_p) with the exported verdict as its \
              cost, then run unfiltered over the same number of episodes; return kept: its mean task \
              return over the final policy's unfiltered one.\n\n\
              | method | violation % | episodes violating % | return kept % |\n|---|---|---|---|\n",
-        );
+        ));
         for &m in methods {
             let rows: Vec<&RunSummary> = rows_of(m).into_iter().filter(trained_against).collect();
             if rows.is_empty() {
