@@ -3,8 +3,8 @@
 use anyhow::{bail, Context as _, Result};
 use clap::{Parser, Subcommand};
 use pucl_trainer::atomic::write_atomic;
-use pucl_trainer::conservative::PolicyStart;
 use pucl_trainer::config::TrainConfig;
+use pucl_trainer::conservative::PolicyStart;
 use pucl_trainer::demos::Demonstrations;
 use pucl_trainer::env::{by_name, Variant};
 use pucl_trainer::expert::{self, ExpertConfig};
