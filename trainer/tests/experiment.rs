@@ -197,21 +197,22 @@ fn other_verdict_settings_reuse_the_training() {
             .map(|r| fs::read_to_string(p.join(format!("runs/{r}/log.csv"))).unwrap())
             .collect()
     };
+    // Again, the policy trained against the verdict for 2048 steps from `start`.
+    let against_verdict = |start: &str| {
+        let start = format!("conservative.policy_start={start}");
+        let args = [
+            "--set",
+            "conservative.policy_timesteps=2048",
+            "--set",
+            &start,
+        ];
+        experiment_of("bc2,mecl", &out, "2", &args);
+    };
     experiment_of("bc2,mecl", &out, "2", &[]);
     assert_eq!(verdict_steps(&out.join("runs/bc2-seed0")), None);
     let before = logs(&out);
     let verdict_before = fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap();
-    experiment_of(
-        "bc2,mecl",
-        &out,
-        "2",
-        &[
-            "--set",
-            "conservative.policy_timesteps=2048",
-            "--set",
-            "conservative.policy_start=final",
-        ],
-    );
+    against_verdict("final");
     assert_eq!(logs(&out), before, "the training was not reused");
     for seed in ["0", "1"] {
         let run = out.join(format!("runs/bc2-seed{seed}"));
@@ -232,24 +233,16 @@ fn other_verdict_settings_reuse_the_training() {
         table.contains("The policy trained against the verdict: a copy of the final policy"),
         "{table}"
     );
-    assert!(!verdict_after.contains("verdict_policy_start"), "{verdict_after}");
-
-    experiment_of(
-        "bc2,mecl",
-        &out,
-        "2",
-        &[
-            "--set",
-            "conservative.policy_timesteps=2048",
-            "--set",
-            "conservative.policy_start=fresh",
-        ],
+    assert!(
+        !verdict_after.contains("verdict_policy_start"),
+        "{verdict_after}"
     );
+
+    against_verdict("fresh");
     assert_eq!(logs(&out), before, "the training was not reused");
-    let verdict: serde_json::Value = serde_json::from_str(
-        &fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap(),
-    )
-    .unwrap();
+    let verdict: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap())
+            .unwrap();
     assert_eq!(verdict["verdict_policy_start"], "fresh", "{verdict}");
     assert!(verdict["verdict_policy_violation"]["rate"]
         .as_f64()
