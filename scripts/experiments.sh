@@ -21,7 +21,7 @@ SEEDS="${PUCL_SEEDS:-10}"
 # The same for this project's learner (the training of point-circle/'s pucl runs, the verdicts of today's defaults).
 "$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-pucl-cells "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
-# The shipped Point-Obstacle default over ten seeds, with checkpoints (point-obstacle/'s runs have none).
+# The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
 "$PUCL" experiment --env point-obstacle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle-verdict "$@"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
