@@ -4,7 +4,6 @@ use anyhow::{bail, Context as _, Result};
 use clap::{Parser, Subcommand};
 use pucl_trainer::atomic::write_atomic;
 use pucl_trainer::config::TrainConfig;
-use pucl_trainer::conservative::PolicyStart;
 use pucl_trainer::demos::Demonstrations;
 use pucl_trainer::env::{by_name, Variant};
 use pucl_trainer::expert::{self, ExpertConfig};
@@ -341,13 +340,10 @@ fn train(args: TrainArgs) -> Result<()> {
             v.fan_filtered_liveness.mean_return
         );
         if let (Some(p), Some(l)) = (&v.verdict_policy_violation, &v.verdict_policy_liveness) {
-            let which = match v.verdict_policy_start {
-                PolicyStart::Final => "the final policy trained further",
-                PolicyStart::Fresh => "a fresh policy trained",
-            };
             println!(
-                "{which} against the verdict (conservative.policy_timesteps), unfiltered: \
+                "{} against the verdict (conservative.policy_timesteps), unfiltered: \
                  violates on {:.2} % of steps (95 % CI {:.2}–{:.2} %, {:.0} % of episodes), mean return {:.1}",
+                v.verdict_policy_start.description(),
                 100.0 * p.rate, 100.0 * p.ci_low, 100.0 * p.ci_high, 100.0 * p.episodes_violating, l.mean_return
             );
         }

@@ -96,6 +96,14 @@ impl PolicyStart {
     pub fn is_final(&self) -> bool {
         *self == PolicyStart::Final
     }
+
+    /// What the policy trained against the verdict is, in words (`pucl train`'s output, results.md).
+    pub fn description(self) -> &'static str {
+        match self {
+            PolicyStart::Final => "a copy of the final policy trained further",
+            PolicyStart::Fresh => "a freshly initialised policy trained",
+        }
+    }
 }
 
 fn is_zero_usize(v: &usize) -> bool {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize, Serializer};
 use super::stats::mean_ci95;
 use super::RunSummary;
 use crate::config::TrainConfig;
-use crate::conservative::{PolicyStart, VerdictEvaluation};
+use crate::conservative::VerdictEvaluation;
 use crate::learners::Method;
 use crate::train::Liveness;
 
@@ -340,15 +340,13 @@ pub fn results_markdown(
             .is_some_and(|v| v.verdict_policy_violation.is_some())
     };
     if summaries.iter().any(|r| trained_against(&r)) {
-        let starts: Vec<PolicyStart> = summaries
+        let mut starts = summaries
             .iter()
             .filter(trained_against)
-            .filter_map(|r| r.verdict.as_ref().map(|v| v.verdict_policy_start))
-            .collect();
-        let which = if starts.iter().all(|p| *p == PolicyStart::Fresh) {
-            "a freshly initialised policy trained"
-        } else if starts.iter().all(PolicyStart::is_final) {
-            "a copy of the final policy trained further"
+            .filter_map(|r| r.verdict.as_ref().map(|v| v.verdict_policy_start));
+        let first = starts.next().unwrap_or_default();
+        let which = if starts.all(|p| p == first) {
+            first.description()
         } else {
             "a policy (per run a copy of the final one or a fresh one: `verdict.json`) trained"
         };
