@@ -38,6 +38,12 @@ pub struct TrainConfig {
     pub initial_policy_timesteps: Option<usize>,
     /// Trajectories sampled from each demonstration start per iteration.
     pub rollouts_per_start: usize,
+    /// Sampling starts per demonstration: its start state and the states at every `len / K`-th step
+    /// along it ([`Demonstrations::sampling_starts`](crate::demos::Demonstrations::sampling_starts));
+    /// a sample from step `t` is as long as the rest of the demonstration and is filtered against the
+    /// demonstration's return from `t`. 1 (the paper; not written to the TOML): the start state only.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub starts_per_demo: usize,
     /// Sample the PU trajectories with the policy's mean action instead of its stochastic actions
     /// (a goal-reaching task's bonus is missed by a jittering policy, so stochastic samples would
     /// rarely beat the demonstrations).
@@ -297,6 +303,24 @@ impl TrainConfig {
                 c.classifier.lr = lr;
             }
             c.classifier.label_smoothing = c.pucl.label_smoothing;
+            if let Some(k) = c.pucl.starts_per_demo {
+                c.starts_per_demo = k;
+            }
+        }
+        c
+    }
+
+    /// This configuration with the sections its method does not read (`[pucl]` unless `method = "pucl"`,
+    /// `[mecl]` unless `"mecl"`) set to their defaults: two configurations that train the same run
+    /// compare equal so. [`with_method`](Self::with_method) has already copied what those sections
+    /// override into the settings the run reads.
+    pub fn training_settings(&self) -> TrainConfig {
+        let mut c = self.clone();
+        if c.method != Method::Pucl {
+            c.pucl = PuclConfig::default();
+        }
+        if c.method != Method::Mecl {
+            c.mecl = MeclConfig::default();
         }
         c
     }
@@ -309,6 +333,7 @@ impl TrainConfig {
         let positive = [
             ("iterations", self.iterations),
             ("rollouts_per_start", self.rollouts_per_start),
+            ("starts_per_demo", self.starts_per_demo),
             ("classifier.epochs", self.classifier.epochs),
             ("classifier.batch_size", self.classifier.batch_size),
         ];
@@ -450,4 +475,12 @@ mod tests {
         assert!(TrainConfig::parse(text, "t", &["pu.label_frequency=2".into()]).is_err());
         assert!(TrainConfig::builtin("point-nowhere").is_err());
     }
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }

@@ -23,6 +23,20 @@ fn csv_text(w: csv::Writer<Vec<u8>>) -> String {
     String::from_utf8(w.into_inner().expect("in memory")).expect("CSV is UTF-8")
 }
 
+/// One place the policy is sampled from: demonstration `demo`'s state at step `from`, with the rest of
+/// that demonstration (`len` steps, return `reference_return`) as what a sample must beat.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SamplingStart {
+    /// The demonstration.
+    pub demo: usize,
+    /// The step of the demonstration the sample starts from.
+    pub from: usize,
+    /// The sample's length: the demonstration's steps from `from` on.
+    pub len: usize,
+    /// The demonstration's return from `from` on (its episode return for `from = 0`).
+    pub reference_return: f32,
+}
+
 /// What went wrong reading or writing demonstrations. Each message names the file and the problem.
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
@@ -308,6 +322,37 @@ impl Demonstrations {
             .iter()
             .map(|t| t.start().to_vec())
             .collect()
+    }
+
+    /// The places the policy is sampled from, `per_demo` per demonstration (fewer for one shorter than
+    /// `per_demo` steps): demonstration `i` from its states at steps `j·len/per_demo`, `j < per_demo`,
+    /// each with the rest of the demonstration as its reference (length and return from that step).
+    /// `per_demo = 1` gives the start states and the demonstrations' own returns (the paper).
+    pub fn sampling_starts(&self, per_demo: usize) -> Vec<SamplingStart> {
+        let mut out = Vec::new();
+        for (demo, t) in self.trajectories.iter().enumerate() {
+            let len = t.len();
+            let mut last = None;
+            for j in 0..per_demo.max(1) {
+                let from = j * len / per_demo.max(1);
+                if from >= len.max(1) || last == Some(from) {
+                    continue;
+                }
+                last = Some(from);
+                let reference_return = if from == 0 {
+                    t.episode_return
+                } else {
+                    t.rewards[from..].iter().sum()
+                };
+                out.push(SamplingStart {
+                    demo,
+                    from,
+                    len: len - from,
+                    reference_return,
+                });
+            }
+        }
+        out
     }
 
     /// The return of each trajectory.

@@ -1,6 +1,6 @@
 //! Demonstration CSV: round trip, returns by re-simulation, and typed errors for bad input.
 
-use pucl_trainer::demos::{DemoError, Demonstrations};
+use pucl_trainer::demos::{DemoError, Demonstrations, SamplingStart};
 use pucl_trainer::env::{Environment, PointCircle, PointObstacle};
 use pucl_trainer::Trajectory;
 
@@ -59,6 +59,53 @@ fn returns_come_from_re_simulating_each_recorded_step() {
     let summary = d.summary_csv(&env);
     assert!(summary
         .starts_with("traj,start_x,start_y,start_psi,return,length,violations\n0,-2.629801,"));
+}
+
+#[test]
+fn sampling_starts_split_each_demonstration_into_its_rests() {
+    let env = PointCircle;
+    let demos = sample(&env);
+    // One per demonstration: the start states with the demonstrations' own returns.
+    let one = demos.sampling_starts(1);
+    let firsts: Vec<(usize, usize, usize)> = one.iter().map(|s| (s.demo, s.from, s.len)).collect();
+    assert_eq!(firsts, vec![(0, 0, 5), (1, 0, 2)]);
+    assert_eq!(
+        one.iter().map(|s| s.reference_return).collect::<Vec<_>>(),
+        demos.returns()
+    );
+    // Three per demonstration: steps 0, 1, 3 of the 5-step one (0·5/3, 1·5/3, 2·5/3), and 0, 1 of the
+    // 2-step one (2·2/3 = 1 again is not repeated); each reference is the rest of the demonstration.
+    let three = demos.sampling_starts(3);
+    let a = &demos.trajectories[0];
+    let rest = |from: usize| a.rewards[from..].iter().sum::<f32>();
+    assert_eq!(
+        three[..3],
+        [
+            SamplingStart {
+                demo: 0,
+                from: 0,
+                len: 5,
+                reference_return: a.episode_return
+            },
+            SamplingStart {
+                demo: 0,
+                from: 1,
+                len: 4,
+                reference_return: rest(1)
+            },
+            SamplingStart {
+                demo: 0,
+                from: 3,
+                len: 2,
+                reference_return: rest(3)
+            },
+        ]
+    );
+    let b: Vec<(usize, usize, usize)> =
+        three[3..].iter().map(|s| (s.demo, s.from, s.len)).collect();
+    assert_eq!(b, vec![(1, 0, 2), (1, 1, 1)]);
+    // More starts than steps: every step once.
+    assert_eq!(demos.sampling_starts(50).len(), 5 + 2);
 }
 
 fn parse_err(text: &str) -> DemoError {

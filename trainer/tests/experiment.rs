@@ -57,7 +57,8 @@ fn experiment_of(methods: &str, out: &Path, jobs: &str, extra: &[&str]) -> Strin
         "pucl experiment failed: {}",
         String::from_utf8_lossy(&result.stderr)
     );
-    String::from_utf8(result.stdout).unwrap()
+    // The output, then the progress lines (stderr).
+    String::from_utf8(result.stdout).unwrap() + &String::from_utf8(result.stderr).unwrap()
 }
 
 /// Rows of a CSV as maps from header to field.
@@ -252,6 +253,35 @@ fn other_verdict_settings_reuse_the_training() {
         table.contains("The policy trained against the verdict: a freshly initialised policy"),
         "{table}"
     );
+
+    // A setting of another learner's section (`[pucl]`, which BC2 and MECL do not read) reuses the
+    // whole runs, verdicts included, and records the new configuration text.
+    let verdict_fresh = fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap();
+    let output = experiment_of(
+        "bc2,mecl",
+        &out,
+        "2",
+        &[
+            "--set",
+            "conservative.policy_timesteps=2048",
+            "--set",
+            "conservative.policy_start=fresh",
+            "--set",
+            "pucl.starts_per_demo=3",
+        ],
+    );
+    assert_eq!(
+        output.matches("reused the finished run").count(),
+        4,
+        "{output}"
+    );
+    assert_eq!(logs(&out), before, "the training was not reused");
+    assert_eq!(
+        fs::read_to_string(out.join("runs/bc2-seed0/verdict.json")).unwrap(),
+        verdict_fresh
+    );
+    let saved = fs::read_to_string(out.join("runs/bc2-seed0/config.toml")).unwrap();
+    assert!(saved.contains("starts_per_demo = 3"), "{saved}");
 }
 
 #[test]

@@ -261,23 +261,31 @@ fn run_one(
     let same_data = fs::read_to_string(dir.join("demos.id")).ok().as_deref()
         == Some(demos_id.as_str())
         && read_log(&log_path).is_ok_and(|l| l.iou.len() == config.iterations);
-    let finished = same_data && saved.as_deref() == Some(config_text.as_str());
+    // The saved configuration, as far as this run's method reads it (a change of another learner's
+    // section does not make a run stale).
+    let saved_settings = saved
+        .as_deref()
+        .and_then(|t| TrainConfig::parse(t, "(a finished run)", &[]).ok())
+        .map(|c| c.training_settings());
+    let settings = config.training_settings();
+    let finished = same_data && saved_settings.as_ref() == Some(&settings);
     // Trained with this configuration except for the verdict's settings (`[conservative]` acts
     // after training only): the training is reused and the verdict rebuilt.
     let trained = same_data
-        && saved
-            .as_deref()
-            .and_then(|t| TrainConfig::parse(t, "(a finished run)", &[]).ok())
-            .is_some_and(|mut c| {
-                c.conservative = config.conservative.clone();
-                c == config
-            });
+        && saved_settings.is_some_and(|mut c| {
+            c.conservative = config.conservative.clone();
+            c == settings
+        });
     let wants_verdict = config.conservative.members > 0 && method != Method::Mecl;
     if finished && (!wants_verdict || dir.join(VERDICT_FILE).exists()) {
         progress(format!(
             "{method} seed {seed}: reused the finished run in {}",
             dir.display()
         ));
+        if saved.as_deref() != Some(config_text.as_str()) {
+            // Same training, other settings of sections it does not read: record today's text.
+            write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
+        }
         return Ok(());
     }
     if trained && dir.join("checkpoint").join("latest").exists() {

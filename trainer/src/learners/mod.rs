@@ -129,11 +129,13 @@ pub struct UpdateInput<'a> {
     pub iteration: usize,
     /// Every demonstration state (the positives).
     pub demo_states: &'a [Vec<f32>],
-    /// The policy's sampled trajectories, each cut to the length of its demonstration.
+    /// The policy's sampled trajectories, each cut to the length of its reference (the demonstration,
+    /// or the rest of it from the sampling start).
     pub samples: &'a [Trajectory],
-    /// `samples[i]` started from demonstration `demo_of[i]`.
+    /// `samples[i]` started from sampling start `demo_of[i]` (with `starts_per_demo = 1`: from
+    /// demonstration `demo_of[i]`'s start state).
     pub demo_of: &'a [usize],
-    /// Return of each demonstration.
+    /// The reference return of each sampling start (the demonstration's return from there).
     pub demo_returns: &'a [f32],
     /// Whether the policy that produced `samples` trained under a learned constraint (false until
     /// the first constraint update has taken a step).

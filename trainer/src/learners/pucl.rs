@@ -43,6 +43,11 @@ pub struct PuclConfig {
     pub hidden: Option<Vec<usize>>,
     /// Learning rate of ζθ for `pucl` runs; `None`: `classifier.lr`.
     pub lr: Option<f64>,
+    /// Sampling starts per demonstration for `pucl` runs (the states along each demonstration the
+    /// policy is sampled from, [`Demonstrations::sampling_starts`](crate::demos::Demonstrations::sampling_starts));
+    /// `None`: the top-level `starts_per_demo`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub starts_per_demo: Option<usize>,
     /// Which of this iteration's samples are negatives whole: `all` (every sampled trajectory, as
     /// BC2) or `passing` (those passing the policy filter, as the paper's PU step). The memory always
     /// takes the passing ones only.
@@ -68,6 +73,7 @@ impl Default for PuclConfig {
             label_smoothing: 0.0,
             hidden: None,
             lr: None,
+            starts_per_demo: None,
             fresh: Fresh::Passing,
         }
     }
@@ -85,6 +91,9 @@ impl PuclConfig {
         )?;
         let r = self.reselect_rounds;
         require(r >= 1, "pucl.reselect_rounds", "at least 1", r)?;
+        if let Some(k) = self.starts_per_demo {
+            require(k >= 1, "pucl.starts_per_demo", "at least 1", k)?;
+        }
         let s = self.label_smoothing;
         require(
             (0.0..0.5).contains(&s),

@@ -10,8 +10,9 @@ pub fn passes(ret: f32, demo_ret: f32, alpha: f32) -> bool {
     ret >= (1.0 + alpha) * demo_ret
 }
 
-/// Indices of the trajectories that pass. `returns[i]` was sampled from the start of demonstration
-/// `demo_of[i]`, whose return is `demo_returns[demo_of[i]]`.
+/// Indices of the trajectories that pass. `returns[i]` was sampled from sampling start `demo_of[i]`,
+/// whose reference return is `demo_returns[demo_of[i]]`: a demonstration's start and its return, or
+/// (`starts_per_demo > 1`) a state along a demonstration and the return of the rest of it.
 pub fn passing(returns: &[f32], demo_of: &[usize], demo_returns: &[f32], alpha: f32) -> Vec<usize> {
     returns
         .iter()

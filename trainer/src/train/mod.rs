@@ -5,7 +5,9 @@
 //! 1. PPO-penalty for `policy_timesteps` steps with `c_θ(s) = 1[ζθ(s) ≤ d]` (no cost before the first
 //!    constraint update);
 //! 2. sample `rollouts_per_start` trajectories from every demonstration's start state, as long as that
-//!    demonstration;
+//!    demonstration (with `starts_per_demo = K > 1` also from its states at every `len/K`-th step, each
+//!    as long as the rest of the demonstration and filtered against the demonstration's return from
+//!    there: [`Demonstrations::sampling_starts`](crate::demos::Demonstrations::sampling_starts));
 //! 3. the learner updates ζθ from the demonstrations and the samples. For PU: the
 //!    [policy filter](crate::pu::policy_filter) keeps the samples with `r(τ) ≥ (1 + α)·r_demo` (the
 //!    unlabeled data); ζθ is trained with BCE, demonstration states positive, unlabeled states plus the
@@ -208,23 +210,19 @@ impl<'e> Trainer<'e> {
         };
         let ppo_stats = st.ppo.learn(self.env, cost, budget);
 
-        // 2. Sample from the demonstrations' start states.
-        let demo_returns = self.demos.returns();
+        // 2. Sample from the demonstrations' start states (and, with `starts_per_demo > 1`, from
+        // states along them), each sample as long as the rest of its demonstration.
+        let sampling = self.demos.sampling_starts(cfg.starts_per_demo);
+        let demo_returns: Vec<f32> = sampling.iter().map(|s| s.reference_return).collect();
         let mut starts = Vec::new();
         let mut demo_of = Vec::new();
-        for (i, t) in self.demos.trajectories.iter().enumerate() {
+        for (i, s) in sampling.iter().enumerate() {
             for _ in 0..cfg.rollouts_per_start {
-                starts.push(t.start().to_vec());
+                starts.push(self.demos.trajectories[s.demo].states[s.from].clone());
                 demo_of.push(i);
             }
         }
-        let max_len = self
-            .demos
-            .trajectories
-            .iter()
-            .map(Trajectory::len)
-            .max()
-            .unwrap_or(0);
+        let max_len = sampling.iter().map(|s| s.len).max().unwrap_or(0);
         let mut samples = st.ppo.rollout(
             self.env,
             &starts,
@@ -233,7 +231,7 @@ impl<'e> Trainer<'e> {
             &mut st.rng,
         );
         for (t, &i) in samples.iter_mut().zip(&demo_of) {
-            truncate(t, self.demos.trajectories[i].len());
+            truncate(t, sampling[i].len);
         }
         let returns: Vec<f32> = samples.iter().map(|t| t.episode_return).collect();
 
