@@ -136,6 +136,36 @@ pub(crate) fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
     y.clamp(ACT_MIN, ACT_MAX) as i16
 }
 
+/// [`mul_hi_round`] of eight lanes by one multiplier `m ≥ 0`, for `|a| < 2^30`: with `A = 2a`,
+/// `⌊(a·m + 2^31) / 2^32⌋ = ⌊(⌊A·m / 2^32⌋ + 1) / 2⌋` (floors nest), and the signed high word
+/// `⌊A·m / 2^32⌋` is the unsigned one of `A mod 2^32` less `m` where `A < 0` (SSE2 has only the
+/// unsigned 32×32→64 multiply, `pmuludq`).
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+fn mul_hi_round_lanes(a: wide::i32x8, m: i32) -> wide::i32x8 {
+    use wide::{i32x8, u32x8};
+    let a2 = a << 1;
+    let high: u32x8 = bytemuck::cast::<_, u32x8>(a2).mul_keep_high(u32x8::splat(m as u32));
+    let q = bytemuck::cast::<_, i32x8>(high) - ((a2 >> 31) & i32x8::splat(m));
+    (q + i32x8::splat(1)) >> 1
+}
+
+/// [`requantise`] of eight accumulators of one channel (one per lane: the batch kernel's states),
+/// bit for bit; the result is an activation per lane (clamped in i16 lanes: saturating to i16 first
+/// changes nothing, the clamp is monotone).
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+pub(crate) fn requantise_lanes(acc: wide::i32x8, m: i32, sigma: i32) -> wide::i16x8 {
+    use wide::{i16x8, i32x8};
+    let t = mul_hi_round_lanes(acc, m);
+    let negative = mul_hi_round_lanes(t << 1, sigma);
+    let y = acc.simd_lt(i32x8::ZERO).select(negative, t);
+    let (lo, hi) = (ACT_MIN as i16, ACT_MAX as i16);
+    i16x8::from_i32x8_saturate(y)
+        .max(i16x8::splat(lo))
+        .min(i16x8::splat(hi))
+}
+
 #[inline(always)]
 fn i32_le<const N: usize>(b: &[u8; N], at: usize) -> i32 {
     match b.get(at..at + 4) {
@@ -391,6 +421,56 @@ mod tests {
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             (self.0 >> 32) as i32
+        }
+    }
+
+    /// The batch kernel's lane requantisation is [`requantise`], bit for bit, over the whole range the
+    /// loader admits (`|acc| < 2^23`, `0 ≤ m < 2^31`, slopes from ReLU to the identity).
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    #[test]
+    fn requantise_lanes_is_requantise_in_every_lane() {
+        let mut g = Lcg(17);
+        let limit = crate::format::LANE_LIMIT;
+        let edges = [
+            0,
+            1,
+            -1,
+            2,
+            -2,
+            limit - 1,
+            -(limit - 1),
+            1 << 22,
+            -(1 << 22),
+            12,
+            -12,
+        ];
+        for round in 0..20_000 {
+            let m = match round % 4 {
+                0 => g.next() & i32::MAX,
+                1 => (g.next() & i32::MAX) >> 8,
+                2 => [0, 1, i32::MAX, 1 << 29, 1 << 30][round / 4 % 5],
+                _ => (g.next() & i32::MAX) >> 20,
+            };
+            let sigma = [
+                0,
+                sigma_of(0.01),
+                sigma_of(0.2),
+                sigma_of(1.0),
+                g.next() & i32::MAX,
+            ][round % 5];
+            let acc: [i32; 8] = core::array::from_fn(|k| match (round + k) % 3 {
+                0 => edges[(round * 8 + k) % edges.len()],
+                1 => g.next() % limit,
+                _ => g.next() % 4096,
+            });
+            let got = requantise_lanes(wide::i32x8::from(acc), m, sigma).to_array();
+            for (k, &a) in acc.iter().enumerate() {
+                assert_eq!(
+                    got[k],
+                    requantise(a, m, sigma),
+                    "acc {a} m {m} sigma {sigma}"
+                );
+            }
         }
     }
 

@@ -47,6 +47,11 @@ impl ConstraintModel<'_> {
             });
         }
         // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
+        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+        if self.kind == ModelKind::Int8 && out.len() >= super::batch::MIN_LANE_BATCH {
+            self.int8_batch_lanes(states, out);
+            return Ok(());
+        }
         let states = states.chunks_exact(n.max(1));
         match self.kind {
             ModelKind::Int8 => self.int8_batch(states, out),

@@ -8,6 +8,8 @@
 //! forward pass); `layer.rs` one stored layer and its public view [`Layer`]; this file the model type,
 //! its accessors, [`StateError`] and [`StateNames`].
 
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod batch;
 mod eval;
 mod layer;
 mod load;
