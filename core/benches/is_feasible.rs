@@ -6,6 +6,8 @@
 //! read from `models/point-obstacle-f32.pucl`), one state and a batch of the 4,096 grid states, each
 //! ending in the verdict `logit > logit(d)`.
 //!
+//! The same through a `HostModel` (one state, the grid, and its construction).
+//!
 //! `cargo bench -p pucl-core --bench is_feasible`
 
 #[path = "../tests/common/random_mlp.rs"]
@@ -15,7 +17,7 @@ use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::{activation, Device, Tensor, TensorData};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use pucl_core::{Channel, ConstraintModel};
+use pucl_core::{Channel, ConstraintModel, HostModel};
 use random_mlp::{RandomMlp, Rng};
 use std::hint::black_box;
 
@@ -58,6 +60,35 @@ fn single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
             black_box(model.is_feasible(black_box(&states[k])))
         })
     });
+}
+
+/// The same through a [`HostModel`] (the int8 network decoded once for the host's vector lanes).
+fn host_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    let host = HostModel::new(&model);
+    let mut k = 0usize;
+    c.bench_function(&format!("HostModel::is_feasible {name}"), |b| {
+        b.iter(|| {
+            k = (k + 1) & 1023;
+            black_box(host.is_feasible(black_box(&states[k])))
+        })
+    });
+}
+
+fn host_batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    let host = HostModel::new(&model);
+    let mut out = vec![false; GRID * GRID];
+    let mut g = c.benchmark_group("HostModel::is_feasible_batch");
+    g.throughput(Throughput::Elements((GRID * GRID) as u64));
+    g.bench_function(format!("{name} grid {}", GRID * GRID), |b| {
+        b.iter(|| {
+            host.is_feasible_batch(black_box(grid), black_box(&mut out))
+                .expect("lengths match");
+            black_box(&out);
+        })
+    });
+    g.finish();
 }
 
 fn batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
@@ -193,6 +224,14 @@ fn bench(c: &mut Criterion) {
     batch(c, "int8 point-circle", CIRCLE, &grid);
     batch(c, "int8 3-16-16-1", &int8, &grid);
     batch(c, "f32 point-obstacle", OBSTACLE_F32, &grid);
+    host_single(c, "int8 point-obstacle", OBSTACLE, &states);
+    host_single(c, "int8 point-circle", CIRCLE, &states);
+    host_batch(c, "int8 point-obstacle", OBSTACLE, &grid);
+    host_batch(c, "int8 point-circle", CIRCLE, &grid);
+    c.bench_function("HostModel::new int8 point-obstacle", |b| {
+        let model = ConstraintModel::from_bytes(OBSTACLE).expect("loads");
+        b.iter(|| black_box(HostModel::new(black_box(&model))))
+    });
     burn_forward(c, &states, &grid);
     c.bench_function("from_bytes int8 3-16-16-1", |b| {
         b.iter(|| black_box(ConstraintModel::from_bytes(black_box(&int8)).is_ok()))

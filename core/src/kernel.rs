@@ -136,29 +136,29 @@ pub(crate) fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
     y.clamp(ACT_MIN, ACT_MAX) as i16
 }
 
-/// [`mul_hi_round`] of eight lanes by one multiplier `m ≥ 0`, for `|a| < 2^30`: with `A = 2a`,
+/// [`mul_hi_round`] lane by lane, for multipliers `m ≥ 0` and `|a| < 2^30`: with `A = 2a`,
 /// `⌊(a·m + 2^31) / 2^32⌋ = ⌊(⌊A·m / 2^32⌋ + 1) / 2⌋` (floors nest), and the signed high word
 /// `⌊A·m / 2^32⌋` is the unsigned one of `A mod 2^32` less `m` where `A < 0` (SSE2 has only the
 /// unsigned 32×32→64 multiply, `pmuludq`).
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
-fn mul_hi_round_lanes(a: wide::i32x8, m: i32) -> wide::i32x8 {
+fn mul_hi_round_lanes(a: wide::i32x8, m: wide::i32x8) -> wide::i32x8 {
     use wide::{i32x8, u32x8};
     let a2 = a << 1;
-    let high: u32x8 = bytemuck::cast::<_, u32x8>(a2).mul_keep_high(u32x8::splat(m as u32));
-    let q = bytemuck::cast::<_, i32x8>(high) - ((a2 >> 31) & i32x8::splat(m));
+    let high: u32x8 = bytemuck::cast::<_, u32x8>(a2).mul_keep_high(bytemuck::cast(m));
+    let q = bytemuck::cast::<_, i32x8>(high) - ((a2 >> 31) & m);
     (q + i32x8::splat(1)) >> 1
 }
 
-/// [`requantise`] of eight accumulators of one channel (one per lane: the batch kernel's states),
-/// bit for bit; the result is an activation per lane (clamped in i16 lanes: saturating to i16 first
+/// [`requantise`] of eight accumulators with their multipliers (eight channels of one state, or one
+/// channel of eight states), bit for bit; the result is an activation per lane (clamped in i16 lanes: saturating to i16 first
 /// changes nothing, the clamp is monotone).
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
-pub(crate) fn requantise_lanes(acc: wide::i32x8, m: i32, sigma: i32) -> wide::i16x8 {
+pub(crate) fn requantise_lanes(acc: wide::i32x8, m: wide::i32x8, sigma: i32) -> wide::i16x8 {
     use wide::{i16x8, i32x8};
     let t = mul_hi_round_lanes(acc, m);
-    let negative = mul_hi_round_lanes(t << 1, sigma);
+    let negative = mul_hi_round_lanes(t << 1, i32x8::splat(sigma));
     let y = acc.simd_lt(i32x8::ZERO).select(negative, t);
     let (lo, hi) = (ACT_MIN as i16, ACT_MAX as i16);
     i16x8::from_i32x8_saturate(y)
@@ -463,8 +463,10 @@ mod tests {
                 1 => g.next() % limit,
                 _ => g.next() % 4096,
             });
-            let got = requantise_lanes(wide::i32x8::from(acc), m, sigma).to_array();
-            for (k, &a) in acc.iter().enumerate() {
+            // Every lane its own multiplier (the one-state kernel) or all the same (the batch).
+            let ms: [i32; 8] = core::array::from_fn(|k| if round % 2 == 0 { m } else { m >> k });
+            let got = requantise_lanes(acc.into(), ms.into(), sigma).to_array();
+            for (k, (&a, &m)) in acc.iter().zip(&ms).enumerate() {
                 assert_eq!(
                     got[k],
                     requantise(a, m, sigma),

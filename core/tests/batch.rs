@@ -1,4 +1,5 @@
-//! `is_feasible_batch` gives, state for state, exactly the verdict of `is_feasible`: on the shipped
+//! `is_feasible_batch` gives, state for state, exactly the verdict of `is_feasible` (and so do
+//! [`HostModel`]'s `is_feasible`, `check` and `is_feasible_batch`, on the host): on the shipped
 //! models (int8 and f32), the hand-made circle model and random MLPs, over states inside and far
 //! outside the calibrated range, with NaN, infinite, subnormal and extreme entries; wrong lengths are
 //! a typed error that leaves `out` untouched.
@@ -7,7 +8,7 @@ mod common;
 
 use common::random_mlp::RandomMlp;
 use proptest::prelude::*;
-use pucl_core::{ConstraintModel, StateError};
+use pucl_core::{ConstraintModel, HostModel, StateError};
 
 static SHIPPED: [(&str, &[u8]); 4] = [
     (
@@ -57,8 +58,18 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
     let mut out = vec![true; states.len() / n];
     m.is_feasible_batch(states, &mut out)
         .expect("lengths match");
+    let host = HostModel::new(m);
+    let mut host_out = vec![true; states.len() / n];
+    host.is_feasible_batch(states, &mut host_out)
+        .expect("lengths match");
     for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
         assert_eq!(b, m.is_feasible(s), "{name}: state {k} = {s:?}");
+        assert_eq!(
+            host.check(s),
+            m.check(s),
+            "{name}: HostModel, state {k} = {s:?}"
+        );
+        assert_eq!(host_out[k], b, "{name}: HostModel batch, state {k} = {s:?}");
     }
 }
 
@@ -133,6 +144,15 @@ fn wrong_lengths_are_an_error_and_leave_out_untouched() {
                 "{name}: {len} entries, {out_len} verdicts"
             );
             assert!(out.iter().all(|&b| b), "{name}: out written on error");
+            assert_eq!(
+                HostModel::new(&m).is_feasible_batch(&states[..len], &mut out),
+                m.is_feasible_batch(&states[..len], &mut out),
+                "{name}: HostModel, {len} entries, {out_len} verdicts"
+            );
+            assert!(
+                out.iter().all(|&b| b),
+                "{name}: HostModel wrote out on error"
+            );
         }
         let mut none: [bool; 0] = [];
         assert_eq!(m.is_feasible_batch(&[], &mut none), Ok(()), "{name}");

@@ -38,21 +38,15 @@ impl ConstraintModel<'_> {
     /// Errors: [`StateError::WrongLength`] when `states.len() ≠ out.len() · state_dim` (`expected` is
     /// `out.len() · state_dim`, `found` is `states.len()`); `out` is then left as it was.
     pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
-        let n = self.state_dim;
-        let expected = out.len().saturating_mul(n);
-        if states.len() != expected {
-            return Err(StateError::WrongLength {
-                expected,
-                found: states.len(),
-            });
-        }
-        // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
+        self.check_batch_lengths(states, out)?;
+        // On the host, larger int8 batches run with the states in vector lanes (`host.rs`).
         #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-        if self.kind == ModelKind::Int8 && out.len() >= super::batch::MIN_LANE_BATCH {
+        if self.kind == ModelKind::Int8 && out.len() >= super::host::MIN_LANE_BATCH {
             self.int8_batch_lanes(states, out);
             return Ok(());
         }
-        let states = states.chunks_exact(n.max(1));
+        // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
+        let states = states.chunks_exact(self.state_dim.max(1));
         match self.kind {
             ModelKind::Int8 => self.int8_batch(states, out),
             ModelKind::F32 => {
@@ -60,6 +54,23 @@ impl ConstraintModel<'_> {
                     *o = matches!(self.check(s), Ok(true));
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// `states` holds `out.len()` states: [`StateError::WrongLength`] (`expected` is
+    /// `out.len() · state_dim`) otherwise.
+    pub(super) fn check_batch_lengths(
+        &self,
+        states: &[f32],
+        out: &[bool],
+    ) -> Result<(), StateError> {
+        let expected = out.len().saturating_mul(self.state_dim);
+        if states.len() != expected {
+            return Err(StateError::WrongLength {
+                expected,
+                found: states.len(),
+            });
         }
         Ok(())
     }

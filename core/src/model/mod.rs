@@ -5,17 +5,20 @@
 //! [`ConstraintModel::is_feasible`] treats as infeasible.
 //!
 //! Files: `load.rs` loading and validation; `eval.rs` the verdict and the logit (int8 kernel driver, f32
-//! forward pass); `layer.rs` one stored layer and its public view [`Layer`]; this file the model type,
+//! forward pass); `host.rs` [`HostModel`] and the batch kernel of x86-64 and AArch64 (decoded weight
+//! table, vector lanes); `layer.rs` one stored layer and its public view [`Layer`]; this file the model type,
 //! its accessors, [`StateError`] and [`StateNames`].
 
-#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-mod batch;
 mod eval;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod host;
 mod layer;
 mod load;
 
 use core::fmt;
 
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+pub use host::HostModel;
 pub use layer::{Channel, Layer};
 
 use crate::format::{f32_at, Activation, ModelKind, Reader, MAX_LAYERS};

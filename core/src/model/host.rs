@@ -1,0 +1,352 @@
+//! [`HostModel`]: the int8 verdict on x86-64 and AArch64 from a decoded weight table, one state with the
+//! channels in vector lanes, many states with the *states* in vector lanes
+//! ([`ConstraintModel::is_feasible_batch`] decodes a table for each call and runs the latter).
+//!
+//! The `.pucl` layout is made for the Cortex-M4 (two int8 weights in one word for `smlal`); decoding
+//! it costs the host more than the arithmetic. The table holds every hidden layer's weights as pairs
+//! `[w(c, 2p), w(c, 2p+1)]` (two i16 in one u32; per input pair `p` the channels `c` side by side),
+//! the activations are kept as the same pairs, and one 16-bit multiply-add (SSE2 `pmaddwd`, NEON
+//! `smull` + pairwise add, AVX2 `vpmaddwd` when the build enables it) forms two exact int8 MACs per
+//! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
+//! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
+
+use wide::{i16x16, i32x8};
+
+use super::layer::pair_biases;
+use super::{ConstraintModel, StateError};
+use crate::format::{f32_at, i32_at, ModelKind, MAX_LAYERS, MAX_SCRATCH};
+use crate::kernel;
+
+/// Vector lanes per pass: eight channels of one state, or one channel of eight states.
+const LANES: usize = 8;
+
+/// Batches of fewer states go one by one through the single-state kernel when the table is decoded
+/// for the call (the value is a round guess, not tuned).
+pub(super) const MIN_LANE_BATCH: usize = 16;
+
+/// Input pairs of a layer at most.
+const MAX_PAIRS: usize = MAX_SCRATCH / 2;
+
+/// Weight pairs of one layer at most: `⌈in⌉₂/2 · ⌈out⌉₈` under the loader's `⌈in⌉₄ + ⌈out⌉₄ ≤
+/// MAX_SCRATCH`.
+const MAX_LAYER_PAIRS: usize = max_layer_pairs();
+
+const fn max_layer_pairs() -> usize {
+    let (mut best, mut a) = (0, 0);
+    while a <= MAX_SCRATCH {
+        let v = (a / 2) * (MAX_SCRATCH - a).next_multiple_of(LANES);
+        if v > best {
+            best = v;
+        }
+        a += 4;
+    }
+    best
+}
+
+/// A [`ConstraintModel`] with its int8 network decoded for the host's vector lanes: the same verdicts,
+/// faster (`cargo bench -p pucl-core --bench is_feasible`). Build it once, after loading
+/// ([`HostModel::new`]); it is about 20 KiB. f32 models are evaluated by the model itself.
+#[derive(Clone, Debug)]
+pub struct HostModel<'a> {
+    model: ConstraintModel<'a>,
+    table: Table,
+}
+
+/// The decoded int8 network: per hidden layer and channel its bias, multiplier and weight pairs; the
+/// output layer's weight pairs and bias.
+#[derive(Clone, Debug)]
+struct Table {
+    /// `pairs[l]`: layer `l`'s input pairs `⌈in_dim/2⌉`; `channels[l]`: `⌈out_dim⌉₈`.
+    pairs: [usize; MAX_LAYERS],
+    channels: [usize; MAX_LAYERS],
+    sigma: [i32; MAX_LAYERS],
+    /// Where layer `l`'s channels start in `bias`/`mult` and its weight pairs in `weights`.
+    channel_at: [usize; MAX_LAYERS],
+    weight_at: [usize; MAX_LAYERS],
+    bias: [i32; MAX_LAYERS * MAX_SCRATCH],
+    mult: [i32; MAX_LAYERS * MAX_SCRATCH],
+    /// Pair `p` of channel `c` of layer `l` at `weight_at[l] + p·channels[l] + c`.
+    weights: [u32; MAX_LAYERS * MAX_LAYER_PAIRS],
+    hidden: usize,
+    out_pairs: usize,
+    out_weights: [u32; MAX_PAIRS],
+    out_bias: i32,
+    threshold: i32,
+}
+
+/// Two i16 in one u32 lane: `lo` in the low half.
+#[inline(always)]
+fn pack(lo: i32, hi: i32) -> u32 {
+    u32::from(lo as u16) | (u32::from(hi as u16) << 16)
+}
+
+/// `v[i]`, or the default past the end.
+#[inline(always)]
+fn at<T: Copy + Default>(v: &[T], i: usize) -> T {
+    v.get(i).copied().unwrap_or_default()
+}
+
+/// Eight consecutive entries of `v` from `i` (zeros past the end).
+#[inline(always)]
+fn eight<T: Copy + Default>(v: &[T], i: usize) -> [T; LANES] {
+    match v.get(i..i + LANES).and_then(|s| s.first_chunk::<LANES>()) {
+        Some(&e) => e,
+        None => [T::default(); LANES],
+    }
+}
+
+impl Table {
+    /// Decodes the int8 network of `m` (the layout of `FORMAT.md`, "Layer").
+    fn new(m: &ConstraintModel<'_>) -> Self {
+        let mut t = Table {
+            pairs: [0; MAX_LAYERS],
+            channels: [0; MAX_LAYERS],
+            sigma: [0; MAX_LAYERS],
+            channel_at: [0; MAX_LAYERS],
+            weight_at: [0; MAX_LAYERS],
+            bias: [0; MAX_LAYERS * MAX_SCRATCH],
+            mult: [0; MAX_LAYERS * MAX_SCRATCH],
+            weights: [0; MAX_LAYERS * MAX_LAYER_PAIRS],
+            hidden: m.layer_count.saturating_sub(1),
+            out_pairs: 0,
+            out_weights: [0; MAX_PAIRS],
+            out_bias: 0,
+            threshold: m.threshold_int,
+        };
+        if m.kind != ModelKind::Int8 {
+            return t;
+        }
+        let (mut c_at, mut w_at) = (0, 0);
+        for (l, v) in m.layers.iter().take(t.hidden).enumerate() {
+            let pairs = v.in_dim.div_ceil(2).min(MAX_PAIRS);
+            // Channels past `out_dim` (up to a multiple of 8) have no weights, bias or multiplier: 0.
+            let channels = v.out_dim.next_multiple_of(LANES).min(MAX_SCRATCH);
+            // Per group of four channels: `pairs` blocks of four words, and one 32-byte record.
+            let (blocks, _) = v.weights.as_chunks::<16>();
+            let (records, _) = v.channels.as_chunks::<32>();
+            for c in 0..v.out_dim.min(channels) {
+                let (g, k) = (c / 4, c % 4);
+                let rec = records.get(g).map_or(&[0u8; 32][..], |r| &r[..]);
+                let (b0, b1) = pair_biases(rec, k / 2);
+                if let (Some(b), Some(mu)) = (t.bias.get_mut(c_at + c), t.mult.get_mut(c_at + c)) {
+                    *b = if k % 2 == 0 { b0 } else { b1 } as i32;
+                    *mu = i32_at(rec, 16 + 4 * k);
+                }
+                for p in 0..pairs {
+                    // The words `W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)`; the channel's weight is half `k % 2`.
+                    let block = blocks.get(g * pairs + p).copied().unwrap_or([0; 16]);
+                    let w = |j: usize| {
+                        let (lo, hi) = kernel::split_word(i32_at(&block, 4 * (2 * j + k / 2)));
+                        if k % 2 == 0 {
+                            lo
+                        } else {
+                            hi
+                        }
+                    };
+                    if let Some(slot) = t.weights.get_mut(w_at + p * channels + c) {
+                        *slot = pack(w(0), w(1));
+                    }
+                }
+            }
+            (t.pairs[l], t.channels[l], t.sigma[l]) = (pairs, channels, v.sigma);
+            (t.channel_at[l], t.weight_at[l]) = (c_at, w_at);
+            c_at += channels;
+            w_at += channels * pairs;
+        }
+        let last = &m.layers[t.hidden.min(MAX_LAYERS - 1)];
+        t.out_pairs = last.in_dim.div_ceil(2).min(MAX_PAIRS);
+        let w = |i: usize| last.weights.get(i).map_or(0, |&b| i32::from(b as i8));
+        for (p, slot) in t.out_weights.iter_mut().take(t.out_pairs).enumerate() {
+            *slot = pack(w(2 * p), w(2 * p + 1));
+        }
+        t.out_bias = last.bias;
+        t
+    }
+
+    /// Layer `l`'s shape and place: `(pairs, channels, channel_at, weight_at, sigma)`.
+    #[inline(always)]
+    fn layer(&self, l: usize) -> (usize, usize, usize, usize, i32) {
+        (
+            at(&self.pairs, l),
+            at(&self.channels, l),
+            at(&self.channel_at, l),
+            at(&self.weight_at, l),
+            at(&self.sigma, l),
+        )
+    }
+
+    /// The output accumulator of one state whose quantised inputs are the pairs `x`.
+    #[inline(always)]
+    fn accumulator(&self, mut x: [u32; MAX_PAIRS]) -> i32 {
+        for l in 0..self.hidden.min(MAX_LAYERS) {
+            let (pairs, channels, c_at, w_at, sigma) = self.layer(l);
+            let mut y = [0u32; MAX_PAIRS];
+            // Eight channels per pass; their outputs are four pairs of the next layer's inputs.
+            for (k, yk) in y.as_chunks_mut::<4>().0.iter_mut().enumerate() {
+                let c = LANES * k;
+                if c >= channels {
+                    break;
+                }
+                let mut acc = i32x8::from(eight(&self.bias, c_at + c));
+                for (p, &xp) in x.iter().enumerate().take(pairs) {
+                    let w: i16x16 = bytemuck::cast(eight(&self.weights, w_at + p * channels + c));
+                    acc += w.dot(bytemuck::cast(i32x8::splat(xp as i32)));
+                }
+                let m = i32x8::from(eight(&self.mult, c_at + c));
+                *yk = bytemuck::cast(kernel::requantise_lanes(acc, m, sigma));
+            }
+            x = y;
+        }
+        let mut acc = self.out_bias;
+        for (&xp, &w) in x.iter().zip(&self.out_weights).take(self.out_pairs) {
+            let (x0, x1, w0, w1) = (xp as i16, (xp >> 16) as i16, w as i16, (w >> 16) as i16);
+            acc = acc.wrapping_add(i32::from(x0) * i32::from(w0) + i32::from(x1) * i32::from(w1));
+        }
+        acc
+    }
+
+    /// Hidden layer `l` for eight states: `x` and `y` hold per pair one lane per state.
+    #[inline(always)]
+    fn lanes_layer(&self, l: usize, x: &[i32x8; MAX_PAIRS], y: &mut [i32x8; MAX_PAIRS]) {
+        let (pairs, channels, c_at, w_at, sigma) = self.layer(l);
+        let x = x.split_at(pairs.min(MAX_PAIRS)).0;
+        for (o, yo) in y.iter_mut().enumerate().take(channels / 2) {
+            let (c0, c1) = (2 * o, 2 * o + 1);
+            let (mut a0, mut a1) = (
+                i32x8::splat(at(&self.bias, c_at + c0)),
+                i32x8::splat(at(&self.bias, c_at + c1)),
+            );
+            for (p, xp) in x.iter().enumerate() {
+                let w = w_at + p * channels;
+                a0 += dot(*xp, at(&self.weights, w + c0));
+                a1 += dot(*xp, at(&self.weights, w + c1));
+            }
+            let m = |c: usize| i32x8::splat(at(&self.mult, c_at + c));
+            let y0 = kernel::requantise_lanes(a0, m(c0), sigma).to_array();
+            let y1 = kernel::requantise_lanes(a1, m(c1), sigma).to_array();
+            // Lane `s`: the pair `[y0[s], y1[s]]` (two unpacks).
+            let pairs: [i16; 2 * LANES] =
+                core::array::from_fn(|j| if j % 2 == 0 { y0[j / 2] } else { y1[j / 2] });
+            *yo = bytemuck::cast(i16x16::from(pairs));
+        }
+    }
+}
+
+/// Two exact int8 MACs per lane: `x` holds an i16 pair per lane, `w` the weight pair of every lane.
+#[inline(always)]
+fn dot(x: i32x8, w: u32) -> i32x8 {
+    let x: i16x16 = bytemuck::cast(x);
+    x.dot(bytemuck::cast(i32x8::splat(w as i32)))
+}
+
+impl<'a> HostModel<'a> {
+    /// Decodes `model`'s int8 network for the host (a copy of the model is kept: it borrows the same
+    /// file bytes).
+    pub fn new(model: &ConstraintModel<'a>) -> Self {
+        HostModel {
+            table: Table::new(model),
+            model: model.clone(),
+        }
+    }
+
+    /// The model this was built from.
+    pub fn model(&self) -> &ConstraintModel<'a> {
+        &self.model
+    }
+
+    /// [`ConstraintModel::is_feasible`]: the same verdict.
+    #[inline]
+    pub fn is_feasible(&self, state: &[f32]) -> bool {
+        matches!(self.check(state), Ok(true))
+    }
+
+    /// [`ConstraintModel::check`]: the same result.
+    #[inline]
+    pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
+        match self.model.kind {
+            ModelKind::Int8 => {
+                self.model.validate_state(state)?;
+                Ok(self.table.accumulator(self.model.input_pairs(state)) >= self.table.threshold)
+            }
+            ModelKind::F32 => self.model.check(state),
+        }
+    }
+
+    /// [`ConstraintModel::is_feasible_batch`]: the same verdicts and errors, eight states per pass.
+    pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
+        match self.model.kind {
+            ModelKind::Int8 => {
+                self.model.check_batch_lengths(states, out)?;
+                self.model.lanes_batch(&self.table, states, out);
+                Ok(())
+            }
+            ModelKind::F32 => self.model.is_feasible_batch(states, out),
+        }
+    }
+}
+
+impl ConstraintModel<'_> {
+    /// The quantised inputs of one state as pairs (the second of an odd count is 0).
+    #[inline(always)]
+    fn input_pairs(&self, state: &[f32]) -> [u32; MAX_PAIRS] {
+        let (coeffs, _) = self.input_quant.as_chunks::<8>();
+        let q = |j: usize| match (self.inputs.get(j), coeffs.get(j)) {
+            (Some(&idx), Some(ab)) => {
+                let v = state.get(idx as usize).copied().unwrap_or(0.0);
+                i32::from(kernel::quantise_input(v, f32_at(ab, 0), f32_at(ab, 4)))
+            }
+            _ => 0,
+        };
+        let mut x = [0u32; MAX_PAIRS];
+        for (p, xp) in x.iter_mut().enumerate().take(self.inputs.len().div_ceil(2)) {
+            *xp = pack(q(2 * p), q(2 * p + 1));
+        }
+        x
+    }
+
+    /// int8 verdicts of `states` with a table decoded for this call.
+    pub(super) fn int8_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
+        self.lanes_batch(&Table::new(self), states, out);
+    }
+
+    /// The verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a
+    /// time; the last pass is padded with lanes whose verdicts are dropped.
+    fn lanes_batch(&self, t: &Table, states: &[f32], out: &mut [bool]) {
+        let n = self.state_dim.max(1);
+        let (coeffs, _) = self.input_quant.as_chunks::<8>();
+        // Reused from pass to pass: a lane of the last, padded pass keeps an earlier state's values,
+        // whose verdict is dropped; inputs past the model's are never written (their weights are 0).
+        let mut q = [[0i32; LANES]; MAX_SCRATCH];
+        let (mut front, mut back) = ([i32x8::ZERO; MAX_PAIRS], [i32x8::ZERO; MAX_PAIRS]);
+        for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
+            // The inputs, quantised, as pairs: lane `s` of `x[p]` holds inputs `2p, 2p+1` of state `s`.
+            for (s, state) in chunk.chunks_exact(n).enumerate() {
+                for (j, (&idx, ab)) in self.inputs.iter().zip(coeffs).enumerate() {
+                    let v = state.get(idx as usize).copied().unwrap_or(0.0);
+                    if let Some(slot) = q.get_mut(j).and_then(|r| r.get_mut(s)) {
+                        *slot = i32::from(kernel::quantise_input(v, f32_at(ab, 0), f32_at(ab, 4)));
+                    }
+                }
+            }
+            let (mut x, mut y) = (&mut front, &mut back);
+            for (p, xp) in x.iter_mut().enumerate().take(self.inputs.len().div_ceil(2)) {
+                let [lo, hi] = [2 * p, 2 * p + 1].map(|j| at(&q, j));
+                *xp = i32x8::from(core::array::from_fn::<i32, LANES, _>(|s| {
+                    pack(lo[s], hi[s]) as i32
+                }));
+            }
+            for l in 0..t.hidden.min(MAX_LAYERS) {
+                t.lanes_layer(l, x, y);
+                core::mem::swap(&mut x, &mut y);
+            }
+            let mut acc = i32x8::splat(t.out_bias);
+            for (xp, &w) in x.iter().zip(&t.out_weights).take(t.out_pairs) {
+                acc += dot(*xp, w);
+            }
+            let feasible = acc.simd_ge(i32x8::splat(t.threshold)).to_array();
+            for (s, (o, state)) in outs.iter_mut().zip(chunk.chunks_exact(n)).enumerate() {
+                *o = feasible[s] != 0 && state.iter().all(|&v| kernel::finite(v));
+            }
+        }
+    }
+}
