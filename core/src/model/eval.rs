@@ -39,10 +39,13 @@ impl ConstraintModel<'_> {
     /// `out.len() · state_dim`, `found` is `states.len()`); `out` is then left as it was.
     pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
         self.check_batch_lengths(states, out)?;
-        // On the host, larger int8 batches run with the states in vector lanes (`host.rs`).
+        // On the host, larger batches run with the states in vector lanes (`host.rs`).
         #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-        if self.kind == ModelKind::Int8 && out.len() >= super::host::MIN_LANE_BATCH {
-            self.int8_batch_lanes(states, out);
+        if out.len() >= super::host::MIN_LANE_BATCH {
+            match self.kind {
+                ModelKind::Int8 => self.int8_batch_lanes(states, out),
+                ModelKind::F32 => self.f32_batch_lanes(states, out),
+            }
             return Ok(());
         }
         // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.

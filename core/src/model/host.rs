@@ -1,6 +1,7 @@
 //! [`HostModel`]: the int8 verdict on x86-64 and AArch64 from a decoded weight table, one state with the
 //! channels in vector lanes, many states with the *states* in vector lanes
-//! ([`ConstraintModel::is_feasible_batch`] decodes a table for each call and runs the latter).
+//! ([`ConstraintModel::is_feasible_batch`] decodes a table for each call and runs the latter); and the
+//! f32 batch with the states in lanes (the weights read in place, each lane the one-state arithmetic).
 //!
 //! The `.pucl` layout is made for the Cortex-M4 (two int8 weights in one word for `smlal`); decoding
 //! it costs the host more than the arithmetic. The table holds every hidden layer's weights as pairs
@@ -10,12 +11,13 @@
 //! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
 //! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
 
-use wide::{i16x16, i32x8};
+use wide::{f32x8, i16x16, i32x8};
 
 use super::layer::pair_biases;
 use super::{ConstraintModel, StateError};
-use crate::format::{f32_at, i32_at, ModelKind, MAX_LAYERS, MAX_SCRATCH};
+use crate::format::{f32_at, i32_at, ModelKind, MAX_LAYERS, MAX_SCRATCH, MAX_WIDTH};
 use crate::kernel;
+use crate::verdict::is_feasible_logit;
 
 /// Vector lanes per pass: eight channels of one state, or one channel of eight states.
 const LANES: usize = 8;
@@ -283,6 +285,77 @@ impl<'a> HostModel<'a> {
             ModelKind::F32 => self.model.is_feasible_batch(states, out),
         }
     }
+}
+
+impl ConstraintModel<'_> {
+    /// f32 verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a
+    /// time with one state per lane: every lane performs `eval.rs`'s `dot_f32` IEEE operations
+    /// in its order (eight partial sums over the blocks of eight products, combined as there, then the
+    /// remaining products), then the bias and the activation, so each verdict is the one-state
+    /// verdict, bit for bit; a state whose logit is not finite, or with a non-finite entry, is
+    /// infeasible. The weights are read in place, one broadcast per weight and pass.
+    pub(super) fn f32_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
+        let n = self.state_dim.max(1);
+        let (norm, _) = self.normalisation.as_chunks::<8>();
+        let (mut front, mut back) = ([f32x8::ZERO; MAX_WIDTH], [f32x8::ZERO; MAX_WIDTH]);
+        for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
+            let (mut x, mut y) = (&mut front, &mut back);
+            for (xj, (&idx, ms)) in x.iter_mut().zip(self.inputs.iter().zip(norm)) {
+                let (mean, scale) = (f32_at(ms, 0), f32_at(ms, 4));
+                let lane = |s: usize| {
+                    let v = chunk.get(s * n + idx as usize).copied().unwrap_or(0.0);
+                    (v - mean) * scale
+                };
+                *xj = f32x8::from(core::array::from_fn::<f32, LANES, _>(lane));
+            }
+            for layer in self.layers.iter().take(self.layer_count) {
+                let k = layer.in_dim.clamp(1, MAX_WIDTH);
+                let slope = layer.activation.negative_slope();
+                let (rows, _) = layer.weights.as_chunks::<4>();
+                let (biases, _) = layer.channels.as_chunks::<4>();
+                for (o, (yo, bias)) in y.iter_mut().zip(biases).enumerate() {
+                    let row = rows.get(o * k..o * k + k).unwrap_or(&[]);
+                    let z = dot_f32_lanes(row, x.split_at(k).0)
+                        + f32x8::splat(f32::from_le_bytes(*bias));
+                    *yo = z.simd_ge(f32x8::ZERO).select(z, z * f32x8::splat(slope));
+                }
+                core::mem::swap(&mut x, &mut y);
+            }
+            let logits = x[0].to_array();
+            for (s, (o, state)) in outs.iter_mut().zip(chunk.chunks_exact(n)).enumerate() {
+                let l = logits[s];
+                *o = l.is_finite()
+                    && is_feasible_logit(l, self.logit_threshold)
+                    && state.iter().all(|&v| kernel::finite(v));
+            }
+        }
+    }
+}
+
+/// `dot_f32` of one weight row `w` (f32 LE) with eight states' inputs `x` (one state per lane), in
+/// `dot_f32`'s order: partial sums `s_k` over the products `8j + k`, `(((0 + (s₀ + s₄)) + (s₁ + s₅)) +
+/// (s₂ + s₆)) + (s₃ + s₇)`, then the remaining products one by one.
+#[inline(always)]
+fn dot_f32_lanes(w: &[[u8; 4]], x: &[f32x8]) -> f32x8 {
+    let n = w.len().min(x.len());
+    let (w8, w_rest) = w.split_at(n).0.as_chunks::<8>();
+    let (x8, x_rest) = x.split_at(n).0.as_chunks::<8>();
+    let mut s = [f32x8::ZERO; 8];
+    for (wb, xb) in w8.iter().zip(x8) {
+        for ((s, w), x) in s.iter_mut().zip(wb).zip(xb) {
+            *s += f32x8::splat(f32::from_le_bytes(*w)) * *x;
+        }
+    }
+    let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
+    let mut sum = f32x8::ZERO;
+    sum += s0 + s4;
+    sum += s1 + s5;
+    sum += s2 + s6;
+    sum += s3 + s7;
+    for (w, x) in w_rest.iter().zip(x_rest) {
+        sum += f32x8::splat(f32::from_le_bytes(*w)) * *x;
+    }
+    sum
 }
 
 impl ConstraintModel<'_> {
