@@ -226,6 +226,8 @@ fn bench(c: &mut Criterion) {
     batch(c, "f32 point-obstacle", OBSTACLE_F32, &grid);
     host_single(c, "int8 point-obstacle", OBSTACLE, &states);
     host_single(c, "int8 point-circle", CIRCLE, &states);
+    host_single(c, "f32 point-obstacle", OBSTACLE_F32, &states);
+    host_single(c, "f32 point-circle", CIRCLE_F32, &states);
     host_batch(c, "int8 point-obstacle", OBSTACLE, &grid);
     host_batch(c, "int8 point-circle", CIRCLE, &grid);
     c.bench_function("HostModel::new int8 point-obstacle", |b| {

@@ -22,7 +22,7 @@ pub use format::{
     Activation, ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM,
     MAX_WIDTH,
 };
-#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-pub use model::HostModel;
 pub use model::{Channel, ConstraintModel, Layer, StateError, StateNames};
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+pub use model::{HostModel, HOST_F32_CAPACITY};
 pub use verdict::{is_feasible_logit, threshold_logit, VerdictInfo};

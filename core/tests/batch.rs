@@ -158,3 +158,26 @@ fn wrong_lengths_are_an_error_and_leave_out_untouched() {
         assert_eq!(m.is_feasible_batch(&[], &mut none), Ok(()), "{name}");
     }
 }
+
+/// An f32 network larger than a `HostModel` decodes (3 → 64 → 64 → 64 → 1: 8,448 weights) is evaluated
+/// by the model itself, with the same verdicts.
+#[test]
+fn host_model_of_an_f32_network_beyond_its_capacity_agrees() {
+    let mlp = RandomMlp::new(21, 3, &[64, 64, 64], 0.1, 0.5);
+    let layers = mlp.layers();
+    let spec = mlp.spec(&layers);
+    let weights: usize = layers
+        .iter()
+        .map(|l| l.in_dim * l.out_dim.next_multiple_of(4))
+        .sum();
+    assert!(weights > pucl_core::HOST_F32_CAPACITY, "{weights} weights");
+    let meta = pucl_core::Metadata::new("large", &[], 1);
+    let mut bytes = vec![0u8; pucl_core::encoded_len_bound(&spec, &meta)];
+    let n = pucl_core::encode_f32(&spec, &meta, &mut bytes).expect("f32 encodes");
+    let m = ConstraintModel::from_bytes(&bytes[..n]).unwrap();
+    let at = |k: usize| -12.0 + 24.0 * k as f32 / 40.0;
+    let states: Vec<f32> = (0..41 * 41)
+        .flat_map(|k| [at(k % 41), at(k / 41), (k % 5) as f32])
+        .collect();
+    assert_agree("f32 3-64-64-64-1", &m, &states);
+}

@@ -203,9 +203,10 @@ impl ConstraintModel<'_> {
         kernel::output_i8(last.weights, last.bias, x)
     }
 
-    /// The f32 forward pass: normalised inputs, then per layer `φ(W·x + b)` with the weights read in place
-    /// from the file bytes ([`dot_f32`]); two `MAX_WIDTH` activation vectors on the stack.
-    fn f32_logit(&self, state: &[f32]) -> f32 {
+    /// The f32 network's inputs for `state`: the entries it reads, normalised, `(s − mean)·scale`
+    /// (zeros after the last).
+    #[inline(always)]
+    pub(super) fn f32_inputs(&self, state: &[f32]) -> [f32; MAX_WIDTH] {
         let mut x = [0.0f32; MAX_WIDTH];
         for (v, (&idx, ms)) in x
             .iter_mut()
@@ -214,6 +215,13 @@ impl ConstraintModel<'_> {
             let s = state.get(idx as usize).copied().unwrap_or(0.0);
             *v = (s - f32_at(ms, 0)) * f32_at(ms, 4);
         }
+        x
+    }
+
+    /// The f32 forward pass: normalised inputs, then per layer `φ(W·x + b)` with the weights read in place
+    /// from the file bytes ([`dot_f32`]); two `MAX_WIDTH` activation vectors on the stack.
+    fn f32_logit(&self, state: &[f32]) -> f32 {
+        let mut x = self.f32_inputs(state);
         // Two activation vectors used in turn (no per-layer zeroing or copy): a layer reads the first
         // `in_dim` entries of one and writes the first `out_dim` of the other.
         let mut y = [0.0f32; MAX_WIDTH];

@@ -1,5 +1,5 @@
-//! [`HostModel`]: the int8 verdict on x86-64 and AArch64 from a decoded weight table, one state with the
-//! channels in vector lanes, many states with the *states* in vector lanes
+//! [`HostModel`]: the verdict on x86-64 and AArch64 from a decoded weight table, one state with the
+//! channels in vector lanes (int8 and f32), many int8 states with the *states* in vector lanes
 //! ([`ConstraintModel::is_feasible_batch`] decodes a table for each call and runs the latter); and the
 //! f32 batch with the states in lanes (the weights read in place, each lane the one-state arithmetic).
 //!
@@ -11,7 +11,7 @@
 //! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
 //! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
 
-use wide::{f32x8, i16x16, i32x8};
+use wide::{f32x4, f32x8, i16x16, i32x8};
 
 use super::layer::pair_biases;
 use super::{ConstraintModel, StateError};
@@ -45,13 +45,142 @@ const fn max_layer_pairs() -> usize {
     best
 }
 
-/// A [`ConstraintModel`] with its int8 network decoded for the host's vector lanes: the same verdicts,
-/// faster (`cargo bench -p pucl-core --bench is_feasible`). Build it once, after loading
-/// ([`HostModel::new`]); it is about 20 KiB. f32 models are evaluated by the model itself.
+/// A [`ConstraintModel`] with its network decoded for the host's vector lanes: the same verdicts, bit
+/// for bit, faster (`cargo bench -p pucl-core --bench is_feasible`). Build it once, after loading
+/// ([`HostModel::new`]); it is about 20 KiB. An f32 network of more than [`HOST_F32_CAPACITY`] weights
+/// (channels rounded up to four) is evaluated by the model itself.
 #[derive(Clone, Debug)]
 pub struct HostModel<'a> {
     model: ConstraintModel<'a>,
-    table: Table,
+    decoded: Decoded,
+}
+
+/// What [`HostModel::new`] decoded.
+// The tables are inline on purpose (no allocator in this crate); a `HostModel` is built once and kept.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Debug)]
+enum Decoded {
+    Int8(Table),
+    F32(F32Table),
+    /// An f32 network too large for [`F32Table`].
+    None,
+}
+
+/// f32 weights a [`HostModel`] decodes at most (transposed, channels rounded up to four).
+pub const HOST_F32_CAPACITY: usize = MAX_LAYERS * MAX_LAYER_PAIRS;
+
+/// A decoded f32 network: per layer the weights transposed (input `i`'s weights into channels `c ..
+/// c+4` side by side), the biases, the slope.
+#[derive(Clone, Debug)]
+struct F32Table {
+    layers: usize,
+    /// `in_dim[l]`, and `out_dim` rounded up to four.
+    in_dim: [usize; MAX_LAYERS],
+    out_pad: [usize; MAX_LAYERS],
+    slope: [f32; MAX_LAYERS],
+    /// Weight `(c, i)` of layer `l` at `weight_at[l] + i·out_pad[l] + c`, bias `c` at `bias_at[l] + c`.
+    weight_at: [usize; MAX_LAYERS],
+    bias_at: [usize; MAX_LAYERS],
+    weights: [f32; HOST_F32_CAPACITY],
+    bias: [f32; MAX_LAYERS * MAX_WIDTH],
+}
+
+/// Four consecutive entries of `v` from `i` (zeros past the end).
+#[inline(always)]
+fn four(v: &[f32], i: usize) -> f32x4 {
+    match v.get(i..i + 4).and_then(|s| s.first_chunk::<4>()) {
+        Some(&e) => f32x4::from(e),
+        None => f32x4::ZERO,
+    }
+}
+
+impl F32Table {
+    /// Decodes the f32 network of `m`, or `None` when it has more than [`HOST_F32_CAPACITY`] weights.
+    fn new(m: &ConstraintModel<'_>) -> Option<Self> {
+        let mut t = F32Table {
+            layers: m.layer_count.min(MAX_LAYERS),
+            in_dim: [0; MAX_LAYERS],
+            out_pad: [0; MAX_LAYERS],
+            slope: [0.0; MAX_LAYERS],
+            weight_at: [0; MAX_LAYERS],
+            bias_at: [0; MAX_LAYERS],
+            weights: [0.0; HOST_F32_CAPACITY],
+            bias: [0.0; MAX_LAYERS * MAX_WIDTH],
+        };
+        let (mut w_at, mut b_at) = (0, 0);
+        for (l, v) in m.layers.iter().take(t.layers).enumerate() {
+            let (n, out) = (v.in_dim.clamp(1, MAX_WIDTH), v.out_dim.min(MAX_WIDTH));
+            let pad = out.next_multiple_of(4);
+            if w_at + n * pad > HOST_F32_CAPACITY {
+                return None;
+            }
+            for o in 0..out {
+                for i in 0..n {
+                    if let Some(w) = t.weights.get_mut(w_at + i * pad + o) {
+                        *w = f32_at(v.weights, 4 * (o * n + i));
+                    }
+                }
+                if let Some(b) = t.bias.get_mut(b_at + o) {
+                    *b = f32_at(v.channels, 4 * o);
+                }
+            }
+            (t.in_dim[l], t.out_pad[l], t.slope[l]) = (n, pad, v.activation.negative_slope());
+            (t.weight_at[l], t.bias_at[l]) = (w_at, b_at);
+            w_at += n * pad;
+            b_at += pad;
+        }
+        Some(t)
+    }
+
+    /// The logit for the normalised inputs `x`: per layer four channels per vector, each lane the
+    /// IEEE operations of `eval.rs`'s `dot_f32` in its order, then the bias and the activation.
+    #[inline(always)]
+    fn logit(&self, inputs: [f32; MAX_WIDTH]) -> f32 {
+        // Two activation vectors used in turn: a layer reads the first `in_dim` entries of one and
+        // writes the first `⌈out_dim⌉₄` of the other.
+        let (mut front, mut back) = (inputs, [0.0f32; MAX_WIDTH]);
+        let (mut x, mut y) = (&mut front, &mut back);
+        for l in 0..self.layers {
+            let (n, pad) = (at(&self.in_dim, l), at(&self.out_pad, l));
+            let (w_at, b_at, slope) = (
+                at(&self.weight_at, l),
+                at(&self.bias_at, l),
+                at(&self.slope, l),
+            );
+            let (x8, x_rest) = x.split_at(n.min(MAX_WIDTH)).0.as_chunks::<8>();
+            for (v, yv) in y
+                .as_chunks_mut::<4>()
+                .0
+                .iter_mut()
+                .enumerate()
+                .take(pad / 4)
+            {
+                let w = |i: usize| four(&self.weights, w_at + i * pad + 4 * v);
+                let mut s = [f32x4::ZERO; 8];
+                for (j, xb) in x8.iter().enumerate() {
+                    for (k, (sk, &xi)) in s.iter_mut().zip(xb).enumerate() {
+                        *sk += w(8 * j + k) * f32x4::splat(xi);
+                    }
+                }
+                let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
+                let mut sum = f32x4::ZERO;
+                sum += s0 + s4;
+                sum += s1 + s5;
+                sum += s2 + s6;
+                sum += s3 + s7;
+                for (r, &xi) in x_rest.iter().enumerate() {
+                    sum += w(8 * x8.len() + r) * f32x4::splat(xi);
+                }
+                let z = sum + four(&self.bias, b_at + 4 * v);
+                *yv = z
+                    .simd_ge(f32x4::ZERO)
+                    .select(z, z * f32x4::splat(slope))
+                    .to_array();
+            }
+            core::mem::swap(&mut x, &mut y);
+        }
+        x[0]
+    }
 }
 
 /// The decoded int8 network: per hidden layer and channel its bias, multiplier and weight pairs; the
@@ -245,8 +374,12 @@ impl<'a> HostModel<'a> {
     /// Decodes `model`'s int8 network for the host (a copy of the model is kept: it borrows the same
     /// file bytes).
     pub fn new(model: &ConstraintModel<'a>) -> Self {
+        let decoded = match model.kind {
+            ModelKind::Int8 => Decoded::Int8(Table::new(model)),
+            ModelKind::F32 => F32Table::new(model).map_or(Decoded::None, Decoded::F32),
+        };
         HostModel {
-            table: Table::new(model),
+            decoded,
             model: model.clone(),
         }
     }
@@ -265,24 +398,33 @@ impl<'a> HostModel<'a> {
     /// [`ConstraintModel::check`]: the same result.
     #[inline]
     pub fn check(&self, state: &[f32]) -> Result<bool, StateError> {
-        match self.model.kind {
-            ModelKind::Int8 => {
+        match &self.decoded {
+            Decoded::Int8(t) => {
                 self.model.validate_state(state)?;
-                Ok(self.table.accumulator(self.model.input_pairs(state)) >= self.table.threshold)
+                Ok(t.accumulator(self.model.input_pairs(state)) >= t.threshold)
             }
-            ModelKind::F32 => self.model.check(state),
+            Decoded::F32(t) => {
+                self.model.validate_state(state)?;
+                let l = t.logit(self.model.f32_inputs(state));
+                if l.is_finite() {
+                    Ok(is_feasible_logit(l, self.model.logit_threshold))
+                } else {
+                    Err(StateError::Overflow)
+                }
+            }
+            Decoded::None => self.model.check(state),
         }
     }
 
     /// [`ConstraintModel::is_feasible_batch`]: the same verdicts and errors, eight states per pass.
     pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
-        match self.model.kind {
-            ModelKind::Int8 => {
+        match &self.decoded {
+            Decoded::Int8(t) => {
                 self.model.check_batch_lengths(states, out)?;
-                self.model.lanes_batch(&self.table, states, out);
+                self.model.lanes_batch(t, states, out);
                 Ok(())
             }
-            ModelKind::F32 => self.model.is_feasible_batch(states, out),
+            Decoded::F32(_) | Decoded::None => self.model.is_feasible_batch(states, out),
         }
     }
 }
