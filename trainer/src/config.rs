@@ -382,6 +382,16 @@ fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<()
     Err(format!("override has an empty key: '{key}'"))
 }
 
+/// Serde default of `starts_per_demo`: 1, the paper.
+fn one() -> usize {
+    1
+}
+
+/// `starts_per_demo` is written only when it is not the paper's 1 (older configs stay byte-identical).
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -475,12 +485,4 @@ mod tests {
         assert!(TrainConfig::parse(text, "t", &["pu.label_frequency=2".into()]).is_err());
         assert!(TrainConfig::builtin("point-nowhere").is_err());
     }
-}
-
-fn one() -> usize {
-    1
-}
-
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
