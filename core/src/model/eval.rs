@@ -41,12 +41,16 @@ impl ConstraintModel<'_> {
         self.check_batch_lengths(states, out)?;
         // On the host, larger batches run with the states in vector lanes (`host.rs`).
         #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-        if out.len() >= super::host::MIN_LANE_BATCH {
-            match self.kind {
-                ModelKind::Int8 => self.int8_batch_lanes(states, out),
-                ModelKind::F32 => self.f32_batch_lanes(states, out),
+        match self.kind {
+            ModelKind::Int8 if out.len() >= super::host::MIN_LANE_BATCH => {
+                self.int8_batch_lanes(states, out);
+                return Ok(());
             }
-            return Ok(());
+            ModelKind::F32 if out.len() >= super::host::MIN_F32_LANE_BATCH => {
+                self.f32_batch_lanes(states, out);
+                return Ok(());
+            }
+            _ => {}
         }
         // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
         let states = states.chunks_exact(self.state_dim.max(1));

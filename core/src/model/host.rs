@@ -23,8 +23,13 @@ use crate::verdict::is_feasible_logit;
 const LANES: usize = 8;
 
 /// Batches of fewer states go one by one through the single-state kernel when the table is decoded
-/// for the call (the value is a round guess, not tuned).
-pub(super) const MIN_LANE_BATCH: usize = 16;
+/// for the call: decoding takes ≈ 2 µs (the bench's `HostModel::new`), which the lanes win back at
+/// ≈ 160 − 55 ns per state after ≈ 19 states (x86-64, the shipped 2→16→16→1 models).
+pub(super) const MIN_LANE_BATCH: usize = 24;
+
+/// The f32 batch reads the weights in place (nothing to decode): one pass of eight lanes (≈ 400 ns)
+/// beats the one-state path (≈ 135 ns each) from about three states on.
+pub(super) const MIN_F32_LANE_BATCH: usize = 4;
 
 /// Input pairs of a layer at most.
 const MAX_PAIRS: usize = MAX_SCRATCH / 2;
