@@ -74,8 +74,8 @@ enum Decoded {
 /// f32 weights a [`HostModel`] decodes at most (transposed, channels rounded up to four).
 pub const HOST_F32_CAPACITY: usize = MAX_LAYERS * MAX_LAYER_PAIRS;
 
-/// A decoded f32 network: per layer the weights transposed (input `i`'s weights into channels `c ..
-/// c+4` side by side), the biases, the slope.
+/// A decoded f32 network: per layer the weights of four channels side by side, input by input, the
+/// biases, the slope.
 #[derive(Clone, Debug)]
 struct F32Table {
     layers: usize,
@@ -83,7 +83,8 @@ struct F32Table {
     in_dim: [usize; MAX_LAYERS],
     out_pad: [usize; MAX_LAYERS],
     slope: [f32; MAX_LAYERS],
-    /// Weight `(c, i)` of layer `l` at `weight_at[l] + i·out_pad[l] + c`, bias `c` at `bias_at[l] + c`.
+    /// Weight `(c, i)` of layer `l` at `weight_at[l] + ((c/4)·in_dim[l] + i)·4 + c % 4` (per vector of four
+    /// channels its inputs' weights in a row), bias `c` at `bias_at[l] + c`.
     weight_at: [usize; MAX_LAYERS],
     bias_at: [usize; MAX_LAYERS],
     weights: [f32; HOST_F32_CAPACITY],
@@ -121,7 +122,8 @@ impl F32Table {
             }
             for o in 0..out {
                 for i in 0..n {
-                    if let Some(w) = t.weights.get_mut(w_at + i * pad + o) {
+                    // Channel vector `o / 4`: its `n` inputs' four weights in a row.
+                    if let Some(w) = t.weights.get_mut(w_at + ((o / 4) * n + i) * 4 + o % 4) {
                         *w = f32_at(v.weights, 4 * (o * n + i));
                     }
                 }
@@ -160,11 +162,15 @@ impl F32Table {
                 .enumerate()
                 .take(pad / 4)
             {
-                let w = |i: usize| four(&self.weights, w_at + i * pad + 4 * v);
+                // Channel vector `v`'s weights, input by input.
+                let at = w_at + v * n * 4;
+                let wv = self.weights.get(at..at + n * 4).unwrap_or(&[]);
+                let (wv, _) = wv.as_chunks::<4>();
+                let (w8, w_rest) = wv.as_chunks::<8>();
                 let mut s = [f32x4::ZERO; 8];
-                for (j, xb) in x8.iter().enumerate() {
-                    for (k, (sk, &xi)) in s.iter_mut().zip(xb).enumerate() {
-                        *sk += w(8 * j + k) * f32x4::splat(xi);
+                for (wb, xb) in w8.iter().zip(x8) {
+                    for ((sk, w), &xi) in s.iter_mut().zip(wb).zip(xb) {
+                        *sk += f32x4::from(*w) * f32x4::splat(xi);
                     }
                 }
                 let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
@@ -173,8 +179,8 @@ impl F32Table {
                 sum += s1 + s5;
                 sum += s2 + s6;
                 sum += s3 + s7;
-                for (r, &xi) in x_rest.iter().enumerate() {
-                    sum += w(8 * x8.len() + r) * f32x4::splat(xi);
+                for (w, &xi) in w_rest.iter().zip(x_rest) {
+                    sum += f32x4::from(*w) * f32x4::splat(xi);
                 }
                 let z = sum + four(&self.bias, b_at + 4 * v);
                 *yv = z
