@@ -207,7 +207,8 @@ struct Table {
     weight_at: [usize; MAX_LAYERS],
     bias: [i32; MAX_LAYERS * MAX_SCRATCH],
     mult: [i32; MAX_LAYERS * MAX_SCRATCH],
-    /// Pair `p` of channel `c` of layer `l` at `weight_at[l] + p·channels[l] + c`.
+    /// Pair `p` of channel `c` of layer `l` at `weight_at[l] + ((c/8)·pairs[l] + p)·8 + c % 8`: per vector
+    /// of eight channels its input pairs in a row.
     weights: [u32; MAX_LAYERS * MAX_LAYER_PAIRS],
     hidden: usize,
     out_pairs: usize,
@@ -285,7 +286,7 @@ impl Table {
                             hi
                         }
                     };
-                    if let Some(slot) = t.weights.get_mut(w_at + p * channels + c) {
+                    if let Some(slot) = t.weights.get_mut(w_at + slot_of(c, p, pairs)) {
                         *slot = pack(w(0), w(1));
                     }
                 }
@@ -330,8 +331,11 @@ impl Table {
                     break;
                 }
                 let mut acc = i32x8::from(eight(&self.bias, c_at + c));
-                for (p, &xp) in x.iter().enumerate().take(pairs) {
-                    let w: i16x16 = bytemuck::cast(eight(&self.weights, w_at + p * channels + c));
+                // This vector's weights, pair by pair.
+                let at = w_at + k * pairs * LANES;
+                let row = self.weights.get(at..at + pairs * LANES).unwrap_or(&[]);
+                for (w, &xp) in row.as_chunks::<LANES>().0.iter().zip(&x) {
+                    let w: i16x16 = bytemuck::cast(*w);
                     acc += w.dot(bytemuck::cast(i32x8::splat(xp as i32)));
                 }
                 let m = i32x8::from(eight(&self.mult, c_at + c));
@@ -358,10 +362,16 @@ impl Table {
                 i32x8::splat(at(&self.bias, c_at + c0)),
                 i32x8::splat(at(&self.bias, c_at + c1)),
             );
-            for (p, xp) in x.iter().enumerate() {
-                let w = w_at + p * channels;
-                a0 += dot(*xp, at(&self.weights, w + c0));
-                a1 += dot(*xp, at(&self.weights, w + c1));
+            // The row of c0's (and c1's) vector of eight channels, pair by pair.
+            let at_row = w_at + (c0 / LANES) * pairs * LANES;
+            let row = self
+                .weights
+                .get(at_row..at_row + pairs * LANES)
+                .unwrap_or(&[]);
+            let (j0, j1) = (c0 % LANES, c1 % LANES);
+            for (w, xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+                a0 += dot(*xp, w[j0]);
+                a1 += dot(*xp, w[j1]);
             }
             let m = |c: usize| i32x8::splat(at(&self.mult, c_at + c));
             let y0 = kernel::requantise_lanes(a0, m(c0), sigma).to_array();
@@ -372,6 +382,12 @@ impl Table {
             *yo = bytemuck::cast(i16x16::from(pairs));
         }
     }
+}
+
+/// Where a layer's table holds pair `p` of channel `c` ([`Table::weights`]).
+#[inline(always)]
+fn slot_of(c: usize, p: usize, pairs: usize) -> usize {
+    ((c / LANES) * pairs + p) * LANES + c % LANES
 }
 
 /// Two exact int8 MACs per lane: `x` holds an i16 pair per lane, `w` the weight pair of every lane.
