@@ -5,7 +5,8 @@
 //!
 //! The `.pucl` layout is made for the Cortex-M4 (two int8 weights in one word for `smlal`); decoding
 //! it costs the host more than the arithmetic. The table holds every hidden layer's weights as pairs
-//! `[w(c, 2p), w(c, 2p+1)]` (two i16 in one u32; per input pair `p` the channels `c` side by side),
+//! `[w(c, 2p), w(c, 2p+1)]` (two i16 in one u32; per vector of eight channels its input pairs in one
+//! row, the eight channels of a pair side by side),
 //! the activations are kept as the same pairs, and one 16-bit multiply-add (SSE2 `pmaddwd`, NEON
 //! `smull` + pairwise add, AVX2 `vpmaddwd` when the build enables it) forms two exact int8 MACs per
 //! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
@@ -38,6 +39,7 @@ const MAX_PAIRS: usize = MAX_SCRATCH / 2;
 /// MAX_SCRATCH`.
 const MAX_LAYER_PAIRS: usize = max_layer_pairs();
 
+/// [`MAX_LAYER_PAIRS`]: the largest `⌈in⌉₂/2 · ⌈out⌉₈` over the layer shapes the loader admits.
 const fn max_layer_pairs() -> usize {
     let (mut best, mut a) = (0, 0);
     while a <= MAX_SCRATCH {
