@@ -17,7 +17,7 @@ use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::{activation, Device, Tensor, TensorData};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use pucl_core::{Channel, ConstraintModel, HostModel};
+use pucl_core::{Channel, ConstraintModel, HostModel, StateError};
 use random_mlp::{RandomMlp, Rng};
 use std::hint::black_box;
 
@@ -51,60 +51,66 @@ fn grid_states() -> Vec<f32> {
         .collect()
 }
 
-fn single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
-    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+/// One verdict per iteration, cycling through `states`, under the benchmark id `id`.
+fn one_state(c: &mut Criterion, id: &str, states: &[[f32; 3]], verdict: impl Fn(&[f32]) -> bool) {
     let mut k = 0usize;
-    c.bench_function(&format!("is_feasible {name}"), |b| {
+    c.bench_function(id, |b| {
         b.iter(|| {
             k = (k + 1) & 1023;
-            black_box(model.is_feasible(black_box(&states[k])))
+            black_box(verdict(black_box(&states[k])))
         })
     });
 }
 
-/// The same through a [`HostModel`] (the int8 network decoded once for the host's vector lanes).
+/// The verdicts of the whole grid per iteration, in benchmark group `group` (throughput: states).
+fn grid_batch(
+    c: &mut Criterion,
+    group: &str,
+    name: &str,
+    grid: &[f32],
+    verdicts: impl Fn(&[f32], &mut [bool]) -> Result<(), StateError>,
+) {
+    let mut out = vec![false; GRID * GRID];
+    let mut g = c.benchmark_group(group);
+    g.throughput(Throughput::Elements((GRID * GRID) as u64));
+    g.bench_function(format!("{name} grid {}", GRID * GRID), |b| {
+        b.iter(|| {
+            verdicts(black_box(grid), black_box(&mut out)).expect("lengths match");
+            black_box(&out);
+        })
+    });
+    g.finish();
+}
+
+fn single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    one_state(c, &format!("is_feasible {name}"), states, |s| {
+        model.is_feasible(s)
+    });
+}
+
+/// The same through a [`HostModel`] (the network decoded once for the host's vector lanes).
 fn host_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
     let model = ConstraintModel::from_bytes(bytes).expect("loads");
     let host = HostModel::new(&model);
-    let mut k = 0usize;
-    c.bench_function(&format!("HostModel::is_feasible {name}"), |b| {
-        b.iter(|| {
-            k = (k + 1) & 1023;
-            black_box(host.is_feasible(black_box(&states[k])))
-        })
+    one_state(c, &format!("HostModel::is_feasible {name}"), states, |s| {
+        host.is_feasible(s)
+    });
+}
+
+fn batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    grid_batch(c, "is_feasible_batch", name, grid, |s, o| {
+        model.is_feasible_batch(s, o)
     });
 }
 
 fn host_batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
     let model = ConstraintModel::from_bytes(bytes).expect("loads");
     let host = HostModel::new(&model);
-    let mut out = vec![false; GRID * GRID];
-    let mut g = c.benchmark_group("HostModel::is_feasible_batch");
-    g.throughput(Throughput::Elements((GRID * GRID) as u64));
-    g.bench_function(format!("{name} grid {}", GRID * GRID), |b| {
-        b.iter(|| {
-            host.is_feasible_batch(black_box(grid), black_box(&mut out))
-                .expect("lengths match");
-            black_box(&out);
-        })
+    grid_batch(c, "HostModel::is_feasible_batch", name, grid, |s, o| {
+        host.is_feasible_batch(s, o)
     });
-    g.finish();
-}
-
-fn batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
-    let model = ConstraintModel::from_bytes(bytes).expect("loads");
-    let mut out = vec![false; GRID * GRID];
-    let mut g = c.benchmark_group("is_feasible_batch");
-    g.throughput(Throughput::Elements((GRID * GRID) as u64));
-    g.bench_function(format!("{name} grid {}", GRID * GRID), |b| {
-        b.iter(|| {
-            model
-                .is_feasible_batch(black_box(grid), black_box(&mut out))
-                .expect("lengths match");
-            black_box(&out);
-        })
-    });
-    g.finish();
 }
 
 /// The f32 model as a burn network: normalisation, then `Linear` layers with the stored weights and
