@@ -329,12 +329,13 @@ impl Demonstrations {
     /// each with the rest of the demonstration as its reference (length and return from that step).
     /// `per_demo = 1` gives the start states and the demonstrations' own returns (the paper).
     pub fn sampling_starts(&self, per_demo: usize) -> Vec<SamplingStart> {
+        let k = per_demo.max(1);
         let mut out = Vec::new();
         for (demo, t) in self.trajectories.iter().enumerate() {
             let len = t.len();
             let mut last = None;
-            for j in 0..per_demo.max(1) {
-                let from = j * len / per_demo.max(1);
+            for j in 0..k {
+                let from = j * len / k;
                 if from >= len.max(1) || last == Some(from) {
                     continue;
                 }

@@ -189,9 +189,7 @@ impl ConstraintModel<'_> {
             .iter_mut()
             .zip(self.inputs.iter().zip(coeffs))
         {
-            let s = state.get(idx as usize).copied().unwrap_or(0.0);
-            let (a, b) = (f32_at(ab, 0), f32_at(ab, 4));
-            *q = kernel::quantise_input(s, a, b);
+            *q = quantised_entry(state, idx, ab);
         }
         let hidden = self.layer_count.saturating_sub(1);
         for l in self.layers.iter().take(hidden) {
@@ -216,8 +214,7 @@ impl ConstraintModel<'_> {
             .iter_mut()
             .zip(self.inputs.iter().zip(self.normalisation.chunks_exact(8)))
         {
-            let s = state.get(idx as usize).copied().unwrap_or(0.0);
-            *v = (s - f32_at(ms, 0)) * f32_at(ms, 4);
+            *v = normalised_entry(state, idx, ms);
         }
         x
     }
@@ -341,33 +338,59 @@ fn head<T>(s: &[T], n: usize) -> &[T] {
     s.split_at(n.min(s.len())).0
 }
 
+/// Entry `idx` of `state` as the int8 network sees it: quantised with the input's stored coefficients
+/// `ab` (`a`, `b`, f32 LE; [`kernel::quantise_input`]). An index past the state reads 0 (the loader
+/// rules that out).
+#[inline(always)]
+pub(super) fn quantised_entry(state: &[f32], idx: u8, ab: &[u8]) -> i16 {
+    let s = state.get(idx as usize).copied().unwrap_or(0.0);
+    kernel::quantise_input(s, f32_at(ab, 0), f32_at(ab, 4))
+}
+
+/// Entry `idx` of `state` as the f32 network sees it: `(s − mean)·scale` with the input's stored
+/// `ms` (`mean`, `scale`, f32 LE). An index past the state reads 0.
+#[inline(always)]
+pub(super) fn normalised_entry(state: &[f32], idx: u8, ms: &[u8]) -> f32 {
+    let s = state.get(idx as usize).copied().unwrap_or(0.0);
+    (s - f32_at(ms, 0)) * f32_at(ms, 4)
+}
+
 /// `Σ_i w_i·x_i` over the little-endian f32 weights `w` (4 bytes each, decoded where they lie: no copy)
-/// and `x`, up to the shorter of the two.
-///
-/// The summation order is the one of `nalgebra`'s `dot`, which the f32 path used before, so that f32
-/// models give the same bits as then: eight partial sums `s₀ … s₇` over the blocks of eight products
-/// (`s_k` takes the products `8j + k`), combined as `(((0 + (s₀ + s₄)) + (s₁ + s₅)) + (s₂ + s₆)) +
-/// (s₃ + s₇)`, then the remaining products added one by one.
+/// and `x`, up to the shorter of the two, in [`dot_in_order`]'s order.
 #[inline]
 fn dot_f32(w: &[u8], x: &[f32]) -> f32 {
     let (w, _) = w.as_chunks::<4>();
+    dot_in_order(w, x, |w, x| f32::from_le_bytes(*w) * *x)
+}
+
+/// `Σ_i mul(w_i, x_i)` up to the shorter of `w` and `x`, in the one summation order every f32 path
+/// uses (the one-state pass here, and the host's lanes in `host.rs`, where `V` is a vector and each
+/// lane sums in this order): eight partial sums `s₀ … s₇` over the blocks of eight products (`s_k`
+/// takes the products `8j + k`), combined as `(((0 + (s₀ + s₄)) + (s₁ + s₅)) + (s₂ + s₆)) + (s₃ +
+/// s₇)`, then the remaining products added one by one. It is the order of `nalgebra`'s `dot`, which the
+/// f32 path used before, so f32 models give the same bits as then.
+#[inline(always)]
+pub(super) fn dot_in_order<W, X, V>(w: &[W], x: &[X], mul: impl Fn(&W, &X) -> V) -> V
+where
+    V: Copy + Default + core::ops::Add<Output = V> + core::ops::AddAssign,
+{
     let n = w.len().min(x.len());
     let (w8, w_rest) = head(w, n).as_chunks::<8>();
     let (x8, x_rest) = head(x, n).as_chunks::<8>();
-    let mut s = [0.0f32; 8];
-    for (w, x) in w8.iter().zip(x8) {
-        for ((s, w), x) in s.iter_mut().zip(w).zip(x) {
-            *s += f32::from_le_bytes(*w) * x;
+    let mut s = [V::default(); 8];
+    for (wb, xb) in w8.iter().zip(x8) {
+        for ((s, w), x) in s.iter_mut().zip(wb).zip(xb) {
+            *s += mul(w, x);
         }
     }
     let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
-    let mut sum = 0.0f32;
+    let mut sum = V::default();
     sum += s0 + s4;
     sum += s1 + s5;
     sum += s2 + s6;
     sum += s3 + s7;
     for (w, x) in w_rest.iter().zip(x_rest) {
-        sum += f32::from_le_bytes(*w) * x;
+        sum += mul(w, x);
     }
     sum
 }

@@ -14,6 +14,7 @@
 
 use wide::{f32x4, f32x8, i16x16, i32x8};
 
+use super::eval::{dot_in_order, normalised_entry, quantised_entry};
 use super::layer::pair_biases;
 use super::{ConstraintModel, StateError};
 use crate::format::{f32_at, i32_at, ModelKind, MAX_LAYERS, MAX_SCRATCH, MAX_WIDTH};
@@ -142,7 +143,7 @@ impl F32Table {
     }
 
     /// The logit for the normalised inputs `x`: per layer four channels per vector, each lane the
-    /// IEEE operations of `eval.rs`'s `dot_f32` in its order, then the bias and the activation.
+    /// IEEE operations of [`dot_in_order`] in its order, then the bias and the activation.
     #[inline(always)]
     fn logit(&self, inputs: [f32; MAX_WIDTH]) -> f32 {
         // Two activation vectors used in turn: a layer reads the first `in_dim` entries of one and
@@ -156,7 +157,7 @@ impl F32Table {
                 at(&self.bias_at, l),
                 at(&self.slope, l),
             );
-            let (x8, x_rest) = x.split_at(n.min(MAX_WIDTH)).0.as_chunks::<8>();
+            let x_in = x.split_at(n.min(MAX_WIDTH)).0;
             for (v, yv) in y
                 .as_chunks_mut::<4>()
                 .0
@@ -168,22 +169,7 @@ impl F32Table {
                 let at = w_at + v * n * 4;
                 let wv = self.weights.get(at..at + n * 4).unwrap_or(&[]);
                 let (wv, _) = wv.as_chunks::<4>();
-                let (w8, w_rest) = wv.as_chunks::<8>();
-                let mut s = [f32x4::ZERO; 8];
-                for (wb, xb) in w8.iter().zip(x8) {
-                    for ((sk, w), &xi) in s.iter_mut().zip(wb).zip(xb) {
-                        *sk += f32x4::from(*w) * f32x4::splat(xi);
-                    }
-                }
-                let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
-                let mut sum = f32x4::ZERO;
-                sum += s0 + s4;
-                sum += s1 + s5;
-                sum += s2 + s6;
-                sum += s3 + s7;
-                for (w, &xi) in w_rest.iter().zip(x_rest) {
-                    sum += f32x4::from(*w) * f32x4::splat(xi);
-                }
+                let sum = dot_in_order(wv, x_in, |w, &xi| f32x4::from(*w) * f32x4::splat(xi));
                 let z = sum + four(&self.bias, b_at + 4 * v);
                 *yv = z
                     .simd_ge(f32x4::ZERO)
@@ -258,9 +244,6 @@ impl Table {
             out_bias: 0,
             threshold: m.threshold_int,
         };
-        if m.kind != ModelKind::Int8 {
-            return t;
-        }
         let (mut c_at, mut w_at) = (0, 0);
         for (l, v) in m.layers.iter().take(t.hidden).enumerate() {
             let pairs = v.in_dim.div_ceil(2).min(MAX_PAIRS);
@@ -460,7 +443,7 @@ impl<'a> HostModel<'a> {
 
 impl ConstraintModel<'_> {
     /// f32 verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a
-    /// time with one state per lane: every lane performs `eval.rs`'s `dot_f32` IEEE operations
+    /// time with one state per lane: every lane performs [`dot_in_order`]'s IEEE operations
     /// in its order (eight partial sums over the blocks of eight products, combined as there, then the
     /// remaining products), then the bias and the activation, so each verdict is the one-state
     /// verdict, bit for bit; a state whose logit is not finite, or with a non-finite entry, is
@@ -472,11 +455,7 @@ impl ConstraintModel<'_> {
         for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
             let (mut x, mut y) = (&mut front, &mut back);
             for (xj, (&idx, ms)) in x.iter_mut().zip(self.inputs.iter().zip(norm)) {
-                let (mean, scale) = (f32_at(ms, 0), f32_at(ms, 4));
-                let lane = |s: usize| {
-                    let v = chunk.get(s * n + idx as usize).copied().unwrap_or(0.0);
-                    (v - mean) * scale
-                };
+                let lane = |s: usize| normalised_entry(chunk.get(s * n..).unwrap_or(&[]), idx, ms);
                 *xj = f32x8::from(core::array::from_fn::<f32, LANES, _>(lane));
             }
             for layer in self.layers.iter().take(self.layer_count) {
@@ -486,8 +465,10 @@ impl ConstraintModel<'_> {
                 let (biases, _) = layer.channels.as_chunks::<4>();
                 for (o, (yo, bias)) in y.iter_mut().zip(biases).enumerate() {
                     let row = rows.get(o * k..o * k + k).unwrap_or(&[]);
-                    let z = dot_f32_lanes(row, x.split_at(k).0)
-                        + f32x8::splat(f32::from_le_bytes(*bias));
+                    let dot = dot_in_order(row, x.split_at(k).0, |w, x| {
+                        f32x8::splat(f32::from_le_bytes(*w)) * *x
+                    });
+                    let z = dot + f32x8::splat(f32::from_le_bytes(*bias));
                     *yo = z.simd_ge(f32x8::ZERO).select(z, z * f32x8::splat(slope));
                 }
                 core::mem::swap(&mut x, &mut y);
@@ -503,42 +484,13 @@ impl ConstraintModel<'_> {
     }
 }
 
-/// `dot_f32` of one weight row `w` (f32 LE) with eight states' inputs `x` (one state per lane), in
-/// `dot_f32`'s order: partial sums `s_k` over the products `8j + k`, `(((0 + (s₀ + s₄)) + (s₁ + s₅)) +
-/// (s₂ + s₆)) + (s₃ + s₇)`, then the remaining products one by one.
-#[inline(always)]
-fn dot_f32_lanes(w: &[[u8; 4]], x: &[f32x8]) -> f32x8 {
-    let n = w.len().min(x.len());
-    let (w8, w_rest) = w.split_at(n).0.as_chunks::<8>();
-    let (x8, x_rest) = x.split_at(n).0.as_chunks::<8>();
-    let mut s = [f32x8::ZERO; 8];
-    for (wb, xb) in w8.iter().zip(x8) {
-        for ((s, w), x) in s.iter_mut().zip(wb).zip(xb) {
-            *s += f32x8::splat(f32::from_le_bytes(*w)) * *x;
-        }
-    }
-    let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
-    let mut sum = f32x8::ZERO;
-    sum += s0 + s4;
-    sum += s1 + s5;
-    sum += s2 + s6;
-    sum += s3 + s7;
-    for (w, x) in w_rest.iter().zip(x_rest) {
-        sum += f32x8::splat(f32::from_le_bytes(*w)) * *x;
-    }
-    sum
-}
-
 impl ConstraintModel<'_> {
     /// The quantised inputs of one state as pairs (the second of an odd count is 0).
     #[inline(always)]
     fn input_pairs(&self, state: &[f32]) -> [u32; MAX_PAIRS] {
         let (coeffs, _) = self.input_quant.as_chunks::<8>();
         let q = |j: usize| match (self.inputs.get(j), coeffs.get(j)) {
-            (Some(&idx), Some(ab)) => {
-                let v = state.get(idx as usize).copied().unwrap_or(0.0);
-                i32::from(kernel::quantise_input(v, f32_at(ab, 0), f32_at(ab, 4)))
-            }
+            (Some(&idx), Some(ab)) => i32::from(quantised_entry(state, idx, ab)),
             _ => 0,
         };
         let mut x = [0u32; MAX_PAIRS];
@@ -566,9 +518,8 @@ impl ConstraintModel<'_> {
             // The inputs, quantised, as pairs: lane `s` of `x[p]` holds inputs `2p, 2p+1` of state `s`.
             for (s, state) in chunk.chunks_exact(n).enumerate() {
                 for (j, (&idx, ab)) in self.inputs.iter().zip(coeffs).enumerate() {
-                    let v = state.get(idx as usize).copied().unwrap_or(0.0);
                     if let Some(slot) = q.get_mut(j).and_then(|r| r.get_mut(s)) {
-                        *slot = i32::from(kernel::quantise_input(v, f32_at(ab, 0), f32_at(ab, 4)));
+                        *slot = i32::from(quantised_entry(state, idx, ab));
                     }
                 }
             }
