@@ -202,6 +202,10 @@ struct ExperimentArgs {
     /// Only rebuild summary.csv, results.md and the curves from the runs' log.csv files.
     #[arg(long)]
     aggregate_only: bool,
+    /// Also write votes.md: majority votes on the IoU grid of K independent runs each (the seeds in K
+    /// blocks; vote i takes the i-th seed of every block), from the runs' final checkpoints.
+    #[arg(long, value_name = "K")]
+    vote: Option<usize>,
 }
 
 fn experiment(args: ExperimentArgs) -> Result<()> {
@@ -209,6 +213,14 @@ fn experiment(args: ExperimentArgs) -> Result<()> {
     let base = args.configure.config(None)?;
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
+    }
+    if let Some(k) = args.vote {
+        if k == 0 || !args.seeds.is_multiple_of(k as u64) {
+            bail!(
+                "a vote of {k} needs a multiple of {k} seeds (got {})",
+                args.seeds
+            );
+        }
     }
     let env = base.env.clone();
     let last = base.iterations - 1;
@@ -244,9 +256,17 @@ fn experiment(args: ExperimentArgs) -> Result<()> {
         "{}",
         experiment::results_markdown(&exp.base, &exp.methods, &exp.seeds, &summaries)
     );
+    if let Some(k) = args.vote {
+        print!("\n{}", experiment::vote_report(&exp, k)?);
+    }
     println!(
-        "\nwritten: {}/{{results.md,summary.csv,iou.png,violation.png,runs/,snapshots/}}",
-        exp.out.display()
+        "\nwritten: {}/{{results.md,summary.csv,iou.png,violation.png,runs/,snapshots/}}{}",
+        exp.out.display(),
+        if args.vote.is_some() {
+            " and votes.md"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

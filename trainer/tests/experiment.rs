@@ -172,6 +172,41 @@ fn tiny_experiment_writes_consistent_outputs() {
     fs::remove_file(out.join("results.md")).unwrap();
     experiment(&out, "2", &["--aggregate-only"]);
     assert_eq!(fs::read_to_string(out.join("results.md")).unwrap(), table);
+
+    // A vote of the two seeds' runs per method, from their checkpoints: each run's own IoU is the
+    // one its log ends with; a vote of 3 over 2 seeds is refused in one line.
+    let stdout = experiment(&out, "2", &["--aggregate-only", "--vote", "2"]);
+    let votes = fs::read_to_string(out.join("votes.md")).unwrap();
+    assert!(stdout.contains(&votes), "stdout prints votes.md");
+    for method in ["pu", "mecl"] {
+        let own: Vec<String> = ["0", "1"]
+            .iter()
+            .map(|seed| {
+                let log = csv(&out.join(format!("runs/{method}-seed{seed}/log.csv")));
+                let iou: f64 = log[1]["iou"].parse().unwrap();
+                format!("{seed}: {iou:.3}")
+            })
+            .collect();
+        let line = format!("- {method}: {}, {} → ", own[0], own[1]);
+        assert!(votes.contains(&line), "{line} not in\n{votes}");
+    }
+    let refused = Command::new(env!("CARGO_BIN_EXE_pucl"))
+        .args([
+            "experiment",
+            "--env",
+            "point-circle",
+            "--methods",
+            "pu",
+            "--seeds",
+            "2",
+        ])
+        .args(["--aggregate-only", "--vote", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.contains("a vote of 3 needs a multiple of 3 seeds"));
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 /// `conservative.policy_timesteps` in a run's saved configuration.

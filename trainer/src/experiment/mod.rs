@@ -13,8 +13,10 @@
 //! The table and curves are computed from the per-run `log.csv` files ([`aggregate`]), so they can
 //! be regenerated from the CSVs alone and always match them.
 //!
+//! - `votes.md` (with `--vote K`): majority votes of `K` independent runs on the IoU grid ([`vote`]).
+//!
 //! This file runs the experiment; [`stats`] holds the statistics over seeds, [`report`] the CSV and
-//! markdown files.
+//! markdown files, [`vote`] the votes.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -22,9 +24,11 @@ use std::time::Instant;
 
 mod report;
 mod stats;
+mod vote;
 
 pub use report::{read_log, results_markdown, summary_csv, LogColumns, LogError};
 pub use stats::{mean_ci95, mean_std};
+pub use vote::{majority, votes, votes_markdown, Vote};
 
 use crate::atomic::{write_atomic, WriteError};
 use crate::config::TrainConfig;
@@ -104,6 +108,17 @@ pub enum ExperimentError {
     /// A curve cannot be drawn.
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// `--vote K` needs a number of seeds that `K` divides.
+    #[error("a vote of {k} needs a multiple of {k} seeds (got {seeds})")]
+    VoteBlocks {
+        /// Runs per vote.
+        k: usize,
+        /// Seeds of the experiment.
+        seeds: usize,
+    },
+    /// The environment has no IoU grid to vote on.
+    #[error("'{0}' has no IoU grid to vote on")]
+    NoGrid(String),
 }
 
 /// What to run.
@@ -476,6 +491,18 @@ pub fn aggregate(
         results_markdown(base, methods, seeds, &summaries).as_bytes(),
     )?;
     Ok(summaries)
+}
+
+/// Majority votes of `k` independent runs per vote ([`votes`]) from the finished runs' checkpoints;
+/// writes `votes.md` into the output folder and returns its text.
+pub fn vote_report(exp: &Experiment, k: usize) -> Result<String, ExperimentError> {
+    let demo_text = read_demos_text(&exp.demos, &exp.base.env)?;
+    let env = by_name(&exp.base.env, exp.base.variant)?;
+    let demos = Demonstrations::parse(&demo_text, &exp.demos.display().to_string(), env.as_ref())?;
+    let all = votes(&exp.out, env.as_ref(), &demos, &exp.methods, &exp.seeds, k)?;
+    let text = votes_markdown(&exp.base, &all);
+    write_atomic(&exp.out.join("votes.md"), text.as_bytes())?;
+    Ok(text)
 }
 
 /// A run's [`VERDICT_FILE`], if it has one.
