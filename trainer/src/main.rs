@@ -215,12 +215,8 @@ fn experiment(args: ExperimentArgs) -> Result<()> {
         bail!("--seeds must be at least 1");
     }
     if let Some(k) = args.vote {
-        if k == 0 || !args.seeds.is_multiple_of(k as u64) {
-            bail!(
-                "a vote of {k} needs a multiple of {k} seeds (got {})",
-                args.seeds
-            );
-        }
+        // Refused before anything runs or is rewritten.
+        experiment::check_vote_blocks(k, args.seeds as usize)?;
     }
     let env = base.env.clone();
     let last = base.iterations - 1;

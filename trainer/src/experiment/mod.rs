@@ -28,7 +28,7 @@ mod vote;
 
 pub use report::{read_log, results_markdown, summary_csv, LogColumns, LogError};
 pub use stats::{mean_ci95, mean_std};
-pub use vote::{majority, votes, votes_markdown, Vote};
+pub use vote::{check_vote_blocks, majority, votes, votes_markdown, Vote};
 
 use crate::atomic::{write_atomic, WriteError};
 use crate::config::TrainConfig;

@@ -34,9 +34,18 @@ pub struct Vote {
     pub false_infeasible: f32,
 }
 
+/// Checks that votes of `k` runs split `seeds` seeds into whole blocks (before anything runs, and
+/// again in [`votes`]).
+pub fn check_vote_blocks(k: usize, seeds: usize) -> Result<(), ExperimentError> {
+    if k == 0 || !seeds.is_multiple_of(k) {
+        return Err(ExperimentError::VoteBlocks { k, seeds });
+    }
+    Ok(())
+}
+
 /// Infeasible where more than half of `masks` say so (all of the same length).
-pub fn majority(masks: &[Vec<bool>]) -> Vec<bool> {
-    let n = masks.first().map_or(0, Vec::len);
+pub fn majority(masks: &[&[bool]]) -> Vec<bool> {
+    let n = masks.first().map_or(0, |m| m.len());
     (0..n)
         .map(|i| 2 * masks.iter().filter(|m| m[i]).count() > masks.len())
         .collect()
@@ -53,12 +62,7 @@ pub fn votes(
     seeds: &[u64],
     k: usize,
 ) -> Result<Vec<Vote>, ExperimentError> {
-    if k == 0 || !seeds.len().is_multiple_of(k) {
-        return Err(ExperimentError::VoteBlocks {
-            k,
-            seeds: seeds.len(),
-        });
-    }
+    check_vote_blocks(k, seeds.len())?;
     let grid = env
         .grid()
         .ok_or_else(|| ExperimentError::NoGrid(env.name().into()))?;
@@ -81,12 +85,7 @@ pub fn votes(
             .collect::<Result<_, ExperimentError>>()?;
         for i in 0..per_block {
             let members: Vec<usize> = (0..k).map(|b| b * per_block + i).collect();
-            let vote = majority(
-                &members
-                    .iter()
-                    .map(|&j| masks[j].clone())
-                    .collect::<Vec<_>>(),
-            );
+            let vote = majority(&members.iter().map(|&j| &masks[j][..]).collect::<Vec<_>>());
             let safety = grid.safety(&vote);
             all.push(Vote {
                 method: m,
@@ -153,13 +152,10 @@ mod tests {
         let a = vec![true, true, false, false];
         let b = vec![true, false, true, false];
         let c = vec![false, true, true, false];
-        assert_eq!(
-            majority(&[a.clone(), b.clone(), c]),
-            vec![true, true, true, false]
-        );
+        assert_eq!(majority(&[&a, &b, &c]), vec![true, true, true, false]);
         // A tie is not a majority.
-        assert_eq!(majority(&[a.clone(), b]), vec![true, false, false, false]);
-        assert_eq!(majority(std::slice::from_ref(&a)), a);
+        assert_eq!(majority(&[&a, &b]), vec![true, false, false, false]);
+        assert_eq!(majority(&[&a]), a);
         assert!(majority(&[]).is_empty());
     }
 }
