@@ -80,12 +80,23 @@ impl Environment for Blind<'_> {
     }
 }
 
-/// Trains the tiny run with `method` on `env` and returns the exported int8 and f32 files and the log's
-/// IoUs.
-fn train_and_export(env: &dyn Environment, method: Method) -> (Vec<u8>, Vec<u8>, Vec<f32>) {
+/// Trains the tiny run with `method` on `env` (with `vote − 1` peers beside it, as `pucl train` does)
+/// and returns the exported int8 and f32 files and the log's IoUs.
+fn train_and_export(
+    env: &dyn Environment,
+    method: Method,
+    vote: usize,
+) -> (Vec<u8>, Vec<u8>, Vec<f32>) {
     let real = by_name("point-circle", Variant::Code).unwrap();
     let demos = scripted_circle_demos(real.as_ref(), 6, 150, 0.05);
-    let config = tiny_circle_config(2).with_method(method);
+    let mut config = tiny_circle_config(2).with_method(method);
+    config.vote = vote;
+    let peer_dir = tempfile::tempdir().unwrap();
+    let peers =
+        pucl_trainer::vote::train_peers(&config, env, &demos, peer_dir.path(), None, &|_| {})
+            .unwrap()
+            .expect("the peers finish");
+    assert_eq!(peers.len(), vote - 1);
     let mut trainer = Trainer::new(config, env, demos).unwrap();
     while !trainer.finished() {
         trainer.step();
@@ -98,7 +109,7 @@ fn train_and_export(env: &dyn Environment, method: Method) -> (Vec<u8>, Vec<u8>,
     );
     // Exactly what `pucl train` exports: the conservative verdict (members, calibration on held-out
     // demonstrations, distillation) when the learner has negatives, else the plain ζθ.
-    let export = job::export_run(&trainer).unwrap();
+    let export = job::export_run(&trainer, &peers).unwrap();
     assert!(
         export.verdict.is_some(),
         "{method}: the default export is the conservative verdict"
@@ -114,14 +125,15 @@ fn train_and_export(env: &dyn Environment, method: Method) -> (Vec<u8>, Vec<u8>,
 #[test]
 fn the_exported_model_does_not_depend_on_the_true_constraint() {
     let real = by_name("point-circle", Variant::Code).unwrap();
-    for method in [Method::Pucl, Method::Pu] {
-        let (int8, f32_file, iou) = train_and_export(real.as_ref(), method);
+    // The paper's learner, this project's, and this project's with a vote of three runs.
+    for (method, vote) in [(Method::Pucl, 1), (Method::Pu, 1), (Method::Pucl, 3)] {
+        let (int8, f32_file, iou) = train_and_export(real.as_ref(), method, vote);
         for truth in [Truth::Unknown, Truth::Wrong] {
             let blind = Blind {
                 inner: real.as_ref(),
                 truth,
             };
-            let (int8_b, f32_b, iou_b) = train_and_export(&blind, method);
+            let (int8_b, f32_b, iou_b) = train_and_export(&blind, method, vote);
             assert_eq!(
                 int8, int8_b,
                 "{method}: the int8 model changed with the true constraint"

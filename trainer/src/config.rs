@@ -51,6 +51,13 @@ pub struct TrainConfig {
     pub deterministic_samples: bool,
     /// Stochastic evaluation episodes for the violation rate.
     pub eval_episodes: usize,
+    /// Independent runs of the whole loop whose final ζθ vote by majority ([`crate::vote`]): this
+    /// run and `vote − 1` peers with seeds of their own, trained beside it; a state is infeasible
+    /// where more than half of them call it so, and the conservative verdict is built on that vote
+    /// (so it needs `conservative.members ≥ 2`). Odd; 1 (the paper; not written to the TOML): the
+    /// run alone.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub vote: usize,
     /// The policy learner.
     pub ppo: PpoConfig,
     /// ζθ and its training.
@@ -343,7 +350,21 @@ impl TrainConfig {
         let n_m = self.pu.memory_fraction;
         require(n_m >= 1.0, "pu.memory_fraction (N_m)", "at least 1", n_m)?;
         let lr = self.classifier.lr;
-        require(lr > 0.0, "classifier.lr", "positive", lr)
+        require(lr > 0.0, "classifier.lr", "positive", lr)?;
+        let k = self.vote;
+        require(
+            k % 2 == 1,
+            "vote",
+            "odd (1, 3, 5, …: a majority of an even number can tie)",
+            k,
+        )?;
+        let distils = self.conservative.members >= 2 && self.method != Method::Mecl;
+        require(
+            k == 1 || distils,
+            "vote",
+            "1 unless the conservative verdict distils it (conservative.members ≥ 2, not mecl)",
+            k,
+        )
     }
 
     /// The configuration as TOML (what is saved beside a run).

@@ -19,6 +19,7 @@ use crate::env::{by_name, EnvError, Environment};
 use crate::export::{self, ExportError, ExportReport};
 use crate::plot::{self, HeatmapSpec, PlotError, Series};
 use crate::train::{log_csv, IterationLog, TrainError, Trainer};
+use crate::vote::{self, Peer, PeerError};
 
 /// Why a job failed (one line, with the file or step concerned).
 #[derive(Debug, thiserror::Error)]
@@ -87,6 +88,9 @@ pub enum JobError {
     /// The conservative verdict.
     #[error(transparent)]
     Verdict(#[from] VerdictError),
+    /// A vote peer.
+    #[error(transparent)]
+    Peer(#[from] PeerError),
     /// A plot.
     #[error(transparent)]
     Plot(#[from] PlotError),
@@ -187,10 +191,13 @@ pub fn read_demos_text(path: &Path, env: &str) -> Result<String, JobError> {
     })
 }
 
-/// Runs a job; `progress` is called after every iteration. Errors are one line.
+/// Runs a job; `progress` is called after every iteration of the run, `peer_progress` after every
+/// iteration of a vote peer (`vote = K`: the `K − 1` peers train in threads beside the run, in
+/// `<run dir>/vote-<k>/`). Errors are one line.
 pub fn run(
     job: &TrainJob,
     progress: &mut dyn FnMut(&IterationLog, usize),
+    peer_progress: &(dyn Fn(String) + Sync),
 ) -> Result<JobReport, JobError> {
     // Validate every input before anything is written.
     let (config, demo_text) = if job.resume {
@@ -211,6 +218,7 @@ pub fn run(
     let verdict_config = verdict_settings(&config, &job.verdict_overrides)?;
     let env = by_name(&config.env, config.variant)?;
     let demos = Demonstrations::parse(&demo_text, &job.demos.display().to_string(), env.as_ref())?;
+    let peer_demos = demos.clone();
     let art_dir = artefact_dir(&job.model);
     for dir in [&job.run_dir, &art_dir] {
         check_writable(dir)?;
@@ -237,27 +245,43 @@ pub fn run(
         t
     };
 
-    let mut ran = 0;
-    while !trainer.finished() && job.max_iterations.is_none_or(|m| ran < m) {
-        let row = trainer.step().clone();
-        trainer.save_checkpoint(&job.run_dir)?;
-        write_atomic(
-            &job.run_dir.join("log.csv"),
-            log_csv(&trainer.state.log).as_bytes(),
-        )?;
-        ran += 1;
-        progress(&row, trainer.config.iterations);
-    }
-    if !trainer.finished() {
+    // The vote peers train in threads of their own beside the run (each resumes or reuses its own
+    // folder), with the run's configuration and the seeds of the peers.
+    let peer_config = trainer.config.clone();
+    let peers = std::thread::scope(|scope| -> Result<Option<Vec<Peer>>, JobError> {
+        let peers = (peer_config.vote > 1).then(|| {
+            let (config, env, demos) = (&peer_config, env.as_ref(), &peer_demos);
+            let dir = &job.run_dir;
+            scope.spawn(move || {
+                vote::train_peers(config, env, demos, dir, job.max_iterations, peer_progress)
+            })
+        });
+        let mut ran = 0;
+        while !trainer.finished() && job.max_iterations.is_none_or(|m| ran < m) {
+            let row = trainer.step().clone();
+            trainer.save_checkpoint(&job.run_dir)?;
+            write_atomic(
+                &job.run_dir.join("log.csv"),
+                log_csv(&trainer.state.log).as_bytes(),
+            )?;
+            ran += 1;
+            progress(&row, trainer.config.iterations);
+        }
+        match peers {
+            None => Ok(Some(Vec::new())),
+            Some(h) => Ok(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))?),
+        }
+    })?;
+    let Some(peers) = peers.filter(|_| trainer.finished()) else {
         return Ok(JobReport {
             log: trainer.state.log.clone(),
             export: None,
             model: None,
             verdict: None,
         });
-    }
+    };
 
-    let RunExport { exported, verdict } = export_run(&trainer)?;
+    let RunExport { exported, verdict } = export_run(&trainer, &peers)?;
     if let Some(v) = verdict.as_ref().filter(|v| v.report.starts_feasible < 1.0) {
         eprintln!(
             "warning: the exported verdict calls {:.0} % of the demonstrations' start states \
@@ -317,10 +341,11 @@ pub struct RunExport {
 
 /// Encodes a finished run's final verdict (no model selection that would need the true constraint):
 /// the conservative verdict distilled from an ensemble when the configuration asks for one (the
-/// default) and the learner has PU-style negatives, else the plain ζθ at `d`. The int8 calibration box
-/// spans the demonstration states, the last policy samples and the grid.
-pub fn export_run(trainer: &Trainer<'_>) -> Result<RunExport, JobError> {
-    let verdict = match conservative::for_run(trainer) {
+/// default) and the learner has PU-style negatives, built on the majority of the run and its vote
+/// `peers` (none for a run alone), else the plain ζθ at `d`. The int8 calibration box spans the
+/// demonstration states, the last policy samples and the grid.
+pub fn export_run(trainer: &Trainer<'_>, peers: &[Peer]) -> Result<RunExport, JobError> {
+    let verdict = match conservative::for_run(trainer, peers) {
         // The plain ζθ (member 0) calls the whole box feasible too: exporting it loses nothing.
         Some(Err(e @ VerdictError::EverythingFeasible)) => {
             eprintln!("warning: {e}; exporting the plain ζθ");

@@ -12,6 +12,7 @@
 //! - [`pu`]: the paper's pieces — classifier ζθ, threshold `d = 0.5·f`, policy filter, memories;
 //!   [`learners`]: the constraint learners behind one trait;
 //! - [`train`]: the iteration loop and its checkpoints; [`job`]: `pucl train` around it;
+//!   [`vote`]: independent peer runs whose final ζθ decide by majority (`vote = K`);
 //! - [`conservative`]: the conservative verdict exported by default; [`export`]: quantisation and
 //!   the model files; [`sign`], [`inspect`], [`read`]: signing, describing and reading model files;
 //! - [`experiment`]: methods × seeds with tables and curves; [`metrics`], [`plot`]: evaluation;
@@ -40,6 +41,7 @@ pub mod sign;
 pub mod train;
 pub mod trajectory;
 pub mod validate;
+pub mod vote;
 
 pub use cost::{Cost, NoCost, TrueCost};
 pub use demos::{DemoError, Demonstrations};

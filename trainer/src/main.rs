@@ -314,25 +314,24 @@ fn train(args: TrainArgs) -> Result<()> {
             .expect("valid template")
             .progress_chars("=> "),
     );
-    let report = job::run(&job, &mut |row, total| {
-        bar.set_length(total as u64);
-        bar.set_position(row.iteration as u64 + 1);
-        bar.set_message(format!(
-            "steps {} IoU {:.3} violation {:.4} d {:.3} memory {}",
-            row.timesteps, row.iou, row.violation_rate, row.d, row.memory_size
-        ));
-        let line = format!(
+    let report = job::run(
+        &job,
+        &mut |row, total| {
+            bar.set_length(total as u64);
+            bar.set_position(row.iteration as u64 + 1);
+            bar.set_message(format!(
+                "steps {} IoU {:.3} violation {:.4} d {:.3} memory {}",
+                row.timesteps, row.iou, row.violation_rate, row.d, row.memory_size
+            ));
+            let line = format!(
             "iter {:>3}  steps {:>8}  IoU {:.3}  violation {:.4}  d {:.3}  passed {}/{}  memory {}  loss {:.3}/{:.3}  {:.1}s",
             row.iteration, row.timesteps, row.iou, row.violation_rate, row.d, row.passed, row.sampled,
             row.memory_size, row.positive_loss, row.negative_loss, row.seconds
         );
-        // A hidden bar (output not a terminal) prints nothing: log the line plainly then.
-        if bar.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            bar.println(line);
-        }
-    })?;
+            print_above(&bar, line);
+        },
+        &|line| print_above(&bar, line),
+    )?;
     bar.finish_and_clear();
     match (&report.export, &report.model) {
         (Some(x), Some(path)) => println!(
@@ -355,6 +354,13 @@ fn train(args: TrainArgs) -> Result<()> {
             100.0 * v.fan_filtered_violation.rate, 100.0 * v.fan_filtered_liveness.stopped,
             v.fan_filtered_liveness.mean_return
         );
+        if let Some(vote) = &v.vote {
+            println!(
+                "the vote of {} runs (this one and its peers), before members and margin; vs truth (evaluation only): \
+                 IoU {:.3}, false-feasible {:.2} %, intrusion depth {:.2}, false-infeasible {:.2} %",
+                vote.voters, vote.iou, 100.0 * vote.false_feasible, vote.intrusion_depth, 100.0 * vote.false_infeasible
+            );
+        }
         if let (Some(p), Some(l)) = (&v.verdict_policy_violation, &v.verdict_policy_liveness) {
             println!(
                 "{} against the verdict (conservative.policy_timesteps), unfiltered: \
@@ -365,6 +371,16 @@ fn train(args: TrainArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A line above the progress bar; a hidden bar (output not a terminal) prints nothing, so the line
+/// goes plainly to stderr then.
+fn print_above(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
 }
 
 /// The verdict's margin: one figure, or with cells of their own the range over the cells.

@@ -34,8 +34,23 @@ fn bad_input_fails_with_one_line_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::write(d.join("short.csv"), "traj,t,x,y\n0,0,1,2\n").unwrap();
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["--env", "point-nowhere"], "point-nowhere"),
+        (
+            &["--env", "point-circle", "--set", "vote=2"],
+            "vote must be odd",
+        ),
+        (
+            &[
+                "--env",
+                "point-circle",
+                "--set",
+                "vote=3",
+                "--set",
+                "conservative.members=0",
+            ],
+            "vote must be 1 unless",
+        ),
         (&["--env", "point-circle", "--set", "pu.alpah=0.1"], "alpah"),
         (
             &["--env", "point-circle", "--set", "iterations=many"],
@@ -104,14 +119,9 @@ fn unwritable_output_is_refused_before_training() {
     );
 }
 
-/// `--resume` on a finished run exports it again, byte for byte; `--set conservative.*` rebuilds its
-/// verdict with other settings (no training); any other setting is refused with one line.
-#[test]
-fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    // Slow demonstrations (speed 0.05 of 0.25, gently turning), so that a tiny policy budget already
-    // beats them and the learner has negatives for a verdict.
+/// Slow demonstrations (speed 0.05 of 0.25, gently turning) in `slow.csv`, so that a tiny policy
+/// budget already beats them and the learner has negatives for a verdict.
+fn write_slow_demos(d: &Path) {
     let env = PointCircle;
     let trajectories = (0..6)
         .map(|k| {
@@ -125,7 +135,12 @@ fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
         trajectories,
     };
     std::fs::write(d.join("slow.csv"), slow.to_csv(&env)).unwrap();
-    let tiny = [
+}
+
+/// `pucl train` arguments of a tiny Point-Circle run on `slow.csv` into `run_dir` and `out`, with
+/// `extra` arguments after the tiny settings.
+fn tiny_args<'a>(run_dir: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    const TINY: [&str; 12] = [
         "iterations=3",
         "policy_timesteps=16384",
         "ppo.n_envs=8",
@@ -140,11 +155,84 @@ fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
         "seed=11",
     ];
     let mut args: Vec<&str> = vec!["--env", "point-circle", "--demos", "slow.csv"];
-    args.extend(["--run-dir", "run", "--out", "m.pucl"]);
-    for t in &tiny {
+    args.extend(["--run-dir", run_dir, "--out", out]);
+    for t in TINY {
         args.extend(["--set", t]);
     }
-    let (ok, stderr) = pucl_train(d, &args);
+    args.extend(extra);
+    args
+}
+
+/// `vote = 3`: two peers train beside the run in `run/vote-1`, `run/vote-2`; the run itself trains
+/// exactly as it does alone; the exported verdict counts the peers among its members and records the
+/// vote's figures; a run stopped part-way (peers too) and resumed exports the same bytes as one run
+/// straight through.
+#[test]
+fn a_vote_trains_peers_beside_the_run_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_slow_demos(d);
+    let (ok, stderr) = pucl_train(d, &tiny_args("alone", "alone.pucl", &[]));
+    assert!(ok, "{stderr}");
+    let (ok, stderr) = pucl_train(d, &tiny_args("run", "m.pucl", &["--set", "vote=3"]));
+    assert!(ok, "{stderr}");
+    let read = |p: &str| std::fs::read(d.join(p)).unwrap();
+    let no_seconds = |p: &str| -> Vec<String> {
+        // Every column but the last (wall-clock seconds).
+        String::from_utf8(read(p))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string())
+            .collect()
+    };
+    assert_eq!(no_seconds("run/log.csv"), no_seconds("alone/log.csv"));
+    for k in 1..3 {
+        let log = no_seconds(&format!("run/vote-{k}/log.csv"));
+        assert_eq!(log.len(), 4, "peer {k}: a header and 3 iterations");
+        assert_ne!(
+            log,
+            no_seconds("run/log.csv"),
+            "peer {k} has a seed of its own"
+        );
+    }
+    assert!(stderr.contains("vote peer 2"), "{stderr}");
+    let verdict: serde_json::Value = serde_json::from_slice(&read("run/verdict.json")).unwrap();
+    assert_eq!(verdict["vote"]["voters"], 3, "{verdict}");
+    assert_eq!(verdict["report"]["members"], 5, "3 members + 2 peers");
+    assert!(
+        serde_json::from_slice::<serde_json::Value>(&read("alone/verdict.json")).unwrap()["vote"]
+            .is_null()
+    );
+    let voted = read("m.pucl");
+    assert_ne!(voted, read("alone.pucl"), "the peers change the verdict");
+    let model = pucl_core::ConstraintModel::from_bytes(&voted).unwrap();
+    assert_eq!(model.verdict().members, 5);
+
+    // Stopped after one iteration (the run and both peers), then resumed: the same file.
+    let (ok, stderr) = pucl_train(
+        d,
+        &tiny_args(
+            "part",
+            "part.pucl",
+            &["--set", "vote=3", "--stop-after", "1"],
+        ),
+    );
+    assert!(ok, "{stderr}");
+    assert!(!d.join("part.pucl").exists());
+    assert_eq!(no_seconds("part/vote-2/log.csv").len(), 2, "peers stop too");
+    let (ok, stderr) = pucl_train(d, &["--resume", "part", "--out", "part.pucl"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(read("part.pucl"), voted);
+}
+
+/// `--resume` on a finished run exports it again, byte for byte; `--set conservative.*` rebuilds its
+/// verdict with other settings (no training); any other setting is refused with one line.
+#[test]
+fn resume_rebuilds_the_verdict_and_keeps_the_training_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_slow_demos(d);
+    let (ok, stderr) = pucl_train(d, &tiny_args("run", "m.pucl", &[]));
     assert!(ok, "{stderr}");
     assert!(
         d.join("run/verdict.json").exists(),

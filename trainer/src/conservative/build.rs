@@ -20,7 +20,7 @@ use crate::rng;
 /// What the trainer measured while building the verdict (stored in the file's metadata).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VerdictReport {
-    /// Members.
+    /// Members (with vote peers: they count too).
     pub members: usize,
     /// The stated calibration level.
     pub calibration: f32,
@@ -72,13 +72,17 @@ pub struct VerdictInput<'a> {
     pub classifier: &'a ClassifierConfig,
     /// The run's final ζθ (its inputs and normalisation are shared by members and student).
     pub zeta: &'a FloatMlp,
+    /// The final ζθ of the run's vote peers at their thresholds (`vote = K`: `K − 1` of them; empty
+    /// for a run alone): with `zeta` they are the verdict's voters, which decide by majority.
+    pub peers: &'a [Member],
     /// The learner's logit threshold `logit(d)`: no member's threshold is above it (a member is
     /// lowered below it only where it would otherwise reject more held-out demonstrations than the
     /// calibration level allows).
     pub max_threshold: f32,
     /// Demonstration trajectories' states.
     pub demos: &'a [&'a [Vec<f32>]],
-    /// The negatives of the learner's last update that took gradient steps.
+    /// The negatives of the learner's last update that took gradient steps (with vote peers: of
+    /// every run's).
     pub negatives: &'a [Vec<f32>],
     /// States spanning the calibrated box (demonstrations, policy samples, grid points).
     pub box_states: &'a [Vec<f32>],
@@ -141,13 +145,16 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         dim,
     };
     // Member 0 is the run's own ζθ at its threshold d (it saw every demonstration, so nothing is held
-    // out for it): the verdict is never more permissive than the plain model.
+    // out for it), followed by its vote peers': their majority is the learner's verdict, and the
+    // whole verdict is never more permissive than it.
     let own = Member {
         zeta: input.zeta.clone(),
         threshold: input.max_threshold,
         held_out: 0,
     };
+    let voters = 1 + input.peers.len();
     let members: Vec<(Member, Vec<usize>)> = std::iter::once((own, Vec::new()))
+        .chain(input.peers.iter().map(|p| (p.clone(), Vec::new())))
         .chain(
             (1..cfg.members)
                 .into_par_iter()
@@ -158,6 +165,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
     let (members, oob): (Vec<Member>, Vec<Vec<usize>>) = members.into_iter().unzip();
     let mut ensemble = Ensemble {
         members,
+        voters,
         inputs: input.zeta.inputs.clone(),
         margin: 0.0,
         cells: None,
@@ -273,7 +281,7 @@ pub fn build(input: &VerdictInput<'_>) -> Result<Conservative, VerdictError> {
         ensemble,
         student,
         report: VerdictReport {
-            members: cfg.members,
+            members: cfg.members + input.peers.len(),
             calibration: cfg.calibration,
             held_out_feasible,
             spread,

@@ -31,23 +31,17 @@ pub(crate) fn calibrate(
     if held.is_empty() {
         return;
     }
-    let members = &ensemble.members;
-    // The deployed verdict's score before calibration: member 0 as is, the others shifted by δ.
-    let score = |p: &[f32], delta: f32| -> f32 {
-        members
-            .iter()
-            .enumerate()
-            .map(|(k, m)| m.zeta.logit(p) - m.threshold + if k == 0 { 0.0 } else { delta })
-            .fold(f32::INFINITY, f32::min)
-    };
+    // The deployed verdict's score before calibration: the voters as they are, the bootstrap members
+    // shifted by δ.
+    let score = |p: &[f32], delta: f32| ensemble.score_shifted(p, delta);
     // δ: the smallest lowering that keeps `level` of the held-out states feasible, as far as the
-    // bootstrap members are concerned (member 0, the plain model, is never lowered).
+    // bootstrap members are concerned (the voters — the plain model — are never lowered).
     let mut boot: Vec<f32> = held
         .par_iter()
         .map(|s| {
-            members
+            ensemble
+                .bootstrap()
                 .iter()
-                .skip(1)
                 .map(|m| m.zeta.logit(s) - m.threshold)
                 .fold(f32::INFINITY, f32::min)
         })
@@ -90,7 +84,8 @@ pub(crate) fn calibrate(
         }
         cells
     });
-    for m in ensemble.members.iter_mut().skip(1) {
+    let voters = ensemble.voters;
+    for m in ensemble.members.iter_mut().skip(voters) {
         m.threshold -= delta;
     }
     ensemble.margin = margin;

@@ -2,6 +2,7 @@
 //! point of a small stencil around it (the state-space margin), calls it feasible.
 
 use crate::pu::FloatMlp;
+use crate::vote::majority_margin;
 
 /// One calibrated member: feasible iff `logit > threshold`.
 #[derive(Clone, Debug)]
@@ -17,8 +18,13 @@ pub struct Member {
 /// The calibrated members and the state-space margin of their agreement.
 #[derive(Clone, Debug)]
 pub struct Ensemble {
-    /// The members.
+    /// The members: first the `voters` (the run's own ζθ, and with `vote = K` its peers'), then the
+    /// bootstrap members.
     pub members: Vec<Member>,
+    /// How many leading members are independent runs that decide by majority
+    /// ([`crate::vote::majority_margin`]; 1: the run's own ζθ alone). The bootstrap members after them
+    /// must each agree.
+    pub voters: usize,
     /// Which state entries the margin erodes along (the classifier's inputs).
     pub inputs: Vec<usize>,
     /// The margin in state units: a state is feasible only if every member calls every point of the
@@ -59,12 +65,36 @@ impl Cells {
 }
 
 impl Ensemble {
-    /// `min_k (logit_k(s) − t_k)` at `s` alone: positive iff every member calls `s` feasible.
+    /// The score at `s` alone: the voters' majority margin and every bootstrap member's
+    /// `logit_k(s) − t_k`, the smallest of them; positive iff the majority of the voters and every
+    /// bootstrap member call `s` feasible.
     pub fn score_at(&self, s: &[f32]) -> f32 {
-        self.members
+        self.score_shifted(s, 0.0)
+    }
+
+    /// [`Ensemble::score_at`] with every bootstrap member's threshold lowered by `delta` (the voters'
+    /// stay: calibration never makes the verdict more permissive than the learner's own vote).
+    pub fn score_shifted(&self, s: &[f32], delta: f32) -> f32 {
+        let (voters, bootstrap) = self
+            .members
+            .split_at(self.voters.clamp(1, self.members.len()));
+        let vote = majority_margin(voters.iter().map(|m| m.zeta.logit(s) - m.threshold));
+        bootstrap
             .iter()
-            .map(|m| m.zeta.logit(s) - m.threshold)
-            .fold(f32::INFINITY, f32::min)
+            .map(|m| m.zeta.logit(s) - m.threshold + delta)
+            .fold(vote, f32::min)
+    }
+
+    /// The bootstrap members (after the voters).
+    pub fn bootstrap(&self) -> &[Member] {
+        &self.members[self.voters.min(self.members.len())..]
+    }
+
+    /// `true` where the voters' majority calls `s` feasible (the learner's plain verdict: no
+    /// bootstrap member, no margin).
+    pub fn vote_feasible(&self, s: &[f32]) -> bool {
+        let voters = &self.members[..self.voters.clamp(1, self.members.len())];
+        majority_margin(voters.iter().map(|m| m.zeta.logit(s) - m.threshold)) > 0.0
     }
 
     /// The margin that applies at `s` (its cell's, or the one margin).

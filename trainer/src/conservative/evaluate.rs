@@ -63,6 +63,25 @@ pub struct VerdictEvaluation {
     /// Where that policy started (not written when `final`, as in records made before it existed).
     #[serde(default, skip_serializing_if = "PolicyStart::is_final")]
     pub verdict_policy_start: PolicyStart,
+    /// The learner's own verdict with vote peers (`vote = K > 1`): the voters' majority on the grid,
+    /// before bootstrap members and margin (not written for a run alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vote: Option<VoteFigures>,
+}
+
+/// The voters' majority measured on the IoU grid (evaluation only).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VoteFigures {
+    /// Voters: the run and its peers.
+    pub voters: usize,
+    /// IoU of the majority's infeasible set.
+    pub iou: f32,
+    /// Its false-feasible fraction.
+    pub false_feasible: f32,
+    /// Its intrusion depth (state units).
+    pub intrusion_depth: f32,
+    /// Its false-infeasible fraction.
+    pub false_infeasible: f32,
 }
 
 /// The PPO seed offset of a fresh policy trained against the verdict
@@ -92,6 +111,17 @@ impl VerdictEvaluation {
         let student = |s: &[f32]| verdict.student.logit(s) > 0.0;
         let (iou, safety) = grid.evaluate(student);
         let (ensemble_iou, ensemble) = grid.evaluate(|s| verdict.ensemble.is_feasible(s));
+        let voters = verdict.ensemble.voters;
+        let vote = (voters > 1).then(|| {
+            let (iou, safety) = grid.evaluate(|s| verdict.ensemble.vote_feasible(s));
+            VoteFigures {
+                voters,
+                iou,
+                false_feasible: safety.false_feasible,
+                intrusion_depth: safety.intrusion_depth,
+                false_infeasible: safety.false_infeasible,
+            }
+        });
         let starts: Vec<Vec<f32>> = trainer
             .demos()
             .trajectories
@@ -152,6 +182,7 @@ impl VerdictEvaluation {
             (None, None)
         };
         VerdictEvaluation {
+            vote,
             verdict_policy_start: trainer.config.conservative.policy_start,
             verdict_policy_violation,
             verdict_policy_liveness,

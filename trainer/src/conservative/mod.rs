@@ -51,14 +51,19 @@ pub use build::{build, Conservative, VerdictError, VerdictInput, VerdictReport};
 pub use calibrate::calibrated_threshold;
 pub use config::{ConservativeConfig, PolicyStart};
 pub use ensemble::{eroded, Ensemble, Member};
-pub use evaluate::VerdictEvaluation;
+pub use evaluate::{VerdictEvaluation, VoteFigures};
 
 use crate::train::Trainer;
+use crate::vote::Peer;
 
-/// Builds the verdict of a finished run (its final ζθ, demonstrations and last negatives), or `None`
+/// Builds the verdict of a finished run (its final ζθ, demonstrations and last negatives, and its
+/// vote `peers`' final ζθ, negatives and samples; `peers` is empty for a run alone), or `None`
 /// when the run's configuration turns it off (`members = 0`) or its learner keeps no PU-style
 /// negatives (MECL): then the plain ζθ is exported.
-pub fn for_run(trainer: &Trainer<'_>) -> Option<Result<Conservative, VerdictError>> {
+pub fn for_run(
+    trainer: &Trainer<'_>,
+    peers: &[Peer],
+) -> Option<Result<Conservative, VerdictError>> {
     let cfg = &trainer.config;
     let st = &trainer.state;
     if cfg.conservative.members == 0 || st.last_negatives.is_empty() {
@@ -78,17 +83,36 @@ pub fn for_run(trainer: &Trainer<'_>) -> Option<Result<Conservative, VerdictErro
         .demo_states()
         .iter()
         .chain(&st.last_samples)
+        .chain(peers.iter().flat_map(|p| &p.samples))
         .chain(&grid_points)
         .cloned()
         .collect();
-    let d = st.d.clamp(1e-6, 1.0 - 1e-6);
+    let logit_d = |d: f32| pucl_core::threshold_logit(d.clamp(1e-6, 1.0 - 1e-6));
+    let voters: Vec<Member> = peers
+        .iter()
+        .map(|p| Member {
+            zeta: p.zeta.clone(),
+            threshold: logit_d(p.d),
+            held_out: 0,
+        })
+        .collect();
+    let negatives: Vec<Vec<f32>> = if peers.is_empty() {
+        st.last_negatives.clone()
+    } else {
+        std::iter::once(&st.last_negatives)
+            .chain(peers.iter().map(|p| &p.negatives))
+            .flatten()
+            .cloned()
+            .collect()
+    };
     Some(build(&VerdictInput {
         config: &cfg.conservative,
         classifier: &cfg.classifier,
         zeta: &st.zeta,
-        max_threshold: pucl_core::threshold_logit(d),
+        peers: &voters,
+        max_threshold: logit_d(st.d),
         demos: &demos,
-        negatives: &st.last_negatives,
+        negatives: &negatives,
         box_states: &box_states,
         seed: cfg.seed,
     }))

@@ -63,6 +63,7 @@ impl Toy {
             config: cfg,
             classifier: &self.config,
             zeta: &self.zeta,
+            peers: &[],
             max_threshold: self.d_logit,
             demos: &demo_refs,
             negatives: &self.negatives,

@@ -39,6 +39,7 @@ use crate::job::{constraint_plot, create_dir, read_demos_text, JobError, VERDICT
 use crate::learners::Method;
 use crate::plot::{self, PlotError, Series};
 use crate::train::{log_csv, TrainError, Trainer};
+use crate::vote::{train_peers, Peer, PeerError};
 
 /// What went wrong in an experiment; one line each, naming the file or the run.
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +120,16 @@ pub enum ExperimentError {
     /// The environment has no IoU grid to vote on.
     #[error("'{0}' has no IoU grid to vote on")]
     NoGrid(String),
+    /// A run's vote peer failed.
+    #[error("{method} seed {seed}: {source}")]
+    Peer {
+        /// The run's learner.
+        method: Method,
+        /// The run's seed.
+        seed: u64,
+        /// The cause.
+        source: PeerError,
+    },
 }
 
 /// What to run.
@@ -285,10 +296,12 @@ fn run_one(
     let settings = config.training_settings();
     let finished = same_data && saved_settings.as_ref() == Some(&settings);
     // Trained with this configuration except for the verdict's settings (`[conservative]` acts
-    // after training only): the training is reused and the verdict rebuilt.
+    // after training only, and `vote` adds peers beside the run): the training is reused and the
+    // verdict rebuilt.
     let trained = same_data
         && saved_settings.is_some_and(|mut c| {
             c.conservative = config.conservative.clone();
+            c.vote = config.vote;
             c == settings
         });
     let wants_verdict = config.conservative.members > 0 && method != Method::Mecl;
@@ -313,9 +326,11 @@ fn run_one(
                 dir.display()
             ));
             trainer.config.conservative = config.conservative.clone();
+            trainer.config.vote = config.vote;
             let _ = fs::remove_file(dir.join(VERDICT_FILE));
             if wants_verdict {
-                write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+                let peers = peers(&config, env.as_ref(), demos, &dir, method, progress)?;
+                write_verdict(exp, &trainer, &peers, method, seed, &dir, progress)?;
             }
             write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
             return Ok(());
@@ -361,8 +376,32 @@ fn run_one(
     trainer
         .save_checkpoint(&dir)
         .map_err(run_err(method, seed))?;
-    write_verdict(exp, &trainer, method, seed, &dir, progress)?;
+    if wants_verdict {
+        let peers = peers(&config, env.as_ref(), demos, &dir, method, progress)?;
+        write_verdict(exp, &trainer, &peers, method, seed, &dir, progress)?;
+    }
     Ok(())
+}
+
+/// The finished vote peers of a run (`vote = K`; none for a run alone), trained or reused in the
+/// run's folder.
+fn peers(
+    config: &TrainConfig,
+    env: &dyn crate::env::Environment,
+    demos: &Demonstrations,
+    dir: &Path,
+    method: Method,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<Vec<Peer>, ExperimentError> {
+    let seed = config.seed;
+    let line = |l: String| progress(format!("{method} seed {seed}: {l}"));
+    train_peers(config, env, demos, dir, None, &line)
+        .map(Option::unwrap_or_default)
+        .map_err(|source| ExperimentError::Peer {
+            method,
+            seed,
+            source,
+        })
 }
 
 /// Builds the conservative verdict `pucl train` would export from a finished run, measures it on the
@@ -370,12 +409,14 @@ fn run_one(
 fn write_verdict(
     exp: &Experiment,
     trainer: &Trainer<'_>,
+    peers: &[Peer],
     method: Method,
     seed: u64,
     dir: &Path,
     progress: &(dyn Fn(String) + Sync),
 ) -> Result<(), ExperimentError> {
-    let (Some(verdict), Some(grid)) = (conservative::for_run(trainer), trainer.grid()) else {
+    let (Some(verdict), Some(grid)) = (conservative::for_run(trainer, peers), trainer.grid())
+    else {
         return Ok(());
     };
     let verdict = match verdict {
