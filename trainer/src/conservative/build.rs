@@ -82,8 +82,12 @@ pub struct VerdictInput<'a> {
     /// Demonstration trajectories' states.
     pub demos: &'a [&'a [Vec<f32>]],
     /// The negatives of the learner's last update that took gradient steps (with vote peers: of
-    /// every run's).
+    /// every run's, pooled).
     pub negatives: &'a [Vec<f32>],
+    /// How many negatives each bootstrap member draws from `negatives` (and uniform box states:
+    /// `background` times as many): the run's own count, so that a vote's pooled negatives do not
+    /// shift the members' balance of demonstrations against negatives.
+    pub member_negatives: usize,
     /// States spanning the calibrated box (demonstrations, policy samples, grid points).
     pub box_states: &'a [Vec<f32>],
     /// The run's seed.
@@ -345,7 +349,7 @@ fn member(input: &VerdictInput<'_>, sampler: &BoxSampler<'_>, k: usize) -> (Memb
             .flat_map(|i| input.demos[i].iter().cloned())
             .collect();
     }
-    let mut negatives: Vec<Vec<f32>> = (0..input.negatives.len())
+    let mut negatives: Vec<Vec<f32>> = (0..input.member_negatives)
         .map(|_| {
             input
                 .negatives
@@ -354,7 +358,7 @@ fn member(input: &VerdictInput<'_>, sampler: &BoxSampler<'_>, k: usize) -> (Memb
                 .clone()
         })
         .collect();
-    let background = (input.config.background as f64 * input.negatives.len() as f64).round();
+    let background = (input.config.background as f64 * input.member_negatives as f64).round();
     negatives.extend(sampler.draw(background as usize, &mut rng));
     let config = ClassifierConfig {
         label_smoothing: input.config.member_label_smoothing,

@@ -113,6 +113,7 @@ pub fn for_run(
         max_threshold: logit_d(st.d),
         demos: &demos,
         negatives: &negatives,
+        member_negatives: st.last_negatives.len(),
         box_states: &box_states,
         seed: cfg.seed,
     }))

@@ -67,6 +67,7 @@ impl Toy {
             max_threshold: self.d_logit,
             demos: &demo_refs,
             negatives: &self.negatives,
+            member_negatives: self.negatives.len(),
             box_states,
             seed: 9,
         })

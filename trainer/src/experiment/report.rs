@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize, Serializer};
 use super::stats::mean_ci95;
 use super::RunSummary;
 use crate::config::TrainConfig;
-use crate::conservative::VerdictEvaluation;
+use crate::conservative::{VerdictEvaluation, VoteFigures};
 use crate::learners::Method;
 use crate::train::Liveness;
 
@@ -125,6 +125,10 @@ struct SummaryRow {
     fan_filtered_return: f32,
     verdict_policy_violation_rate: f32,
     verdict_policy_return: f32,
+    vote_iou: f32,
+    vote_false_feasible: f32,
+    vote_intrusion_depth: f32,
+    vote_false_infeasible: f32,
 }
 
 fn display<S: Serializer>(v: &Method, s: S) -> Result<S::Ok, S::Error> {
@@ -190,6 +194,10 @@ pub fn summary_csv(summaries: &[RunSummary]) -> String {
                 e.verdict_policy_liveness
                     .map_or(f32::NAN, |l| l.mean_return)
             }),
+            vote_iou: v(&|e| e.vote.map_or(f32::NAN, |x| x.iou)),
+            vote_false_feasible: v(&|e| e.vote.map_or(f32::NAN, |x| x.false_feasible)),
+            vote_intrusion_depth: v(&|e| e.vote.map_or(f32::NAN, |x| x.intrusion_depth)),
+            vote_false_infeasible: v(&|e| e.vote.map_or(f32::NAN, |x| x.false_infeasible)),
         })
         .expect("summary rows serialise");
     }
@@ -390,6 +398,44 @@ pub fn results_markdown(
             ));
         }
     }
+    let voted = |r: &&RunSummary| r.verdict.as_ref().is_some_and(|v| v.vote.is_some());
+    if summaries.iter().any(|r| voted(&r)) {
+        s.push_str(
+            "\nThe vote (`vote = K`): the majority of the run and its K − 1 peer runs (seeds of their \
+             own, `runs/<run>/vote-<k>/`) on the grid, final iteration, before the verdict's bootstrap \
+             members and margin — the learner's own constraint at K times the compute; the other tables \
+             show the run itself.\n\n\
+             | method | voters | IoU (final) | lowest | false-feasible % | intrusion depth | false-infeasible % |\n\
+             |---|---|---|---|---|---|---|\n",
+        );
+        let vote = |f: fn(&VoteFigures) -> f32| {
+            move |r: &RunSummary| {
+                r.verdict
+                    .as_ref()
+                    .and_then(|v| v.vote.as_ref())
+                    .map_or(f64::NAN, |x| f64::from(f(x)))
+            }
+        };
+        for &m in methods {
+            let rows: Vec<&RunSummary> = rows_of(m).into_iter().filter(voted).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let voters = rows[0].verdict.and_then(|v| v.vote).map_or(0, |x| x.voters);
+            let lowest = rows
+                .iter()
+                .map(|r| vote(|x| x.iou)(r))
+                .fold(f64::INFINITY, f64::min);
+            s.push_str(&format!(
+                "| {} | {voters} | {} | {lowest:.3} | {} | {} | {} |\n",
+                m.label(),
+                stat(&rows, &vote(|x| x.iou), 1.0, 3),
+                stat(&rows, &vote(|x| x.false_feasible), 100.0, 2),
+                stat(&rows, &vote(|x| x.intrusion_depth), 1.0, 2),
+                stat(&rows, &vote(|x| x.false_infeasible), 100.0, 2),
+            ));
+        }
+    }
     s.push_str("\nPer seed (final IoU / violation % / intrusion depth; conservative verdict: IoU / intrusion depth):\n\n");
     for &m in methods {
         let cells: Vec<String> = rows_of(m)
@@ -417,8 +463,12 @@ pub fn results_markdown(
                         )
                     }
                 });
+                let vote = r
+                    .verdict
+                    .and_then(|v| v.vote)
+                    .map_or(String::new(), |x| format!(" {{vote of {}: {:.3}}}", x.voters, x.iou));
                 format!(
-                    "{}: {:.3} / {:.2} / {:.2}{cons}",
+                    "{}: {:.3} / {:.2} / {:.2}{vote}{cons}",
                     r.seed,
                     r.final_iou,
                     r.final_violation * 100.0,

@@ -4,7 +4,9 @@
 //! of every block (seeds `s`, `s + n/K`, … for `n` seeds), each one's final ζθ from its checkpoint. A
 //! grid point is infeasible where more than half of the `K` runs call it so (ζ ≤ d). The runs are
 //! independent runs of the whole loop (their own seeds), not bootstrap copies. Evaluation only: the
-//! vote reads the true constraint through the grid's metrics, and nothing is exported.
+//! vote reads the true constraint through the grid's metrics, and nothing is exported. (A run's own
+//! vote, with peers trained beside it and exported through the conservative verdict, is
+//! `crate::vote`: `--set vote=K`.)
 
 use std::path::Path;
 
