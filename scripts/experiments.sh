@@ -20,6 +20,9 @@ SEEDS="${PUCL_SEEDS:-10}"
 "$PUCL" experiment --env point-circle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-cells "$@"
 # The same for this project's learner (the training of point-circle/'s pucl runs, the verdicts of today's defaults).
 "$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --out docs/results/point-circle-pucl-cells "$@"
+# This project's learner with a vote of three runs per seed (`vote = 3`: two peer runs with seeds of
+# their own beside each run, 3x the compute; the conservative verdict is built on their majority).
+"$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-circle-vote "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
 # The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
 "$PUCL" experiment --env point-obstacle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle-verdict "$@"
