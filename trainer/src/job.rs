@@ -282,6 +282,13 @@ pub fn run(
     };
 
     let RunExport { exported, verdict } = export_run(&trainer, &peers)?;
+    if verdict.is_none() && !peers.is_empty() {
+        eprintln!(
+            "warning: there is no conservative verdict to build the vote on (the learner never \
+             had negatives): the run's own plain ζθ is exported, its {} peers are not used",
+            peers.len()
+        );
+    }
     if let Some(v) = verdict.as_ref().filter(|v| v.report.starts_feasible < 1.0) {
         eprintln!(
             "warning: the exported verdict calls {:.0} % of the demonstrations' start states \
