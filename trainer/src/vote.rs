@@ -102,8 +102,8 @@ pub fn majority_margin(margins: impl Iterator<Item = f32>) -> f32 {
 /// Trains (or resumes, or reuses when finished) the `vote − 1` peers of a run in `run_dir`, each in a
 /// thread of its own, for at most `max_iterations` iterations each in this call. Returns the
 /// finished peers, or `None` when some peer stopped before its last iteration. A peer folder whose
-/// checkpoint was trained with other settings is trained again from the start. `progress` gets a
-/// line per peer iteration.
+/// checkpoint was trained with other settings or demonstrations is trained again from the start; one
+/// whose checkpoint cannot be read is an error. `progress` gets a line per peer iteration.
 pub fn train_peers(
     config: &TrainConfig,
     env: &dyn Environment,
@@ -144,12 +144,14 @@ fn train_peer(
     let dir = peer_dir(run_dir, k);
     let train_err = |source| PeerError::Train { k, seed, source };
     let write_err = |source| PeerError::Write { k, source };
-    let saved = dir
-        .join("checkpoint")
-        .join("latest")
-        .exists()
-        .then(|| Trainer::resume(&dir, env, demos.clone()).ok())
-        .flatten()
+    // A checkpoint that cannot be read is an error (as the run's own); one of other settings or
+    // demonstrations is stale and trained again.
+    let saved = if dir.join("checkpoint").join("latest").exists() {
+        Some(Trainer::resume(&dir, env, demos.clone()).map_err(train_err)?)
+    } else {
+        None
+    };
+    let saved = saved
         .filter(|t| t.config.training_settings() == cfg.training_settings() && t.demos() == demos);
     let mut trainer = match saved {
         Some(t) => t,
