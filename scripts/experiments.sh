@@ -24,6 +24,8 @@ SEEDS="${PUCL_SEEDS:-10}"
 # their own beside each run, 3x the compute; the conservative verdict is built on their majority).
 "$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-circle-vote "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
+# pucl with a vote of three runs per seed on Point-Obstacle (no gain there: docs/results/README.md, session 17).
+"$PUCL" experiment --env point-obstacle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-obstacle-vote "$@"
 # The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
 "$PUCL" experiment --env point-obstacle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle-verdict "$@"
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
