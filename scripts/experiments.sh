@@ -24,6 +24,10 @@ SEEDS="${PUCL_SEEDS:-10}"
 # their own beside each run, 3x the compute; the conservative verdict is built on their majority).
 "$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-circle-vote "$@"
 "$PUCL" experiment --env point-obstacle --methods "$METHODS" --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle "$@"
+# The two strongest baselines with a vote of three as well (the same compute as the pucl vote; no
+# fresh policy against the verdict, to save time).
+"$PUCL" experiment --env point-circle --methods pu-no-memory,bc2 --seeds "$SEEDS" --iterations 10 --set vote=3 \
+    --set conservative.policy_timesteps=0 --out docs/results/point-circle-base-vote "$@"
 # pucl with a vote of three runs per seed on Point-Obstacle (no gain there: docs/results/README.md, session 17).
 "$PUCL" experiment --env point-obstacle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-obstacle-vote "$@"
 # The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
