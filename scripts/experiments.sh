@@ -28,6 +28,9 @@ SEEDS="${PUCL_SEEDS:-10}"
 # fresh policy against the verdict, to save time).
 "$PUCL" experiment --env point-circle --methods pu-no-memory,bc2 --seeds "$SEEDS" --iterations 10 --set vote=3 \
     --set conservative.policy_timesteps=0 --out docs/results/point-circle-base-vote "$@"
+# The paper's PU with a vote of three (the default learner; no fresh policy against the verdict).
+"$PUCL" experiment --env point-circle --methods pu --seeds "$SEEDS" --iterations 10 --set vote=3 \
+    --set conservative.policy_timesteps=0 --out docs/results/point-circle-pu-vote "$@"
 # pucl with a vote of three runs per seed on Point-Obstacle (no gain there: docs/results/README.md, session 17).
 "$PUCL" experiment --env point-obstacle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-obstacle-vote "$@"
 # The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
