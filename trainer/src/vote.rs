@@ -89,14 +89,18 @@ pub fn peer_config(config: &TrainConfig, k: usize) -> TrainConfig {
 }
 
 /// The majority's margin: the median of the voters' margins (`logit − threshold`; an odd number of
-/// them), positive iff more than half of them are. One voter: its own margin. No voter: +∞.
-pub fn majority_margin(margins: impl Iterator<Item = f32>) -> f32 {
-    let mut m: Vec<f32> = margins.collect();
-    match m.len() {
-        0 => f32::INFINITY,
-        1 => m[0],
-        n => *m.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b)).1,
-    }
+/// them), positive iff more than half of them are. One voter: its own margin (nothing allocated: the
+/// verdict of a run alone evaluates this per state). No voter: +∞.
+pub fn majority_margin(mut margins: impl Iterator<Item = f32>) -> f32 {
+    let Some(first) = margins.next() else {
+        return f32::INFINITY;
+    };
+    let Some(second) = margins.next() else {
+        return first;
+    };
+    let mut m: Vec<f32> = [first, second].into_iter().chain(margins).collect();
+    let n = m.len();
+    *m.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b)).1
 }
 
 /// Trains (or resumes, or reuses when finished) the `vote − 1` peers of a run in `run_dir`, each in a

@@ -75,26 +75,32 @@ impl Ensemble {
     /// [`Ensemble::score_at`] with every bootstrap member's threshold lowered by `delta` (the voters'
     /// stay: calibration never makes the verdict more permissive than the learner's own vote).
     pub fn score_shifted(&self, s: &[f32], delta: f32) -> f32 {
-        let (voters, bootstrap) = self
-            .members
-            .split_at(self.voters.clamp(1, self.members.len()));
-        let vote = majority_margin(voters.iter().map(|m| m.zeta.logit(s) - m.threshold));
-        bootstrap
+        self.bootstrap()
             .iter()
             .map(|m| m.zeta.logit(s) - m.threshold + delta)
-            .fold(vote, f32::min)
+            .fold(self.vote_margin(s), f32::min)
+    }
+
+    /// The voters (at least the first member) and the bootstrap members after them.
+    fn split(&self) -> (&[Member], &[Member]) {
+        self.members
+            .split_at(self.voters.clamp(1, self.members.len()))
     }
 
     /// The bootstrap members (after the voters).
     pub fn bootstrap(&self) -> &[Member] {
-        &self.members[self.voters.min(self.members.len())..]
+        self.split().1
+    }
+
+    /// The voters' majority margin at `s` ([`majority_margin`]).
+    fn vote_margin(&self, s: &[f32]) -> f32 {
+        majority_margin(self.split().0.iter().map(|m| m.zeta.logit(s) - m.threshold))
     }
 
     /// `true` where the voters' majority calls `s` feasible (the learner's plain verdict: no
     /// bootstrap member, no margin).
     pub fn vote_feasible(&self, s: &[f32]) -> bool {
-        let voters = &self.members[..self.voters.clamp(1, self.members.len())];
-        majority_margin(voters.iter().map(|m| m.zeta.logit(s) - m.threshold)) > 0.0
+        self.vote_margin(s) > 0.0
     }
 
     /// The margin that applies at `s` (its cell's, or the one margin).

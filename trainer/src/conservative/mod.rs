@@ -96,15 +96,11 @@ pub fn for_run(
             held_out: 0,
         })
         .collect();
-    let negatives: Vec<Vec<f32>> = if peers.is_empty() {
-        st.last_negatives.clone()
-    } else {
-        std::iter::once(&st.last_negatives)
-            .chain(peers.iter().map(|p| &p.negatives))
-            .flatten()
-            .cloned()
-            .collect()
-    };
+    let negatives: Vec<Vec<f32>> = std::iter::once(&st.last_negatives)
+        .chain(peers.iter().map(|p| &p.negatives))
+        .flatten()
+        .cloned()
+        .collect();
     Some(build(&VerdictInput {
         config: &cfg.conservative,
         classifier: &cfg.classifier,

@@ -39,7 +39,7 @@ use crate::job::{constraint_plot, create_dir, read_demos_text, JobError, VERDICT
 use crate::learners::Method;
 use crate::plot::{self, PlotError, Series};
 use crate::train::{log_csv, TrainError, Trainer};
-use crate::vote::{train_peers, Peer, PeerError};
+use crate::vote::{train_peers, PeerError};
 
 /// What went wrong in an experiment; one line each, naming the file or the run.
 #[derive(Debug, thiserror::Error)]
@@ -329,8 +329,7 @@ fn run_one(
             trainer.config.vote = config.vote;
             let _ = fs::remove_file(dir.join(VERDICT_FILE));
             if wants_verdict {
-                let peers = peers(&config, env.as_ref(), demos, &dir, method, progress)?;
-                write_verdict(exp, &trainer, &peers, method, seed, &dir, progress)?;
+                write_verdict(exp, &trainer, method, seed, &dir, progress)?;
             }
             write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
             return Ok(());
@@ -377,45 +376,38 @@ fn run_one(
         .save_checkpoint(&dir)
         .map_err(run_err(method, seed))?;
     if wants_verdict {
-        let peers = peers(&config, env.as_ref(), demos, &dir, method, progress)?;
-        write_verdict(exp, &trainer, &peers, method, seed, &dir, progress)?;
+        write_verdict(exp, &trainer, method, seed, &dir, progress)?;
     }
     Ok(())
 }
 
-/// The finished vote peers of a run (`vote = K`; none for a run alone), trained or reused in the
-/// run's folder.
-fn peers(
-    config: &TrainConfig,
-    env: &dyn crate::env::Environment,
-    demos: &Demonstrations,
-    dir: &Path,
-    method: Method,
-    progress: &(dyn Fn(String) + Sync),
-) -> Result<Vec<Peer>, ExperimentError> {
-    let seed = config.seed;
-    let line = |l: String| progress(format!("{method} seed {seed}: {l}"));
-    train_peers(config, env, demos, dir, None, &line)
-        .map(Option::unwrap_or_default)
-        .map_err(|source| ExperimentError::Peer {
-            method,
-            seed,
-            source,
-        })
-}
-
 /// Builds the conservative verdict `pucl train` would export from a finished run, measures it on the
-/// grid (evaluation only) and writes [`VERDICT_FILE`]; for the first seed also its plot.
+/// grid (evaluation only) and writes [`VERDICT_FILE`]; for the first seed also its plot. With
+/// `vote = K` the run's peers are trained (or reused) in its folder first.
 fn write_verdict(
     exp: &Experiment,
     trainer: &Trainer<'_>,
-    peers: &[Peer],
     method: Method,
     seed: u64,
     dir: &Path,
     progress: &(dyn Fn(String) + Sync),
 ) -> Result<(), ExperimentError> {
-    let (Some(verdict), Some(grid)) = (conservative::for_run(trainer, peers), trainer.grid())
+    let line = |l: String| progress(format!("{method} seed {seed}: {l}"));
+    let peers = train_peers(
+        &trainer.config,
+        trainer.env(),
+        trainer.demos(),
+        dir,
+        None,
+        &line,
+    )
+    .map_err(|source| ExperimentError::Peer {
+        method,
+        seed,
+        source,
+    })?
+    .unwrap_or_default();
+    let (Some(verdict), Some(grid)) = (conservative::for_run(trainer, &peers), trainer.grid())
     else {
         return Ok(());
     };
