@@ -12,6 +12,7 @@ use crate::env::{Variant, NAMES};
 use crate::learners::{Bc, ConstraintLearner, Mecl, MeclConfig, Method, Pu, Pucl, PuclConfig};
 use crate::ppo::PpoConfig;
 use crate::pu::{ClassifierConfig, PuConfig};
+use crate::train::restart::PolicyRestart;
 use crate::validate::{require, OutOfRange};
 
 /// Everything that determines a PU training run (with the demonstrations and the seed).
@@ -58,6 +59,10 @@ pub struct TrainConfig {
     /// run alone.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub vote: usize,
+    /// Start the policy afresh when it keeps paying the learned cost (`None`, not written: never;
+    /// [`PolicyRestart`], `trainer/src/train/restart.rs`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_restart: Option<PolicyRestart>,
     /// The policy learner.
     pub ppo: PpoConfig,
     /// ζθ and its training.
@@ -336,6 +341,9 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), OutOfRange> {
         self.pu.label_frequency.validate()?;
         self.pucl.validate()?;
+        if let Some(r) = &self.policy_restart {
+            r.validate()?;
+        }
         self.conservative.validate()?;
         let positive = [
             ("iterations", self.iterations),

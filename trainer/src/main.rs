@@ -323,9 +323,14 @@ fn train(args: TrainArgs) -> Result<()> {
                 "steps {} IoU {:.3} violation {:.4} d {:.3} memory {}",
                 row.timesteps, row.iou, row.violation_rate, row.d, row.memory_size
             ));
+            let restarts = if row.policy_restarts > 0 {
+                format!("  fresh policies {}", row.policy_restarts)
+            } else {
+                String::new()
+            };
             let line = format!(
-            "iter {:>3}  steps {:>8}  IoU {:.3}  violation {:.4}  d {:.3}  passed {}/{}  memory {}  loss {:.3}/{:.3}  {:.1}s",
-            row.iteration, row.timesteps, row.iou, row.violation_rate, row.d, row.passed, row.sampled,
+            "iter {:>3}  steps {:>8}  IoU {:.3}  violation {:.4}  learned cost {:.4}  d {:.3}  passed {}/{}  memory {}  loss {:.3}/{:.3}{restarts}  {:.1}s",
+            row.iteration, row.timesteps, row.iou, row.violation_rate, row.learned_cost, row.d, row.passed, row.sampled,
             row.memory_size, row.positive_loss, row.negative_loss, row.seconds
         );
             print_above(&bar, line);

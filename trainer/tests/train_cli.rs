@@ -225,6 +225,58 @@ fn a_vote_trains_peers_beside_the_run_and_resumes_exactly() {
     assert_eq!(read("part.pucl"), voted);
 }
 
+/// `[policy_restart]`: a policy that keeps paying the learned cost is replaced by a fresh one, trained
+/// for the restart's budget (the log counts restarts and the steps show the budget); the log's
+/// `learned_cost` is what the rule reads; a run stopped part-way and resumed decides the same.
+#[test]
+fn a_stuck_policy_is_started_afresh_and_a_resumed_run_decides_the_same() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_slow_demos(d);
+    // Restart as soon as one iteration paid any learned cost at all.
+    let restart = "policy_restart={learned_cost=1e-6,patience=1,timesteps=4096}";
+    let (ok, stderr) = pucl_train(d, &tiny_args("run", "m.pucl", &["--set", restart]));
+    assert!(ok, "{stderr}");
+    let mut log = csv::Reader::from_path(d.join("run/log.csv")).unwrap();
+    let rows: Vec<pucl_trainer::train::IterationLog> =
+        log.deserialize().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 3);
+    assert_eq!(
+        rows[0].learned_cost, 0.0,
+        "no learned cost before the first update"
+    );
+    for k in 1..3 {
+        let paid = rows[k - 1].learned_cost > 0.0;
+        let step = rows[k].timesteps - rows[k - 1].timesteps;
+        assert_eq!(
+            rows[k].policy_restarts,
+            rows[k - 1].policy_restarts + usize::from(paid),
+            "iteration {k}"
+        );
+        assert_eq!(step, if paid { 4096 } else { 16384 }, "iteration {k}");
+    }
+    assert!(
+        rows[2].policy_restarts >= 1,
+        "the tiny policy pays some learned cost: {:?}",
+        rows.iter().map(|r| r.learned_cost).collect::<Vec<_>>()
+    );
+    let (ok, stderr) = pucl_train(
+        d,
+        &tiny_args(
+            "part",
+            "part.pucl",
+            &["--set", restart, "--stop-after", "2"],
+        ),
+    );
+    assert!(ok, "{stderr}");
+    let (ok, stderr) = pucl_train(d, &["--resume", "part", "--out", "part.pucl"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(
+        std::fs::read(d.join("part.pucl")).unwrap(),
+        std::fs::read(d.join("m.pucl")).unwrap()
+    );
+}
+
 /// `--resume` on a finished run exports it again, byte for byte; `--set conservative.*` rebuilds its
 /// verdict with other settings (no training); any other setting is refused with one line.
 #[test]

@@ -52,6 +52,10 @@ pub struct PpoConfig {
     pub reward_clip: f32,
     /// Initial log standard deviation of the policy (in the policy's `[-1, 1]` action space).
     pub init_log_std: f32,
+    /// Keep the log standard deviation at `init_log_std` instead of learning it (a policy that must
+    /// act under a fixed action noise; not written when `false`).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub fixed_log_std: bool,
     /// Stop an update's epochs early once the approximate KL exceeds this.
     pub target_kl: Option<f32>,
 }
@@ -79,6 +83,7 @@ impl Default for PpoConfig {
             obs_clip: 10.0,
             reward_clip: 10.0,
             init_log_std: 0.0,
+            fixed_log_std: false,
             target_kl: None,
         }
     }

@@ -308,7 +308,11 @@ impl Ppo {
 
                     // Log-probability of the taken actions under the current policy.
                     let mean = self.model.mean(obs.clone());
-                    let log_std = self.model.log_std();
+                    let log_std = if c.fixed_log_std {
+                        self.model.log_std().detach()
+                    } else {
+                        self.model.log_std()
+                    };
                     let inv_std = log_std.clone().neg().exp().unsqueeze::<2>();
                     let z = (actions - mean).mul(inv_std);
                     let logp = z.square().mul_scalar(-0.5).sum_dim(1).reshape([m])

@@ -62,6 +62,13 @@ pub struct IterationLog {
     pub policy_loss: f32,
     /// PPO's last value loss.
     pub value_loss: f32,
+    /// Share of the sampled steps on which the policy paid the learned cost it trained against
+    /// (`ζθ ≤ d` before this iteration's update; 0 before the first update).
+    #[serde(default)]
+    pub learned_cost: f32,
+    /// Fresh policies started so far ([`PolicyRestart`](crate::train::PolicyRestart)).
+    #[serde(default)]
+    pub policy_restarts: usize,
     /// Wall-clock seconds of the iteration (written with two decimals).
     #[serde(serialize_with = "two_decimals")]
     pub seconds: f32,
@@ -114,6 +121,8 @@ mod tests {
             policy_loss: -0.01,
             value_loss: 2.5,
             seconds: 3.456_78,
+            learned_cost: 0.125,
+            policy_restarts: 1,
         };
         let text = log_csv(&[row.clone(), row.clone()]);
         let mut lines = text.lines();
@@ -122,12 +131,13 @@ mod tests {
             "iteration,timesteps,iou,violation_rate,violation_ci_low,violation_ci_high,\
              episodes_violating,false_feasible,intrusion_depth,false_infeasible,zeta_band,\
              max_abs_logit,d,f,memory_size,sampled,passed,unlabeled_states,positive_loss,\
-             negative_loss,sample_return,penalty_weight,policy_loss,value_loss,seconds"
+             negative_loss,sample_return,penalty_weight,policy_loss,value_loss,learned_cost,\
+             policy_restarts,seconds"
         );
         assert_eq!(
             lines.next().unwrap(),
             "3,4096,0.5,NaN,0.0,1.0,0.25,0.00005,1.5,0.125,0.0,12.0,0.2,0.4,10,40,7,1000,0.3,0.7,\
-             -1.25,0.5,-0.01,2.5,3.46"
+             -1.25,0.5,-0.01,2.5,0.125,1,3.46"
         );
         assert_eq!(lines.count(), 1);
         assert_eq!(log_csv(&[]), "");

@@ -20,11 +20,13 @@
 //! [`Trainer::resume`] continues bit-identically.
 //!
 //! This file holds the loop; [`log`] the per-iteration log, [`checkpoint`] the checkpoint files,
-//! [`evaluate`](mod@evaluate) the evaluation against the true constraint.
+//! [`evaluate`](mod@evaluate) the evaluation against the true constraint, [`restart`] the rule that
+//! starts a stuck policy afresh.
 
 mod checkpoint;
 mod evaluate;
 mod log;
+pub mod restart;
 
 pub use checkpoint::CheckpointError;
 pub use evaluate::{
@@ -32,6 +34,7 @@ pub use evaluate::{
     Liveness,
 };
 pub use log::{log_csv, IterationLog};
+pub use restart::PolicyRestart;
 
 use std::time::Instant;
 
@@ -52,6 +55,8 @@ use crate::trajectory::Trajectory;
 /// Random sub-streams of one run's seed (evaluation has its own: [`evaluate`]).
 const STREAM_PPO: u64 = 0;
 const STREAM_LOOP: u64 = 1;
+/// Seed offset of the policies a [`PolicyRestart`] starts (the n-th: this plus n).
+const STREAM_RESTART: u64 = 6_000_000;
 
 /// Errors of a training run; one line each.
 #[derive(Debug, thiserror::Error)]
@@ -203,11 +208,23 @@ impl<'e> Trainer<'e> {
             d: st.d,
         };
         let cost: &dyn Cost = if st.trained { &learned } else { &NoCost };
-        let budget = if k == 0 {
+        let mut budget = if k == 0 {
             cfg.initial_policy_timesteps.unwrap_or(cfg.policy_timesteps)
         } else {
             cfg.policy_timesteps
         };
+        let mut restarts = st.log.last().map_or(0, |r| r.policy_restarts);
+        if let Some(r) = cfg.policy_restart.as_ref().filter(|r| r.stuck(&st.log)) {
+            st.ppo = Ppo::new(
+                cfg.ppo.clone(),
+                self.env,
+                cfg.seed
+                    .wrapping_add(STREAM_RESTART)
+                    .wrapping_add(restarts as u64),
+            );
+            restarts += 1;
+            budget = r.timesteps;
+        }
         let ppo_stats = st.ppo.learn(self.env, cost, budget);
 
         // 2. Sample from the demonstrations' start states (and, with `starts_per_demo > 1`, from
@@ -234,6 +251,16 @@ impl<'e> Trainer<'e> {
             truncate(t, sampling[i].len);
         }
         let returns: Vec<f32> = samples.iter().map(|t| t.episode_return).collect();
+        let learned_cost = if st.trained {
+            let paid: Vec<f32> = samples
+                .iter()
+                .flat_map(|t| &t.states)
+                .map(|s| crate::pu::threshold::is_infeasible(st.zeta.zeta(s), st.d) as u8 as f32)
+                .collect();
+            mean(&paid)
+        } else {
+            0.0
+        };
 
         // 3. Constraint update by the run's learner.
         let input = UpdateInput {
@@ -280,7 +307,8 @@ impl<'e> Trainer<'e> {
 
         st.log.push(IterationLog {
             iteration: k,
-            timesteps: st.ppo.total_timesteps(),
+            // The run's steps (a restarted policy counts its own from zero).
+            timesteps: st.log.last().map_or(0, |r| r.timesteps) + ppo_stats.timesteps,
             iou: ev.iou,
             violation_rate: ev.violation.rate,
             violation_ci_low: ev.violation.ci_low,
@@ -304,6 +332,8 @@ impl<'e> Trainer<'e> {
             policy_loss: ppo_stats.policy_loss,
             value_loss: ppo_stats.value_loss,
             seconds: started.elapsed().as_secs_f32(),
+            learned_cost,
+            policy_restarts: restarts,
         });
         st.last_samples = samples.into_iter().flat_map(|t| t.states).collect();
         st.iteration += 1;
