@@ -216,53 +216,18 @@ impl ConstraintLearner for Pucl {
 
 /// From each stored trajectory, its lowest-ζ `fraction` of states under the current ζ (by rank, not
 /// by threshold: a remembered region keeps its negatives while its ζ drifts up, and a state leaves
-/// the negatives as soon as other states of its trajectory look more infeasible). Ranked by the
-/// logit, which orders the states as ζ does but does not tie where ζ rounds to 0 (logit below ≈ −88).
+/// the negatives as soon as other states of its trajectory look more infeasible). Ranked by ζ, so
+/// states where ζ rounds to 0 in f32 (logit below ≈ −88) tie and are taken in trajectory order; ranking
+/// by the logit would not tie, but changes committed Point-Obstacle runs (docs/results/README.md,
+/// session 18), so it waits for the next re-run of that comparison.
 fn select_lowest(zeta: &FloatMlp, pool: &[&[Vec<f32>]], fraction: f32) -> Vec<Vec<f32>> {
     pool.iter()
         .flat_map(|t| {
-            let z: Vec<f32> = t.iter().map(|s| zeta.logit(s)).collect();
+            let z = zeta.zetas(t);
             lowest_fraction(&z, fraction)
                 .into_iter()
                 .map(|i| t[i].clone())
                 .collect::<Vec<_>>()
         })
         .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::pu::classifier::{DenseLayer, Normalisation};
-
-    /// ζθ with logit −100·x: every state with x ≥ 1 has ζ = 0 in f32, yet their logits differ.
-    fn steep() -> FloatMlp {
-        FloatMlp {
-            inputs: vec![0],
-            norm: Normalisation {
-                mean: vec![0.0],
-                std: vec![1.0],
-            },
-            layers: vec![DenseLayer {
-                inputs: 1,
-                outputs: 1,
-                weights: vec![-100.0],
-                bias: vec![0.0],
-            }],
-            slope: 0.01,
-        }
-    }
-
-    #[test]
-    fn the_most_infeasible_states_are_chosen_where_zeta_rounds_to_zero() {
-        let zeta = steep();
-        let t: Vec<Vec<f32>> = [1.0, 3.0, 2.0, 5.0, 4.0, 0.0]
-            .iter()
-            .map(|&x| vec![x])
-            .collect();
-        assert!(t[..5].iter().all(|s| zeta.zeta(s) == 0.0));
-        // The lowest third: x = 5 and x = 4 (by ζ alone, a tie broken by position: x = 1 and 3).
-        let chosen = select_lowest(&zeta, &[t.as_slice()], 1.0 / 3.0);
-        assert_eq!(chosen, vec![vec![5.0], vec![4.0]]);
-    }
 }
