@@ -35,6 +35,24 @@ SEEDS="${PUCL_SEEDS:-10}"
 "$PUCL" experiment --env point-obstacle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 --out docs/results/point-obstacle-vote "$@"
 # The shipped Point-Obstacle default over ten seeds (point-obstacle/'s pu runs are copies of these runs).
 "$PUCL" experiment --env point-obstacle --methods pu --seeds "$SEEDS" --iterations 10 --out docs/results/point-obstacle-verdict "$@"
+# Session 18: demonstrations that keep a margin from the wall, with a restart for a policy stuck
+# against the learned constraint. The fixed-noise expert's demonstrations (recorded into the folder;
+# their mean return, 11.06, is below the built-in floor of 12) ...
+RESTART='policy_restart={learned_cost=0.1,patience=2,timesteps=1000000}'
+FIXED=docs/results/point-circle-fixed-noise
+[ -f "$FIXED/demos.csv" ] || "$PUCL" expert --env point-circle --set deterministic=false \
+    --set ppo.fixed_log_std=true --set min_mean_return=10 --out "$FIXED/demos.csv"
+"$PUCL" experiment --env point-circle --methods pu,pucl --seeds "$SEEDS" --iterations 10 --set conservative.members=0 \
+    --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" "$@"
+# ... and pucl on them with a vote of three (no fresh policy against the verdict).
+"$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 \
+    --set conservative.policy_timesteps=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" "$@"
+# The authors' demonstrations (read from ../shared when it is there; not part of this repository).
+AUTHORS=../shared/reference/pucl-demos/PointCircle.csv
+if [ -f "$AUTHORS" ]; then
+    "$PUCL" experiment --env point-circle --methods pucl,pu --seeds "$SEEDS" --iterations 10 --set conservative.members=0 \
+        --set "$RESTART" --demos "$AUTHORS" --out docs/results/point-circle-authors-restart "$@"
+fi
 if [ "${PUCL_SKIP_ANT:-0}" != 1 ]; then
     # The Ant demonstrations (9.4 MB) are not committed; `pucl expert` re-records them bit for bit.
     [ -f models/demos/ant-wall.csv ] || "$PUCL" expert --env ant-wall

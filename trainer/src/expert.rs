@@ -46,6 +46,10 @@ pub struct ExpertConfig {
     /// Experts trained (seeds `seed`, `seed + 1`, …); the demonstrations are recorded by the one
     /// whose demonstrations (same start states for all) earn the highest mean return.
     pub members: usize,
+    /// Point-Circle: the mean demonstration return below which the demonstrations are refused (exit
+    /// 1 after writing them); `None`, not written: 12 per 150 steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_mean_return: Option<f32>,
 }
 
 impl ExpertConfig {
@@ -258,20 +262,30 @@ pub enum BelowAcceptance {
     /// Some demonstration visited truly infeasible states.
     #[error("{0} truly infeasible states visited")]
     Violations(usize),
-    /// Point-Circle's mean return is below 12 per 150 steps.
-    #[error("mean return {0:.2} < 12")]
-    LowReturn(f32),
+    /// Point-Circle's mean return is below the floor (12 per 150 steps unless the config sets one).
+    #[error("mean return {mean:.2} < {floor}")]
+    LowReturn {
+        /// The demonstrations' mean return.
+        mean: f32,
+        /// The floor.
+        floor: f32,
+    },
     /// A Point-Obstacle demonstration ends away from the goal.
     #[error("a demonstration ends {0:.2} from the goal (> {radius})", radius = obstacle::GOAL_RADIUS)]
     MissesGoal(f32),
 }
 
+/// Point-Circle's default floor on the demonstrations' mean return (per 150 steps).
+pub const MIN_MEAN_RETURN: f32 = 12.0;
+
 /// The acceptance criteria of the built-in experts: zero true violations; Point-Circle mean return
-/// ≥ 12 per 150 steps; Point-Obstacle every demonstration ending within 0.3 of the goal.
+/// ≥ `min_mean_return` (default [`MIN_MEAN_RETURN`]); Point-Obstacle every demonstration ending within
+/// 0.3 of the goal.
 pub fn check_acceptance(
     env: &dyn Environment,
     q: &DemoQuality,
     wanted: usize,
+    min_mean_return: Option<f32>,
 ) -> Result<(), BelowAcceptance> {
     if q.count < wanted {
         return Err(BelowAcceptance::TooFew {
@@ -283,7 +297,12 @@ pub fn check_acceptance(
         return Err(BelowAcceptance::Violations(q.violations));
     }
     match env.name() {
-        "point-circle" if q.mean_return < 12.0 => Err(BelowAcceptance::LowReturn(q.mean_return)),
+        "point-circle" if q.mean_return < min_mean_return.unwrap_or(MIN_MEAN_RETURN) => {
+            Err(BelowAcceptance::LowReturn {
+                mean: q.mean_return,
+                floor: min_mean_return.unwrap_or(MIN_MEAN_RETURN),
+            })
+        }
         "point-obstacle" => match q.max_goal_distance {
             Some(d) if d > obstacle::GOAL_RADIUS => Err(BelowAcceptance::MissesGoal(d)),
             _ => Ok(()),

@@ -489,8 +489,10 @@ fn run(cli: Cli) -> Result<()> {
                 q.max_goal_distance.map(|d| format!(", max final distance to goal {d:.3}")).unwrap_or_default(),
                 coverage_text(&q)
             );
-            Ok(expert::check_acceptance(env.as_ref(), &q, config.demos)
-                .context("expert below acceptance")?)
+            Ok(
+                expert::check_acceptance(env.as_ref(), &q, config.demos, config.min_mean_return)
+                    .context("expert below acceptance")?,
+            )
         }
         Command::Train(args) => train(args),
         Command::Experiment(args) => experiment(args),

@@ -22,6 +22,7 @@ fn tiny_config(members: usize) -> ExpertConfig {
         deterministic: true,
         max_starts: 30,
         members,
+        min_mean_return: None,
     }
 }
 
@@ -85,26 +86,33 @@ fn acceptance_criteria() {
         max_goal_distance: None,
         boundary_coverage: None,
     };
-    assert!(expert::check_acceptance(&env, &good, 20).is_ok());
+    assert!(expert::check_acceptance(&env, &good, 20, None).is_ok());
     let low = expert::DemoQuality {
         mean_return: 11.9,
         ..good.clone()
     };
     assert_eq!(
-        expert::check_acceptance(&env, &low, 20),
-        Err(expert::BelowAcceptance::LowReturn(11.9))
+        expert::check_acceptance(&env, &low, 20, None),
+        Err(expert::BelowAcceptance::LowReturn {
+            mean: 11.9,
+            floor: 12.0
+        })
+    );
+    assert!(
+        expert::check_acceptance(&env, &low, 20, Some(11.0)).is_ok(),
+        "a lower floor from the config accepts it"
     );
     let bad = expert::DemoQuality {
         violations: 2,
         ..good.clone()
     };
-    assert!(expert::check_acceptance(&env, &bad, 20).is_err());
+    assert!(expert::check_acceptance(&env, &bad, 20, None).is_err());
     let obstacle = pucl_trainer::env::PointObstacle::default();
     let far = expert::DemoQuality {
         max_goal_distance: Some(0.5),
         ..good
     };
-    let err = expert::check_acceptance(&obstacle, &far, 20).unwrap_err();
+    let err = expert::check_acceptance(&obstacle, &far, 20, None).unwrap_err();
     assert_eq!(err, expert::BelowAcceptance::MissesGoal(0.5));
     assert!(err.to_string().contains("goal"), "{err}");
 }
@@ -124,6 +132,7 @@ fn builtin_expert_configs_are_the_ones_that_recorded_the_committed_demonstration
         deterministic: true,
         max_starts: 200,
         members: 3,
+        min_mean_return: None,
     };
     assert_eq!(pc, expected);
     let po = ExpertConfig::builtin("point-obstacle", &[]).unwrap();
