@@ -514,7 +514,7 @@ mod tests {
                 widths.insert(header.split(',').count());
             }
         }
-        assert_eq!(widths.into_iter().collect::<Vec<_>>(), [16, 24, 25]);
+        assert_eq!(widths.into_iter().collect::<Vec<_>>(), [16, 24, 25, 27]);
     }
 
     #[test]
