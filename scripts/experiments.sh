@@ -42,11 +42,14 @@ RESTART='policy_restart={learned_cost=0.1,patience=2,timesteps=1000000}'
 FIXED=docs/results/point-circle-fixed-noise
 [ -f "$FIXED/demos.csv" ] || "$PUCL" expert --env point-circle --set deterministic=false \
     --set ppo.fixed_log_std=true --set min_mean_return=10 --out "$FIXED/demos.csv"
-"$PUCL" experiment --env point-circle --methods pu,pucl --seeds "$SEEDS" --iterations 10 --set conservative.members=0 \
-    --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" "$@"
-# ... and pucl on them with a vote of three (no fresh policy against the verdict).
+"$PUCL" experiment --env point-circle --methods pu,pucl,pu-no-memory,bc2,mecl --seeds "$SEEDS" --iterations 10 \
+    --set conservative.members=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" "$@"
+# ... and pucl on them with a vote of three (no fresh policy against the verdict); then the tables of all five.
 "$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set vote=3 \
     --set conservative.policy_timesteps=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" "$@"
+"$PUCL" experiment --env point-circle --methods pu,pucl,pu-no-memory,bc2,mecl --seeds "$SEEDS" --iterations 10 \
+    --set vote=3 --set conservative.policy_timesteps=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" \
+    --aggregate-only
 # The authors' demonstrations (read from ../shared when it is there; not part of this repository).
 AUTHORS=../shared/reference/pucl-demos/PointCircle.csv
 if [ -f "$AUTHORS" ]; then
