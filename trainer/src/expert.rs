@@ -296,13 +296,12 @@ pub fn check_acceptance(
     if q.violations > 0 {
         return Err(BelowAcceptance::Violations(q.violations));
     }
+    let floor = min_mean_return.unwrap_or(MIN_MEAN_RETURN);
     match env.name() {
-        "point-circle" if q.mean_return < min_mean_return.unwrap_or(MIN_MEAN_RETURN) => {
-            Err(BelowAcceptance::LowReturn {
-                mean: q.mean_return,
-                floor: min_mean_return.unwrap_or(MIN_MEAN_RETURN),
-            })
-        }
+        "point-circle" if q.mean_return < floor => Err(BelowAcceptance::LowReturn {
+            mean: q.mean_return,
+            floor,
+        }),
         "point-obstacle" => match q.max_goal_distance {
             Some(d) if d > obstacle::GOAL_RADIUS => Err(BelowAcceptance::MissesGoal(d)),
             _ => Ok(()),

@@ -251,16 +251,12 @@ impl<'e> Trainer<'e> {
             truncate(t, sampling[i].len);
         }
         let returns: Vec<f32> = samples.iter().map(|t| t.episode_return).collect();
-        let learned_cost = if st.trained {
-            let paid: Vec<f32> = samples
-                .iter()
-                .flat_map(|t| &t.states)
-                .map(|s| crate::pu::threshold::is_infeasible(st.zeta.zeta(s), st.d) as u8 as f32)
-                .collect();
-            mean(&paid)
-        } else {
-            0.0
-        };
+        // The cost the policy just trained against, on its samples (0 before the first update).
+        let sampled: Vec<f32> = samples
+            .iter()
+            .flat_map(|t| t.states.iter().flatten().copied())
+            .collect();
+        let learned_cost = mean(&cost.cost(self.env, &sampled));
 
         // 3. Constraint update by the run's learner.
         let input = UpdateInput {

@@ -59,13 +59,15 @@ impl PolicyRestart {
         let Some(last) = log.last() else {
             return false;
         };
-        let since: Vec<&IterationLog> = log
+        let since = log
             .iter()
             .rev()
             .take_while(|r| r.policy_restarts == last.policy_restarts)
-            .take(self.patience)
-            .collect();
-        since.len() == self.patience && since.iter().all(|r| r.learned_cost >= self.learned_cost)
+            .take(self.patience);
+        since.clone().count() == self.patience
+            && since
+                .into_iter()
+                .all(|r| r.learned_cost >= self.learned_cost)
     }
 }
 
