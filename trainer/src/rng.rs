@@ -13,6 +13,14 @@ pub fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
     rng
 }
 
+/// A stream of `rng`'s seed on sub-stream `stream`, from its start; `rng` is not advanced (a side
+/// computation that must not shift the run's own stream).
+pub fn side_stream(rng: &ChaCha8Rng, stream: u64) -> ChaCha8Rng {
+    let mut side = ChaCha8Rng::from_seed(rng.get_seed());
+    side.set_stream(stream);
+    side
+}
+
 /// The exact position of a ChaCha8 stream, for checkpoints.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RngState {

@@ -11,6 +11,9 @@
 //!   *current* ζ — so a state wrongly called infeasible once leaves the
 //!   negatives as soon as other states of its trajectory look more infeasible, instead of staying a
 //!   negative for ever as in the paper's state memory;
+//! - each update can fit ζθ from several initialisations, the warm-started one and fresh ones, and
+//!   keep the lowest training loss (`[pucl] fit_starts`, [`multi_start`](crate::pu::multi_start)):
+//!   a warm-started fit that separates nothing is otherwise never recovered;
 //! - optional label smoothing (`[pucl] label_smoothing`, applied to the classifier by
 //!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating;
 //!   it is off by default because it cost IoU in the development runs (`docs/results/README.md`).
@@ -25,7 +28,7 @@ use super::{
 };
 use crate::pu::classifier::TrainStats;
 use crate::pu::trajectory_memory::lowest_fraction;
-use crate::pu::{policy_filter, Classifier, FloatMlp, PuConfig};
+use crate::pu::{multi_start, policy_filter, Classifier, FloatMlp, PuConfig};
 use crate::validate::{require, OutOfRange};
 
 /// The `[pucl]` table: the learner's own settings (α, f come from `[pu]`).
@@ -52,6 +55,22 @@ pub struct PuclConfig {
     /// BC2) or `passing` (those passing the policy filter, as the paper's PU step). The memory always
     /// takes the passing ones only.
     pub fresh: Fresh,
+    /// Initialisations of each update's fit of ζθ: the warm-started network and `fit_starts − 1`
+    /// fresh ones; the lowest training loss is kept ([`multi_start`]). 1: the warm start only.
+    #[serde(skip_serializing_if = "is_one")]
+    pub fit_starts: usize,
+    /// A fresh network of [`fit_starts`](Self::fit_starts) replaces the warm-started one only when
+    /// its training loss is lower by at least this fraction of the warm one's, in [0, 1).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub fit_min_gain: f32,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 /// This iteration's negatives ([`PuclConfig::fresh`]).
@@ -75,6 +94,8 @@ impl Default for PuclConfig {
             lr: None,
             starts_per_demo: None,
             fresh: Fresh::Passing,
+            fit_starts: 1,
+            fit_min_gain: 0.0,
         }
     }
 }
@@ -91,6 +112,10 @@ impl PuclConfig {
         )?;
         let r = self.reselect_rounds;
         require(r >= 1, "pucl.reselect_rounds", "at least 1", r)?;
+        let n = self.fit_starts;
+        require(n >= 1, "pucl.fit_starts", "at least 1", n)?;
+        let g = self.fit_min_gain;
+        require((0.0..1.0).contains(&g), "pucl.fit_min_gain", "in [0, 1)", g)?;
         if let Some(k) = self.starts_per_demo {
             require(k >= 1, "pucl.starts_per_demo", "at least 1", k)?;
         }
@@ -162,32 +187,21 @@ impl ConstraintLearner for Pucl {
             .map(|t| t.states.as_slice())
             .collect();
 
-        let rounds = self.config.reselect_rounds.max(1);
-        let epochs = classifier.config().epochs;
-        let mut current = zeta.clone();
-        let mut stats = TrainStats::default();
-        let fresh_len = fresh.len();
-        let mut negatives = fresh;
-        for r in 0..rounds {
-            let round_epochs = epochs / rounds + usize::from(r < epochs % rounds);
-            if round_epochs == 0 {
-                continue;
-            }
-            negatives.truncate(fresh_len);
-            if input.constrained {
-                negatives.extend(select_lowest(
-                    &current,
-                    &stored,
-                    self.config.negative_fraction,
-                ));
-            }
-            let s = classifier.train_epochs(input.demo_states, &negatives, round_epochs, rng);
-            stats = TrainStats {
-                steps: stats.steps + s.steps,
-                ..s
-            };
-            current = updated(classifier, &current, &s);
-        }
+        // Each update's fit from `fit_starts` initialisations (the warm-started ζθ first), the lowest
+        // training loss kept.
+        let fit = |c: &mut Classifier, rng: &mut ChaCha8Rng| {
+            let (current, stats, negatives) = self.fit_rounds(c, zeta, &fresh, &stored, input, rng);
+            ((current, stats), negatives)
+        };
+        let ((current, stats), negatives) = multi_start::best_of(
+            classifier,
+            self.config.fit_starts,
+            self.config.fit_min_gain,
+            input.demo_states,
+            input.iteration,
+            rng,
+            fit,
+        );
         // Memory writes only under a learned constraint: samples of a policy that trained without one
         // are used once, never replayed.
         if input.constrained {
@@ -211,6 +225,49 @@ impl ConstraintLearner for Pucl {
 
     fn threshold(&self, zeta: &FloatMlp, demo_states: &[Vec<f32>]) -> (f32, f32) {
         pu_threshold(&self.pu.label_frequency, zeta, demo_states)
+    }
+}
+
+impl Pucl {
+    /// One update's training: the classifier's epochs split into `reselect_rounds` rounds, each on
+    /// `fresh` plus (under a learned constraint) the lowest-ζ fraction of every `stored` trajectory
+    /// under the ζ the previous round left. Returns the new float copy, the losses and the negatives
+    /// of the last round.
+    fn fit_rounds(
+        &self,
+        classifier: &mut Classifier,
+        zeta: &FloatMlp,
+        fresh: &[Vec<f32>],
+        stored: &[&[Vec<f32>]],
+        input: &UpdateInput<'_>,
+        rng: &mut ChaCha8Rng,
+    ) -> (FloatMlp, TrainStats, Vec<Vec<f32>>) {
+        let rounds = self.config.reselect_rounds.max(1);
+        let epochs = classifier.config().epochs;
+        let mut current = zeta.clone();
+        let mut stats = TrainStats::default();
+        let mut negatives = fresh.to_vec();
+        for r in 0..rounds {
+            let round_epochs = epochs / rounds + usize::from(r < epochs % rounds);
+            if round_epochs == 0 {
+                continue;
+            }
+            negatives.truncate(fresh.len());
+            if input.constrained {
+                negatives.extend(select_lowest(
+                    &current,
+                    stored,
+                    self.config.negative_fraction,
+                ));
+            }
+            let s = classifier.train_epochs(input.demo_states, &negatives, round_epochs, rng);
+            stats = TrainStats {
+                steps: stats.steps + s.steps,
+                ..s
+            };
+            current = updated(classifier, &current, &s);
+        }
+        (current, stats, negatives)
     }
 }
 

@@ -240,6 +240,18 @@ impl Classifier {
         Self::assemble(config, inputs, norm, net, device)
     }
 
+    /// A freshly initialised classifier of the same shape, inputs and normalisation (weights from
+    /// `rng`, a fresh optimiser).
+    pub fn reinitialised(&self, rng: &mut impl Rng) -> Self {
+        Classifier::new(
+            self.config.clone(),
+            self.inputs.clone(),
+            self.norm.clone(),
+            &self.device,
+            rng,
+        )
+    }
+
     /// Rebuilds a classifier from a plain-Rust copy of its weights (the optimiser starts fresh unless
     /// [`Classifier::load_optimiser`] follows).
     pub fn from_float(config: ClassifierConfig, mlp: &FloatMlp, device: &Device) -> Self {

@@ -1,6 +1,7 @@
 //! Positive-unlabeled constraint learning — the paper's contribution, one idea per module:
 //!
 //! - [`classifier`]: ζθ(s), the labeled-vs-unlabeled MLP trained with BCE;
+//! - [`multi_start`]: ζθ's fit from several initialisations, the lowest training loss kept;
 //! - [`threshold`]: the label frequency `f` and the decision threshold `d = 0.5·f`;
 //! - [`policy_filter`]: which sampled trajectories count as unlabeled, `r(τ) ≥ (1 + α)·r_demo`;
 //! - [`memory`]: constraint memory replay of the lowest-ζ infeasible states of each iteration;
@@ -11,6 +12,7 @@
 
 pub mod classifier;
 pub mod memory;
+pub mod multi_start;
 pub mod policy_filter;
 pub mod threshold;
 pub mod trajectory_memory;
