@@ -277,9 +277,9 @@ fn a_stuck_policy_is_started_afresh_and_a_resumed_run_decides_the_same() {
     );
 }
 
-/// `pucl.fit_starts = 3`: every update of `pucl` also fits two fresh networks on side streams of the
-/// seed; a run stopped part-way and resumed exports the same bytes as one run straight through, and
-/// the setting is recorded in the run's config.
+/// `pucl.first_fit_starts = 3` with `refit_loss = 0` (always refit): `pucl`'s first update also fits
+/// two fresh networks on side streams of the seed; a run stopped part-way and resumed exports the
+/// same bytes as one run straight through, and the setting is recorded in the run's config.
 #[test]
 fn a_fit_from_several_starts_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
@@ -289,14 +289,14 @@ fn a_fit_from_several_starts_resumes_exactly() {
         "--set",
         "method=pucl",
         "--set",
-        "pucl.fit_starts=3",
+        "pucl.first_fit_starts=3",
         "--set",
-        "pucl.fit_min_gain=0.05",
+        "pucl.refit_loss=0",
     ];
     let (ok, stderr) = pucl_train(d, &tiny_args("run", "m.pucl", &starts));
     assert!(ok, "{stderr}");
     let config = std::fs::read_to_string(d.join("run/config.toml")).unwrap();
-    assert!(config.contains("fit_starts = 3"), "{config}");
+    assert!(config.contains("first_fit_starts = 3"), "{config}");
     let mut extra = starts.to_vec();
     extra.extend(["--stop-after", "2"]);
     let (ok, stderr) = pucl_train(d, &tiny_args("part", "part.pucl", &extra));

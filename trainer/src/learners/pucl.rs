@@ -11,9 +11,9 @@
 //!   *current* ζ — so a state wrongly called infeasible once leaves the
 //!   negatives as soon as other states of its trajectory look more infeasible, instead of staying a
 //!   negative for ever as in the paper's state memory;
-//! - each update can fit ζθ from several initialisations, the warm-started one and fresh ones, and
-//!   keep the lowest training loss (`[pucl] fit_starts`, [`multi_start`](crate::pu::multi_start)):
-//!   a warm-started fit that separates nothing is otherwise never recovered;
+//! - a first fit of ζθ that separates nothing can be refitted from fresh initialisations
+//!   (`[pucl] first_fit_starts`, [`multi_start`](crate::pu::multi_start)): every later update
+//!   warm-starts from it, and such a fit is otherwise never recovered;
 //! - optional label smoothing (`[pucl] label_smoothing`, applied to the classifier by
 //!   [`TrainConfig::with_method`](crate::config::TrainConfig::with_method)) keeps ζ from saturating;
 //!   it is off by default because it cost IoU in the development runs (`docs/results/README.md`).
@@ -55,23 +55,30 @@ pub struct PuclConfig {
     /// BC2) or `passing` (those passing the policy filter, as the paper's PU step). The memory always
     /// takes the passing ones only.
     pub fresh: Fresh,
-    /// Initialisations of each update's fit of ζθ: the warm-started network and `fit_starts − 1`
-    /// fresh ones; the lowest training loss is kept ([`multi_start`]). 1: the warm start only.
+    /// Fits of ζθ's first update (before which no constraint was learned) when the first one
+    /// separates nothing: the run's own and `first_fit_starts − 1` fresh ones, the lowest training
+    /// loss kept ([`multi_start`]). 1: no refit.
     #[serde(skip_serializing_if = "is_one")]
-    pub fit_starts: usize,
-    /// A fresh network of [`fit_starts`](Self::fit_starts) replaces the warm-started one only when
-    /// its training loss is lower by at least this fraction of the warm one's, in [0, 1).
-    #[serde(skip_serializing_if = "is_zero")]
-    pub fit_min_gain: f32,
+    pub first_fit_starts: usize,
+    /// The first fit separates nothing when its balanced training BCE is at least this fraction of
+    /// `2·ln 2` (a network that separates nothing), in [0, 1] (0: always refit). Not written while
+    /// `first_fit_starts` is 1.
+    #[serde(skip_serializing_if = "is_default_refit_loss")]
+    pub refit_loss: f32,
 }
 
 fn is_one(v: &usize) -> bool {
     *v == 1
 }
 
-fn is_zero(v: &f32) -> bool {
-    *v == 0.0
+fn is_default_refit_loss(v: &f32) -> bool {
+    *v == REFIT_LOSS
 }
+
+/// The default [`PuclConfig::refit_loss`]: 90 % of `2·ln 2`. The 40 successful first fits of the
+/// committed and development Point-Circle runs ended at ≤ 1.15 (≤ 83 %), the two failed ones at
+/// 1.32 and 1.34 (≥ 95 %).
+pub const REFIT_LOSS: f32 = 0.9;
 
 /// This iteration's negatives ([`PuclConfig::fresh`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,8 +101,8 @@ impl Default for PuclConfig {
             lr: None,
             starts_per_demo: None,
             fresh: Fresh::Passing,
-            fit_starts: 1,
-            fit_min_gain: 0.0,
+            first_fit_starts: 1,
+            refit_loss: REFIT_LOSS,
         }
     }
 }
@@ -112,10 +119,10 @@ impl PuclConfig {
         )?;
         let r = self.reselect_rounds;
         require(r >= 1, "pucl.reselect_rounds", "at least 1", r)?;
-        let n = self.fit_starts;
-        require(n >= 1, "pucl.fit_starts", "at least 1", n)?;
-        let g = self.fit_min_gain;
-        require((0.0..1.0).contains(&g), "pucl.fit_min_gain", "in [0, 1)", g)?;
+        let n = self.first_fit_starts;
+        require(n >= 1, "pucl.first_fit_starts", "at least 1", n)?;
+        let g = self.refit_loss;
+        require((0.0..=1.0).contains(&g), "pucl.refit_loss", "in [0, 1]", g)?;
         if let Some(k) = self.starts_per_demo {
             require(k >= 1, "pucl.starts_per_demo", "at least 1", k)?;
         }
@@ -187,18 +194,21 @@ impl ConstraintLearner for Pucl {
             .map(|t| t.states.as_slice())
             .collect();
 
-        // Each update's fit from `fit_starts` initialisations (the warm-started ζθ first), the lowest
-        // training loss kept.
         let fit = |c: &mut Classifier, rng: &mut ChaCha8Rng| {
             let (current, stats, negatives) = self.fit_rounds(c, zeta, &fresh, &stored, input, rng);
             ((current, stats), negatives)
         };
-        let ((current, stats), negatives) = multi_start::best_of(
+        // The first fit (a fresh network, before any constraint) is refitted if it separates nothing.
+        let starts = if input.constrained {
+            1
+        } else {
+            self.config.first_fit_starts
+        };
+        let ((current, stats), negatives, _) = multi_start::refit_if_failed(
             classifier,
-            self.config.fit_starts,
-            self.config.fit_min_gain,
+            starts,
+            self.config.refit_loss,
             input.demo_states,
-            input.iteration,
             rng,
             fit,
         );

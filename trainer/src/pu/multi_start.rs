@@ -1,31 +1,31 @@
-//! ζθ's fit from several initialisations.
+//! ζθ's first fit, refitted from fresh initialisations when it separates nothing.
 //!
-//! Each constraint update fits a small non-convex network, warm-started from the previous update's.
-//! Such a fit can end in a poor optimum — a `[4]`-unit network that separates nothing (balanced BCE
-//! ≈ 2·ln 2), or one wall of two — and once there, a warm start keeps it: Point-Circle seed 9 of the
-//! fixed-noise demonstrations fitted its first update to IoU 0.08 and never recovered, and
-//! development seed 105 lost both walls at iteration 5 while the demonstrations and the circles it
-//! trained on were as separable as at its first fit (`docs/results/README.md`, session 19). The cure
-//! is the textbook one: fit from several initialisations and keep the fit with the lowest training
-//! loss — a figure of the training data only (demonstrations and negatives), never of the true
-//! constraint.
+//! The first constraint update fits a fresh small network to the demonstrations against the first
+//! passing trajectories — samples of a policy that trained without a constraint, which leave the
+//! demonstrated region on much of their length. That fit can fail as an optimisation: on
+//! Point-Circle seed 9 of the fixed-noise demonstrations (and development seed 105) the `[4]`-unit
+//! network ended at a balanced BCE of 1.34 (1.32), ≈ 2·ln 2, the loss of a network that separates
+//! nothing (IoU 0.08 and 0.00), where the other 40 first fits of the committed and development runs
+//! ended at ≤ 1.15; every later update warm-starts from it, and seed 9 never recovered
+//! (`docs/results/README.md`, session 19). The cure is the textbook one, applied only to a fit that
+//! failed: fit again from fresh initialisations and keep the lowest training loss — a figure of the
+//! training data only (demonstrations and negatives), never of the true constraint. A fit that
+//! separates the data is kept as it is, so a run whose first fit succeeded is byte for byte the run
+//! without this module. (Refitting every update from several starts, the warm start among them, was
+//! measured too and lost: fresh networks won by small margins and dropped walls that only the warm
+//! start still carried.)
 //!
-//! The first candidate is the run's own (warm-started) classifier with the run's random stream, so
-//! one start is exactly the fit without this module; the others are fresh networks whose weights and
-//! minibatch order come from side streams of the same seed, which do not advance the run's stream.
-//! All candidates are scored on the first candidate's training set (the fresh ones may select other
-//! negatives from a trajectory memory while they train).
+//! The first candidate is the run's own classifier with the run's random stream; the fresh ones
+//! draw their weights and minibatch order from side streams of the same seed, which do not advance
+//! the run's stream. All candidates are scored on the first candidate's training set.
 
 use rand_chacha::ChaCha8Rng;
 
 use super::classifier::{Classifier, FloatMlp};
 use crate::rng;
 
-/// Sub-streams of the candidates' random streams: candidate `k` of iteration `i` uses
-/// `STREAM_BASE + i·STARTS_PER_ITERATION + k`.
+/// Sub-streams of the fresh candidates' random streams (candidate `k` uses `STREAM_BASE + k`).
 const STREAM_BASE: u64 = 7_000_000;
-/// Room for this many candidates per iteration in the sub-stream numbering.
-const STARTS_PER_ITERATION: usize = 1_000;
 
 /// Mean BCE over the positives plus mean BCE over the negatives (the two halves of the training
 /// loss, each class weighted equally as in [`Classifier::train`]); `2·ln 2` separates nothing.
@@ -45,31 +45,33 @@ pub fn balanced_bce(zeta: &FloatMlp, positives: &[Vec<f32>], negatives: &[Vec<f3
     mean(positives, 1.0) + mean(negatives, -1.0)
 }
 
-/// Fits `classifier` with `fit` from `starts` initialisations (its own and `starts − 1` fresh ones)
-/// and keeps the one whose [`balanced_bce`] on `positives` and the first candidate's negatives is
-/// lowest (the earliest on ties); a fresh one replaces the first only when its loss is lower by at
-/// least the fraction `min_gain` of the first's (the warm start carries what the data no longer
-/// pins down). `fit` trains a classifier with the given random stream and returns
-/// what the caller needs of the fit and the negatives it trained on last; the kept candidate's are
-/// returned.
-pub fn best_of<T>(
+/// The balanced BCE of a network that separates nothing (ζ = ½ everywhere): `2·ln 2`.
+pub const SEPARATES_NOTHING: f32 = 2.0 * std::f32::consts::LN_2;
+
+/// Fits `classifier` with `fit`; when the fit's [`balanced_bce`] on `positives` and its negatives is
+/// at least `refit_loss · 2·ln 2`, fits `starts − 1` fresh networks too and keeps the one with the
+/// lowest loss on the same data (the earliest on ties). `fit` trains a classifier with the given
+/// random stream and returns what the caller needs of the fit and the negatives it trained on last;
+/// the kept candidate's are returned, with the number of fits made.
+pub fn refit_if_failed<T>(
     classifier: &mut Classifier,
     starts: usize,
-    min_gain: f32,
+    refit_loss: f32,
     positives: &[Vec<f32>],
-    iteration: usize,
     rng: &mut ChaCha8Rng,
     mut fit: impl FnMut(&mut Classifier, &mut ChaCha8Rng) -> (T, Vec<Vec<f32>>),
-) -> (T, Vec<Vec<f32>>) {
+) -> (T, Vec<Vec<f32>>, usize) {
     let (mut best, mut best_negatives) = fit(classifier, rng);
-    if starts <= 1 {
-        return (best, best_negatives);
+    if starts <= 1 || best_negatives.is_empty() {
+        return (best, best_negatives, 1);
     }
     let scored = best_negatives.clone();
-    let mut best_loss = balanced_bce(&classifier.to_float(), positives, &scored) * (1.0 - min_gain);
+    let mut best_loss = balanced_bce(&classifier.to_float(), positives, &scored);
+    if best_loss < refit_loss * SEPARATES_NOTHING {
+        return (best, best_negatives, 1);
+    }
     for k in 1..starts {
-        let stream = STREAM_BASE + (iteration * STARTS_PER_ITERATION + k) as u64;
-        let mut side = rng::side_stream(rng, stream);
+        let mut side = rng::side_stream(rng, STREAM_BASE + k as u64);
         let mut candidate = classifier.reinitialised(&mut side);
         let (result, negatives) = fit(&mut candidate, &mut side);
         let loss = balanced_bce(&candidate.to_float(), positives, &scored);
@@ -80,7 +82,7 @@ pub fn best_of<T>(
             best_loss = loss;
         }
     }
-    (best, best_negatives)
+    (best, best_negatives, starts)
 }
 
 #[cfg(test)]
@@ -136,7 +138,7 @@ mod tests {
     }
 
     #[test]
-    fn the_kept_fit_is_the_lowest_loss_and_one_start_is_the_plain_fit() {
+    fn a_fit_that_separates_the_data_is_kept_and_one_that_does_not_is_refitted() {
         let (pos, neg) = band();
         let fresh = |seed| {
             Classifier::new(
@@ -152,27 +154,41 @@ mod tests {
             c.train(&pos, &neg, &mut rng::stream(3, 1));
             c.to_float()
         };
+        let plain_loss = balanced_bce(&plain, &pos, &neg);
+        assert!(plain_loss < 0.5 * SEPARATES_NOTHING, "{plain_loss}");
         let fit =
             |c: &mut Classifier, r: &mut ChaCha8Rng| (c.train(&pos, &neg, r).steps, neg.clone());
-        let mut one = fresh(3);
+        // Separated: kept as it is, whatever the number of starts.
+        let mut kept = fresh(3);
         let mut r = rng::stream(3, 1);
-        best_of(&mut one, 1, 0.0, &pos, 0, &mut r, fit);
-        assert_eq!(one.to_float(), plain);
-        let loss1 = balanced_bce(&plain, &pos, &neg);
-        let mut five = fresh(3);
-        let mut r5 = rng::stream(3, 1);
-        let (steps, _) = best_of(&mut five, 5, 0.0, &pos, 0, &mut r5, fit);
-        assert!(steps > 0);
-        assert!(balanced_bce(&five.to_float(), &pos, &neg) <= loss1);
-        // The run's stream is where one start leaves it: the side streams do not advance it.
-        assert_eq!(RngPos::of(&r5), RngPos::of(&r));
-    }
-
-    #[derive(Debug, PartialEq)]
-    struct RngPos(u128);
-    impl RngPos {
-        fn of(r: &ChaCha8Rng) -> Self {
-            RngPos(r.get_word_pos())
-        }
+        let (_, _, fits) = refit_if_failed(&mut kept, 5, 0.9, &pos, &mut r, fit);
+        assert_eq!((fits, kept.to_float()), (1, plain.clone()));
+        // A fit that fails (here: no epochs) is refitted, and the kept one is the lowest loss.
+        let no_epochs = |c: &mut Classifier, r: &mut ChaCha8Rng| {
+            let steps = c.train_epochs(&pos, &neg, 0, r).steps;
+            (steps, neg.clone())
+        };
+        let mut failed = fresh(3);
+        let before = balanced_bce(&failed.to_float(), &pos, &neg);
+        let mut r = rng::stream(3, 1);
+        let mut calls = 0;
+        let (_, _, fits) = refit_if_failed(&mut failed, 4, 0.0, &pos, &mut r, |c, r| {
+            calls += 1;
+            if calls == 1 {
+                no_epochs(c, r)
+            } else {
+                fit(c, r)
+            }
+        });
+        assert_eq!(fits, 4);
+        let after = balanced_bce(&failed.to_float(), &pos, &neg);
+        assert!(
+            after < before && after < 0.5 * SEPARATES_NOTHING,
+            "{before} -> {after}"
+        );
+        // The run's stream is where the first fit left it: the side streams do not advance it.
+        let mut r1 = rng::stream(3, 1);
+        no_epochs(&mut fresh(3), &mut r1);
+        assert_eq!(r.get_word_pos(), r1.get_word_pos());
     }
 }
