@@ -50,6 +50,13 @@ FIXED=docs/results/point-circle-fixed-noise
 "$PUCL" experiment --env point-circle --methods pu,pucl,pu-no-memory,bc2,mecl --seeds "$SEEDS" --iterations 10 \
     --set vote=3 --set conservative.policy_timesteps=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$FIXED" \
     --aggregate-only
+# Session 19: pucl on the same demonstrations with its first fit refitted when it separates nothing
+# (`[pucl] first_fit_starts`; designed after seed 9's failure above, so reported beside, not instead).
+REFIT=docs/results/point-circle-fixed-noise-refit
+"$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set pucl.first_fit_starts=5 \
+    --set conservative.members=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$REFIT" "$@"
+"$PUCL" experiment --env point-circle --methods pucl --seeds "$SEEDS" --iterations 10 --set pucl.first_fit_starts=5 \
+    --set vote=3 --set conservative.policy_timesteps=0 --set "$RESTART" --demos "$FIXED/demos.csv" --out "$REFIT" "$@"
 # The authors' demonstrations (read from ../shared when it is there; not part of this repository).
 AUTHORS=../shared/reference/pucl-demos/PointCircle.csv
 if [ -f "$AUTHORS" ]; then
