@@ -4,7 +4,8 @@
 //! passing trajectories — samples of a policy that trained without a constraint, which leave the
 //! demonstrated region on much of their length. That fit can fail as an optimisation: on
 //! Point-Circle seed 9 of the fixed-noise demonstrations (and development seed 105) the `[4]`-unit
-//! network ended at a balanced BCE of 1.34 (1.32), ≈ 2·ln 2, the loss of a network that separates
+//! network ended at a training loss (each class's mean BCE, summed, as `log.csv` records it) of 1.34
+//! (1.32), ≈ 2·ln 2, the loss of a network that separates
 //! nothing (IoU 0.08 and 0.00), where the other 40 first fits of the committed and development runs
 //! ended at ≤ 1.15; every later update warm-starts from it, and seed 9 never recovered
 //! (`docs/results/README.md`, session 19). The cure is the textbook one, applied only to a fit that
