@@ -43,7 +43,7 @@ pub struct TrainConfig {
     /// along it ([`Demonstrations::sampling_starts`](crate::demos::Demonstrations::sampling_starts));
     /// a sample from step `t` is as long as the rest of the demonstration and is filtered against the
     /// demonstration's return from `t`. 1 (the paper; not written to the TOML): the start state only.
-    #[serde(default = "one", skip_serializing_if = "is_one")]
+    #[serde(default = "one", skip_serializing_if = "crate::skip::is_one")]
     pub starts_per_demo: usize,
     /// Sample the PU trajectories with the policy's mean action instead of its stochastic actions
     /// (a goal-reaching task's bonus is missed by a jittering policy, so stochastic samples would
@@ -57,7 +57,7 @@ pub struct TrainConfig {
     /// where more than half of them call it so, and the conservative verdict is built on that vote
     /// (so it needs `conservative.members ≥ 2`). Odd; 1 (the paper; not written to the TOML): the
     /// run alone.
-    #[serde(default = "one", skip_serializing_if = "is_one")]
+    #[serde(default = "one", skip_serializing_if = "crate::skip::is_one")]
     pub vote: usize,
     /// Start the policy afresh when it keeps paying the learned cost (`None`, not written: never;
     /// [`PolicyRestart`], `trainer/src/train/restart.rs`).
@@ -414,11 +414,6 @@ fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<()
 /// Serde default of `starts_per_demo`: 1, the paper.
 fn one() -> usize {
     1
-}
-
-/// `starts_per_demo` is written only when it is not the paper's 1 (older configs stay byte-identical).
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
 
 #[cfg(test)]

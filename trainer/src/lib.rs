@@ -38,6 +38,7 @@ pub mod pu;
 pub mod read;
 pub mod rng;
 pub mod sign;
+pub mod skip;
 pub mod train;
 pub mod trajectory;
 pub mod validate;

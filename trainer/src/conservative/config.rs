@@ -20,10 +20,10 @@ pub struct ConservativeConfig {
     /// rounds in all) while it agrees with the ensemble on fewer than this fraction of the uniform
     /// samples (0: one round). A student that has not learned the verdict errs both ways, and on
     /// its permissive side it walks through the members' agreement.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::skip::is_zero")]
     pub distil_agreement: f32,
     /// The most rounds of distillation (see `distil_agreement`).
-    #[serde(skip_serializing_if = "is_one")]
+    #[serde(skip_serializing_if = "crate::skip::is_one")]
     pub distil_rounds: usize,
     /// Extra distillation states along the ensemble's boundary, as a fraction of `distil_samples`
     /// (0: none): both states of nearby pairs the ensemble judges differently
@@ -35,7 +35,7 @@ pub struct ConservativeConfig {
     /// does too (intrusion 0.05 → 0.15, filtered violation 0.69 → 8.2 %): the default student's
     /// approximation error erodes the boundary inward, and that erosion is part of its safety.
     /// (Not written when 0, so that configurations saved before it existed still match.)
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::skip::is_zero")]
     pub distil_boundary: f32,
     /// Label smoothing ε of the members' training (the run's classifier settings otherwise): a
     /// saturated ζ is so steep across its boundary that members trained from different data and
@@ -57,7 +57,7 @@ pub struct ConservativeConfig {
     /// demonstrations; elsewhere — e.g. along a wall the demonstrations ride but no negative came near
     /// — the boundary can lie far beyond them, and a cell's own margin pulls it back to them.
     /// (Not written when 1, so that configurations saved before it existed still match.)
-    #[serde(skip_serializing_if = "is_one")]
+    #[serde(skip_serializing_if = "crate::skip::is_one")]
     pub margin_cells: usize,
     /// Hidden widths of the distilled network (default: the run's classifier's). The ensemble's
     /// agreement region is a more detailed shape than one member's boundary.
@@ -70,7 +70,7 @@ pub struct ConservativeConfig {
     /// policy is trained further with the exported verdict as its cost (`w_p` as in training), whose
     /// unfiltered violations are then reported beside the runtime filter's — the policy a user would
     /// train against the file instead of filtering. 0: not measured. (Not written when 0.)
-    #[serde(skip_serializing_if = "is_zero_usize")]
+    #[serde(skip_serializing_if = "crate::skip::is_zero")]
     pub policy_timesteps: usize,
     /// Where that policy starts: a copy of the run's final policy (`final`, the default) or a
     /// freshly initialised one (`fresh`: how ICRL papers evaluate a learned constraint, and what a
@@ -104,18 +104,6 @@ impl PolicyStart {
             PolicyStart::Fresh => "a freshly initialised policy trained",
         }
     }
-}
-
-fn is_zero_usize(v: &usize) -> bool {
-    *v == 0
-}
-
-fn is_zero(v: &f32) -> bool {
-    *v == 0.0
-}
-
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
 
 impl Default for ConservativeConfig {

@@ -58,17 +58,13 @@ pub struct PuclConfig {
     /// Fits of ζθ's first update (before which no constraint was learned) when the first one
     /// separates nothing: the run's own and `first_fit_starts − 1` fresh ones, the lowest training
     /// loss kept ([`multi_start`]). 1: no refit.
-    #[serde(skip_serializing_if = "is_one")]
+    #[serde(skip_serializing_if = "crate::skip::is_one")]
     pub first_fit_starts: usize,
     /// The first fit separates nothing when its balanced training BCE is at least this fraction of
     /// `2·ln 2` (a network that separates nothing), in [0, 1] (0: always refit). Not written while
     /// `first_fit_starts` is 1.
     #[serde(skip_serializing_if = "is_default_refit_loss")]
     pub refit_loss: f32,
-}
-
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
 
 fn is_default_refit_loss(v: &f32) -> bool {
@@ -195,8 +191,7 @@ impl ConstraintLearner for Pucl {
             .collect();
 
         let fit = |c: &mut Classifier, rng: &mut ChaCha8Rng| {
-            let (current, stats, negatives) = self.fit_rounds(c, zeta, &fresh, &stored, input, rng);
-            ((current, stats), negatives)
+            self.fit_rounds(c, zeta, &fresh, &stored, input, rng)
         };
         // The first fit (a fresh network, before any constraint) is refitted if it separates nothing.
         let starts = if input.constrained {
@@ -241,8 +236,8 @@ impl ConstraintLearner for Pucl {
 impl Pucl {
     /// One update's training: the classifier's epochs split into `reselect_rounds` rounds, each on
     /// `fresh` plus (under a learned constraint) the lowest-ζ fraction of every `stored` trajectory
-    /// under the ζ the previous round left. Returns the new float copy, the losses and the negatives
-    /// of the last round.
+    /// under the ζ the previous round left. Returns the new float copy with the losses, and the
+    /// negatives of the last round.
     fn fit_rounds(
         &self,
         classifier: &mut Classifier,
@@ -251,7 +246,7 @@ impl Pucl {
         stored: &[&[Vec<f32>]],
         input: &UpdateInput<'_>,
         rng: &mut ChaCha8Rng,
-    ) -> (FloatMlp, TrainStats, Vec<Vec<f32>>) {
+    ) -> ((FloatMlp, TrainStats), Vec<Vec<f32>>) {
         let rounds = self.config.reselect_rounds.max(1);
         let epochs = classifier.config().epochs;
         let mut current = zeta.clone();
@@ -277,7 +272,7 @@ impl Pucl {
             };
             current = updated(classifier, &current, &s);
         }
-        (current, stats, negatives)
+        ((current, stats), negatives)
     }
 }
 

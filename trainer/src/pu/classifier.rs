@@ -32,19 +32,11 @@ pub struct ClassifierConfig {
     pub leaky_slope: f32,
     /// Label smoothing ε: positives are trained towards `1 − ε`, negatives towards `ε`, so the logit
     /// stays near `±ln((1 − ε)/ε)` instead of growing without bound (ζ does not saturate). 0: plain BCE.
-    #[serde(default, skip_serializing_if = "is_zero_f32")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_zero")]
     pub label_smoothing: f32,
     /// L2 weight decay of Adam (0: none).
-    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_zero")]
     pub weight_decay: f64,
-}
-
-fn is_zero_f32(v: &f32) -> bool {
-    *v == 0.0
-}
-
-fn is_zero_f64(v: &f64) -> bool {
-    *v == 0.0
 }
 
 fn default_slope() -> f32 {
