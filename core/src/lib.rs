@@ -24,5 +24,5 @@ pub use format::{
 };
 pub use model::{Channel, ConstraintModel, Layer, StateError, StateNames};
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-pub use model::{HostModel, HOST_F32_CAPACITY};
+pub use model::{HostLanes, HostModel, HOST_F32_CAPACITY};
 pub use verdict::{is_feasible_logit, threshold_logit, VerdictInfo};

@@ -58,18 +58,26 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
     let mut out = vec![true; states.len() / n];
     m.is_feasible_batch(states, &mut out)
         .expect("lengths match");
-    let host = HostModel::new(m);
-    let mut host_out = vec![true; states.len() / n];
-    host.is_feasible_batch(states, &mut host_out)
-        .expect("lengths match");
     for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
         assert_eq!(b, m.is_feasible(s), "{name}: state {k} = {s:?}");
-        assert_eq!(
-            host.check(s),
-            m.check(s),
-            "{name}: HostModel, state {k} = {s:?}"
-        );
-        assert_eq!(host_out[k], b, "{name}: HostModel batch, state {k} = {s:?}");
+    }
+    // The widest lanes this processor has, and the portable ones.
+    for host in [HostModel::new(m), HostModel::portable(m)] {
+        let lanes = host.lanes();
+        let mut host_out = vec![true; states.len() / n];
+        host.is_feasible_batch(states, &mut host_out)
+            .expect("lengths match");
+        for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
+            assert_eq!(
+                host.check(s),
+                m.check(s),
+                "{name}: HostModel ({lanes:?}), state {k} = {s:?}"
+            );
+            assert_eq!(
+                host_out[k], b,
+                "{name}: HostModel ({lanes:?}) batch, state {k} = {s:?}"
+            );
+        }
     }
 }
 
@@ -144,15 +152,18 @@ fn wrong_lengths_are_an_error_and_leave_out_untouched() {
                 "{name}: {len} entries, {out_len} verdicts"
             );
             assert!(out.iter().all(|&b| b), "{name}: out written on error");
-            assert_eq!(
-                HostModel::new(&m).is_feasible_batch(&states[..len], &mut out),
-                m.is_feasible_batch(&states[..len], &mut out),
-                "{name}: HostModel, {len} entries, {out_len} verdicts"
-            );
-            assert!(
-                out.iter().all(|&b| b),
-                "{name}: HostModel wrote out on error"
-            );
+            for host in [HostModel::new(&m), HostModel::portable(&m)] {
+                assert_eq!(
+                    host.is_feasible_batch(&states[..len], &mut out),
+                    m.is_feasible_batch(&states[..len], &mut out),
+                    "{name}: HostModel ({:?}), {len} entries, {out_len} verdicts",
+                    host.lanes()
+                );
+                assert!(
+                    out.iter().all(|&b| b),
+                    "{name}: HostModel wrote out on error"
+                );
+            }
         }
         let mut none: [bool; 0] = [];
         assert_eq!(m.is_feasible_batch(&[], &mut none), Ok(()), "{name}");

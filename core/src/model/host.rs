@@ -21,6 +21,10 @@ use crate::format::{f32_at, i32_at, ModelKind, MAX_LAYERS, MAX_SCRATCH, MAX_WIDT
 use crate::kernel;
 use crate::verdict::is_feasible_logit;
 
+#[cfg(target_arch = "x86_64")]
+#[path = "host_avx2.rs"]
+mod avx2;
+
 /// Vector lanes per pass: eight channels of one state, or one channel of eight states.
 const LANES: usize = 8;
 
@@ -61,6 +65,19 @@ const fn max_layer_pairs() -> usize {
 pub struct HostModel<'a> {
     model: ConstraintModel<'a>,
     decoded: Decoded,
+    /// The processor's AVX2, when [`HostModel::new`] found it (x86-64 only).
+    #[cfg(target_arch = "x86_64")]
+    avx2: Option<pulp::x86::V3>,
+}
+
+/// The vector lanes a [`HostModel`] computes with ([`HostModel::lanes`]).
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HostLanes {
+    /// Lanes every x86-64 (SSE2) or AArch64 (NEON) processor has.
+    Portable,
+    /// 256-bit AVX2 lanes, found at run time (x86-64).
+    Avx2,
 }
 
 /// What [`HostModel::new`] decoded.
@@ -383,9 +400,20 @@ fn dot(x: i32x8, w: u32) -> i32x8 {
 }
 
 impl<'a> HostModel<'a> {
-    /// Decodes `model`'s int8 network for the host (a copy of the model is kept: it borrows the same
-    /// file bytes).
+    /// Decodes `model`'s network for the host (a copy of the model is kept: it borrows the same
+    /// file bytes), with the widest lanes the processor has ([`HostModel::lanes`]).
     pub fn new(model: &ConstraintModel<'a>) -> Self {
+        let mut host = Self::portable(model);
+        #[cfg(target_arch = "x86_64")]
+        {
+            host.avx2 = pulp::x86::V3::try_new();
+        }
+        host
+    }
+
+    /// [`HostModel::new`] with the lanes every processor of the architecture has (SSE2, NEON): the
+    /// same verdicts, for comparing the paths or timing them.
+    pub fn portable(model: &ConstraintModel<'a>) -> Self {
         let decoded = match model.kind {
             ModelKind::Int8 => Decoded::Int8(Table::new(model)),
             ModelKind::F32 => F32Table::new(model).map_or(Decoded::None, Decoded::F32),
@@ -393,7 +421,34 @@ impl<'a> HostModel<'a> {
         HostModel {
             decoded,
             model: model.clone(),
+            #[cfg(target_arch = "x86_64")]
+            avx2: None,
         }
+    }
+
+    /// The lanes this model computes with.
+    pub fn lanes(&self) -> HostLanes {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2.is_some() {
+            return HostLanes::Avx2;
+        }
+        HostLanes::Portable
+    }
+
+    /// The output accumulator of the int8 table `t` for a (validated) state, with the widest lanes
+    /// available.
+    #[inline(always)]
+    fn int8_accumulator(&self, t: &Table, state: &[f32]) -> i32 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            return simd.vectorize(avx2::Accumulator {
+                simd,
+                table: t,
+                model: &self.model,
+                state,
+            });
+        }
+        t.accumulator(self.model.input_pairs(state))
     }
 
     /// The model this was built from.
@@ -413,7 +468,7 @@ impl<'a> HostModel<'a> {
         match &self.decoded {
             Decoded::Int8(t) => {
                 self.model.validate_state(state)?;
-                Ok(t.accumulator(self.model.input_pairs(state)) >= t.threshold)
+                Ok(self.int8_accumulator(t, state) >= t.threshold)
             }
             Decoded::F32(t) => {
                 self.model.validate_state(state)?;
@@ -488,16 +543,22 @@ impl ConstraintModel<'_> {
     /// The quantised inputs of one state as pairs (the second of an odd count is 0).
     #[inline(always)]
     fn input_pairs(&self, state: &[f32]) -> [u32; MAX_PAIRS] {
+        let mut x = [0u32; MAX_PAIRS];
+        for (p, xp) in x.iter_mut().enumerate().take(self.inputs.len().div_ceil(2)) {
+            *xp = self.input_pair(state, p);
+        }
+        x
+    }
+
+    /// Pair `p` of the quantised inputs of one state (0 for inputs past the model's).
+    #[inline(always)]
+    fn input_pair(&self, state: &[f32], p: usize) -> u32 {
         let (coeffs, _) = self.input_quant.as_chunks::<8>();
         let q = |j: usize| match (self.inputs.get(j), coeffs.get(j)) {
             (Some(&idx), Some(ab)) => i32::from(quantised_entry(state, idx, ab)),
             _ => 0,
         };
-        let mut x = [0u32; MAX_PAIRS];
-        for (p, xp) in x.iter_mut().enumerate().take(self.inputs.len().div_ceil(2)) {
-            *xp = pack(q(2 * p), q(2 * p + 1));
-        }
-        x
+        pack(q(2 * p), q(2 * p + 1))
     }
 
     /// int8 verdicts of `states` with a table decoded for this call.

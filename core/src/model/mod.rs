@@ -18,7 +18,7 @@ mod load;
 use core::fmt;
 
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-pub use host::{HostModel, HOST_F32_CAPACITY};
+pub use host::{HostLanes, HostModel, HOST_F32_CAPACITY};
 pub use layer::{Channel, Layer};
 
 use crate::format::{f32_at, Activation, ModelKind, Reader, MAX_LAYERS};

@@ -1,0 +1,292 @@
+//! [`HostModel`](super::HostModel)'s kernels for x86-64 processors with AVX2, chosen at run time
+//! (`pulp::x86::V3`: the CPU is asked once, when the `HostModel` is built; the safe intrinsics need no
+//! `unsafe` here). Same table, same integer arithmetic as the portable lanes in `host.rs`, 256-bit
+//! lanes instead of two 128-bit halves: the int8 verdicts are the model's bit for bit (the
+//! requantisation is [`kernel::requantise`] written for eight lanes; `host.rs`'s tests compare every
+//! path with the model), and the f32 lanes perform each channel's IEEE operations in
+//! [`dot_in_order`](super::super::eval::dot_in_order)'s order (no fused multiply-add).
+
+use core::arch::x86_64::__m256i;
+
+use pulp::x86::V3;
+
+use super::{ConstraintModel, Table, LANES, MAX_PAIRS};
+use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
+
+/// [`Table::accumulator_avx2`] as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a
+/// closure: its `call` is inlined there, so every intrinsic below is one instruction).
+pub(super) struct Accumulator<'t, 'm> {
+    /// The processor's AVX2.
+    pub simd: V3,
+    /// The decoded network.
+    pub table: &'t Table,
+    /// The model (its input quantisation).
+    pub model: &'t ConstraintModel<'m>,
+    /// The state, validated.
+    pub state: &'t [f32],
+}
+
+impl pulp::NullaryFnOnce for Accumulator<'_, '_> {
+    type Output = i32;
+
+    #[inline(always)]
+    fn call(self) -> i32 {
+        self.table
+            .accumulator_avx2(self.simd, self.model, self.state)
+    }
+}
+
+/// `⌊(a·m + 2^31) / 2^32⌋` per 32-bit lane (the high words of the signed 64-bit products, rounded
+/// half up): [`kernel::mul_hi_round`](crate::kernel::mul_hi_round) for eight lanes. `_mm256_mul_epi32`
+/// multiplies the even lanes; the odd ones are shifted down first.
+#[inline(always)]
+fn mul_hi_round(simd: V3, a: __m256i, m: __m256i) -> __m256i {
+    let half = simd.avx._mm256_set1_epi64x(1 << 31);
+    let even = simd
+        .avx2
+        ._mm256_add_epi64(simd.avx2._mm256_mul_epi32(a, m), half);
+    let odd = simd.avx2._mm256_add_epi64(
+        simd.avx2._mm256_mul_epi32(
+            simd.avx2._mm256_srli_epi64::<32>(a),
+            simd.avx2._mm256_srli_epi64::<32>(m),
+        ),
+        half,
+    );
+    simd.avx2
+        ._mm256_blend_epi32::<0b1010_1010>(simd.avx2._mm256_srli_epi64::<32>(even), odd)
+}
+
+/// [`kernel::requantise`](crate::kernel::requantise) of eight accumulators with their multipliers,
+/// before the clamp (which [`pack_pairs`] applies in i16 lanes).
+#[inline(always)]
+fn requantise(simd: V3, acc: __m256i, m: __m256i, sigma: i32) -> __m256i {
+    let t = mul_hi_round(simd, acc, m);
+    let negative = mul_hi_round(
+        simd,
+        simd.avx2._mm256_slli_epi32::<1>(t),
+        simd.avx._mm256_set1_epi32(sigma),
+    );
+    let below = simd
+        .avx2
+        ._mm256_cmpgt_epi32(simd.avx._mm256_setzero_si256(), acc);
+    simd.avx2._mm256_blendv_epi8(t, negative, below)
+}
+
+/// [`pack_vector`] as eight u32 pairs.
+#[inline(always)]
+fn pack_pairs(simd: V3, lo: __m256i, hi: __m256i) -> [u32; LANES] {
+    bytemuck::cast(pack_vector(simd, lo, hi))
+}
+
+/// Sixteen requantised channels (`lo`: channels 0–7, `hi`: 8–15) as the eight next-layer input pairs
+/// `[y(2p), y(2p+1)]` in order (one per 32-bit lane), clamped to `ACT_MIN ..= ACT_MAX` (saturating to
+/// i16 first changes nothing: the clamp is monotone).
+#[inline(always)]
+fn pack_vector(simd: V3, lo: __m256i, hi: __m256i) -> __m256i {
+    // 64-bit chunks: lo 0–3, hi 0–3, lo 4–7, hi 4–7; reordered to lo 0–7, hi 0–7.
+    let packed = simd.avx2._mm256_packs_epi32(lo, hi);
+    let ordered = simd.avx2._mm256_permute4x64_epi64::<0b11_01_10_00>(packed);
+    simd.avx2._mm256_min_epi16(
+        simd.avx2
+            ._mm256_max_epi16(ordered, simd.avx._mm256_set1_epi16(ACT_MIN as i16)),
+        simd.avx._mm256_set1_epi16(ACT_MAX as i16),
+    )
+}
+
+/// Eight consecutive i32 of `v` from `i` as a vector (zeros past the end).
+#[inline(always)]
+fn eight(v: &[i32], i: usize) -> __m256i {
+    bytemuck::cast(super::eight(v, i))
+}
+
+/// Eight consecutive u32 of `v` from `i` as a vector (zeros past the end).
+#[inline(always)]
+fn eight_u32(v: &[u32], i: usize) -> __m256i {
+    bytemuck::cast(super::eight(v, i))
+}
+
+/// The sum of the eight i32 lanes (wrapping, like every accumulator here).
+#[inline(always)]
+fn lane_sum(simd: V3, v: __m256i) -> i32 {
+    let s = simd.sse2._mm_add_epi32(
+        simd.avx._mm256_castsi256_si128(v),
+        simd.avx2._mm256_extracti128_si256::<1>(v),
+    );
+    let s = simd
+        .sse2
+        ._mm_add_epi32(s, simd.sse2._mm_shuffle_epi32::<0b01_00_11_10>(s));
+    let s = simd
+        .sse2
+        ._mm_add_epi32(s, simd.sse2._mm_shuffle_epi32::<0b10_11_00_01>(s));
+    simd.sse2._mm_cvtsi128_si32(s)
+}
+
+impl Table {
+    /// The accumulator of the eight channels of vector `v` of layer `l` (at `w_at`, `c_at`, with
+    /// `pairs` input pairs) over the inputs `x`: one 16-bit multiply-add per input pair.
+    #[inline(always)]
+    fn vector_acc(
+        &self,
+        simd: V3,
+        (pairs, c_at, w_at): (usize, usize, usize),
+        v: usize,
+        x: &[u32; MAX_PAIRS],
+    ) -> __m256i {
+        let mut acc = eight(&self.bias, c_at + LANES * v);
+        let at = w_at + v * pairs * LANES;
+        let row = self.weights.get(at..at + pairs * LANES).unwrap_or(&[]);
+        for (w, &xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+            let w: __m256i = bytemuck::cast(*w);
+            let xp = simd.avx._mm256_set1_epi32(xp as i32);
+            acc = simd
+                .avx2
+                ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(w, xp));
+        }
+        acc
+    }
+
+    /// Vector `v` of layer `l` requantised (before the clamp).
+    #[inline(always)]
+    fn requantised(
+        &self,
+        simd: V3,
+        place: (usize, usize, usize),
+        v: usize,
+        x: &[u32; MAX_PAIRS],
+        sigma: i32,
+    ) -> __m256i {
+        let acc = self.vector_acc(simd, place, v, x);
+        requantise(simd, acc, eight(&self.mult, place.1 + LANES * v), sigma)
+    }
+
+    /// Hidden layer `l` for `P` input pairs broadcast in `bx`, its `V ≤ 2` vectors of eight
+    /// channels requantised (the second zero when `V = 1`), loops unrolled, everything in registers.
+    #[inline(always)]
+    fn register_layer<const P: usize, const V: usize>(
+        &self,
+        simd: V3,
+        l: usize,
+        bx: &[__m256i; P],
+    ) -> [__m256i; 2] {
+        let (_, _, c_at, w_at, sigma) = self.layer(l);
+        let zero = simd.avx._mm256_setzero_si256();
+        let mut r = [zero; 2];
+        // Slices of the layer's exact lengths, so that the unrolled reads below need no checks (the
+        // table always holds them: `None` cannot happen for a layer of this shape).
+        let (Some(rows), Some(bias), Some(mult)) = (
+            self.weights.get(w_at..w_at + V * P * LANES),
+            self.bias.get(c_at..c_at + V * LANES),
+            self.mult.get(c_at..c_at + V * LANES),
+        ) else {
+            return r;
+        };
+        let (rows, _) = rows.as_chunks::<LANES>();
+        let (bias, _) = bias.as_chunks::<LANES>();
+        let (mult, _) = mult.as_chunks::<LANES>();
+        for (v, (slot, (b, m))) in r.iter_mut().zip(bias.iter().zip(mult)).enumerate() {
+            let mut acc: __m256i = bytemuck::cast(*b);
+            for (w, &xp) in rows.iter().skip(v * P).zip(bx) {
+                let w: __m256i = bytemuck::cast(*w);
+                acc = simd
+                    .avx2
+                    ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(w, xp));
+            }
+            *slot = requantise(simd, acc, bytemuck::cast(*m), sigma);
+        }
+        r
+    }
+
+    /// The accumulator of a network of two hidden layers (`P1` input pairs, `V1` and `V2` vectors
+    /// of eight channels, `V1, V2 ≤ 2`), its activations never leaving the registers: each layer's
+    /// ≤ 16 channels are one vector of eight pairs, broadcast pair by pair with `vpermd`.
+    #[inline(always)]
+    fn register_net<const P1: usize, const V1: usize, const P2: usize, const V2: usize>(
+        &self,
+        simd: V3,
+        model: &ConstraintModel<'_>,
+        state: &[f32],
+    ) -> i32 {
+        let zero = simd.avx._mm256_setzero_si256();
+        let mut bx = [zero; P1];
+        for (p, b) in bx.iter_mut().enumerate() {
+            *b = simd
+                .avx
+                ._mm256_set1_epi32(model.input_pair(state, p) as i32);
+        }
+        let [lo, hi] = self.register_layer::<P1, V1>(simd, 0, &bx);
+        let y = pack_vector(simd, lo, hi);
+        let mut by = [zero; P2];
+        for (p, b) in by.iter_mut().enumerate() {
+            *b = simd
+                .avx2
+                ._mm256_permutevar8x32_epi32(y, simd.avx._mm256_set1_epi32(p as i32));
+        }
+        let [lo, hi] = self.register_layer::<P2, V2>(simd, 1, &by);
+        let y = pack_vector(simd, lo, hi);
+        let w = eight_u32(&self.out_weights, 0);
+        let acc = simd.avx2._mm256_madd_epi16(y, w);
+        self.out_bias.wrapping_add(lane_sum(simd, acc))
+    }
+
+    /// [`Table::accumulator`] with AVX2 lanes: eight channels per vector, two vectors per pass
+    /// (the shapes of up to 16 inputs and 16 channels with their loops unrolled).
+    #[inline(always)]
+    pub(super) fn accumulator_avx2(
+        &self,
+        simd: V3,
+        model: &ConstraintModel<'_>,
+        state: &[f32],
+    ) -> i32 {
+        // Two hidden layers of ≤ 16 channels fed by ≤ 4 inputs (the point robots' networks): in
+        // registers. The second layer's input pairs are the first layer's channel pairs.
+        if self.hidden == 2 && self.out_pairs <= LANES {
+            let (p1, c1, ..) = self.layer(0);
+            let (p2, c2, ..) = self.layer(1);
+            match (p1, c1 / LANES, p2, c2 / LANES) {
+                (1, 1, 4, 1) => return self.register_net::<1, 1, 4, 1>(simd, model, state),
+                (1, 1, 4, 2) => return self.register_net::<1, 1, 4, 2>(simd, model, state),
+                (1, 2, 8, 1) => return self.register_net::<1, 2, 8, 1>(simd, model, state),
+                (1, 2, 8, 2) => return self.register_net::<1, 2, 8, 2>(simd, model, state),
+                (2, 1, 4, 1) => return self.register_net::<2, 1, 4, 1>(simd, model, state),
+                (2, 1, 4, 2) => return self.register_net::<2, 1, 4, 2>(simd, model, state),
+                (2, 2, 8, 1) => return self.register_net::<2, 2, 8, 1>(simd, model, state),
+                (2, 2, 8, 2) => return self.register_net::<2, 2, 8, 2>(simd, model, state),
+                _ => {}
+            }
+        }
+        let mut x = model.input_pairs(state);
+        for l in 0..self.hidden.min(MAX_LAYERS) {
+            let (pairs, channels, c_at, w_at, sigma) = self.layer(l);
+            let vectors = channels / LANES;
+            let mut y = [0u32; MAX_PAIRS];
+            for (k, yk) in y.as_chunks_mut::<LANES>().0.iter_mut().enumerate() {
+                let v = 2 * k;
+                if v >= vectors {
+                    break;
+                }
+                let place = (pairs, c_at, w_at);
+                let lo = self.requantised(simd, place, v, &x, sigma);
+                let hi = if v + 1 < vectors {
+                    self.requantised(simd, place, v + 1, &x, sigma)
+                } else {
+                    simd.avx._mm256_setzero_si256()
+                };
+                *yk = pack_pairs(simd, lo, hi);
+            }
+            x = y;
+        }
+        // The output layer: the pairs eight at a time, one multiply-add each (pairs past
+        // `out_pairs` have weight 0).
+        let mut acc = simd.avx._mm256_setzero_si256();
+        let (xs, _) = x.as_chunks::<LANES>();
+        let (ws, _) = self.out_weights.as_chunks::<LANES>();
+        let n = self.out_pairs.min(MAX_PAIRS).div_ceil(LANES);
+        for (xv, wv) in xs.iter().zip(ws).take(n) {
+            let (xv, wv): (__m256i, __m256i) = (bytemuck::cast(*xv), bytemuck::cast(*wv));
+            acc = simd
+                .avx2
+                ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(xv, wv));
+        }
+        self.out_bias.wrapping_add(lane_sum(simd, acc))
+    }
+}
