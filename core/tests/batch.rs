@@ -73,6 +73,12 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
                 m.check(s),
                 "{name}: HostModel ({lanes:?}), state {k} = {s:?}"
             );
+            // The logit too, bit for bit: the f32 lanes sum in the model's order.
+            assert_eq!(
+                host.logit(s).map(f32::to_bits),
+                m.logit(s).map(f32::to_bits),
+                "{name}: HostModel ({lanes:?}) logit, state {k} = {s:?}"
+            );
             assert_eq!(
                 host_out[k], b,
                 "{name}: HostModel ({lanes:?}) batch, state {k} = {s:?}"
@@ -179,7 +185,7 @@ fn host_model_of_an_f32_network_beyond_its_capacity_agrees() {
     let spec = mlp.spec(&layers);
     let weights: usize = layers
         .iter()
-        .map(|l| l.in_dim * l.out_dim.next_multiple_of(4))
+        .map(|l| l.in_dim * l.out_dim.next_multiple_of(8))
         .sum();
     assert!(weights > pucl_core::HOST_F32_CAPACITY, "{weights} weights");
     let meta = pucl_core::Metadata::new("large", &[], 1);

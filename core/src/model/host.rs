@@ -12,7 +12,7 @@
 //! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
 //! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
 
-use wide::{f32x4, f32x8, i16x16, i32x8};
+use wide::{f32x8, i16x16, i32x8};
 
 use super::eval::{dot_in_order, normalised_entry, quantised_entry};
 use super::layer::pair_biases;
@@ -60,7 +60,7 @@ const fn max_layer_pairs() -> usize {
 /// A [`ConstraintModel`] with its network decoded for the host's vector lanes: the same verdicts, bit
 /// for bit, faster (`cargo bench -p pucl-core --bench is_feasible`). Build it once, after loading
 /// ([`HostModel::new`]); it is about 20 KiB. An f32 network of more than [`HOST_F32_CAPACITY`] weights
-/// (channels rounded up to four) is evaluated by the model itself.
+/// (channels rounded up to eight) is evaluated by the model itself.
 #[derive(Clone, Debug)]
 pub struct HostModel<'a> {
     model: ConstraintModel<'a>,
@@ -91,33 +91,24 @@ enum Decoded {
     None,
 }
 
-/// f32 weights a [`HostModel`] decodes at most (transposed, channels rounded up to four).
+/// f32 weights a [`HostModel`] decodes at most (transposed, channels rounded up to eight).
 pub const HOST_F32_CAPACITY: usize = MAX_LAYERS * MAX_LAYER_PAIRS;
 
-/// A decoded f32 network: per layer the weights of four channels side by side, input by input, the
+/// A decoded f32 network: per layer the weights of eight channels side by side, input by input, the
 /// biases, the slope.
 #[derive(Clone, Debug)]
 struct F32Table {
     layers: usize,
-    /// `in_dim[l]`, and `out_dim` rounded up to four.
+    /// `in_dim[l]`, and `out_dim` rounded up to eight.
     in_dim: [usize; MAX_LAYERS],
     out_pad: [usize; MAX_LAYERS],
     slope: [f32; MAX_LAYERS],
-    /// Weight `(c, i)` of layer `l` at `weight_at[l] + ((c/4)·in_dim[l] + i)·4 + c % 4` (per vector of four
-    /// channels its inputs' weights in a row), bias `c` at `bias_at[l] + c`.
+    /// Weight `(c, i)` of layer `l` at `weight_at[l] + ((c/8)·in_dim[l] + i)·8 + c % 8` (per vector of
+    /// eight channels its inputs' weights in a row), bias `c` at `bias_at[l] + c`.
     weight_at: [usize; MAX_LAYERS],
     bias_at: [usize; MAX_LAYERS],
     weights: [f32; HOST_F32_CAPACITY],
     bias: [f32; MAX_LAYERS * MAX_WIDTH],
-}
-
-/// Four consecutive entries of `v` from `i` (zeros past the end).
-#[inline(always)]
-fn four(v: &[f32], i: usize) -> f32x4 {
-    match v.get(i..i + 4).and_then(|s| s.first_chunk::<4>()) {
-        Some(&e) => f32x4::from(e),
-        None => f32x4::ZERO,
-    }
 }
 
 impl F32Table {
@@ -136,14 +127,15 @@ impl F32Table {
         let (mut w_at, mut b_at) = (0, 0);
         for (l, v) in m.layers.iter().take(t.layers).enumerate() {
             let (n, out) = (v.in_dim.clamp(1, MAX_WIDTH), v.out_dim.min(MAX_WIDTH));
-            let pad = out.next_multiple_of(4);
+            let pad = out.next_multiple_of(LANES);
             if w_at + n * pad > HOST_F32_CAPACITY {
                 return None;
             }
             for o in 0..out {
                 for i in 0..n {
-                    // Channel vector `o / 4`: its `n` inputs' four weights in a row.
-                    if let Some(w) = t.weights.get_mut(w_at + ((o / 4) * n + i) * 4 + o % 4) {
+                    // Channel vector `o / 8`: its `n` inputs' eight weights in a row.
+                    let at = w_at + ((o / LANES) * n + i) * LANES + o % LANES;
+                    if let Some(w) = t.weights.get_mut(at) {
                         *w = f32_at(v.weights, 4 * (o * n + i));
                     }
                 }
@@ -159,7 +151,7 @@ impl F32Table {
         Some(t)
     }
 
-    /// The logit for the normalised inputs `x`: per layer four channels per vector, each lane the
+    /// The logit for the normalised inputs `x`: per layer eight channels per vector, each lane the
     /// IEEE operations of [`dot_in_order`] in its order, then the bias and the activation.
     #[inline(always)]
     fn logit(&self, inputs: [f32; MAX_WIDTH]) -> f32 {
@@ -176,21 +168,21 @@ impl F32Table {
             );
             let x_in = x.split_at(n.min(MAX_WIDTH)).0;
             for (v, yv) in y
-                .as_chunks_mut::<4>()
+                .as_chunks_mut::<LANES>()
                 .0
                 .iter_mut()
                 .enumerate()
-                .take(pad / 4)
+                .take(pad / LANES)
             {
                 // Channel vector `v`'s weights, input by input.
-                let at = w_at + v * n * 4;
-                let wv = self.weights.get(at..at + n * 4).unwrap_or(&[]);
-                let (wv, _) = wv.as_chunks::<4>();
-                let sum = dot_in_order(wv, x_in, |w, &xi| f32x4::from(*w) * f32x4::splat(xi));
-                let z = sum + four(&self.bias, b_at + 4 * v);
+                let at = w_at + v * n * LANES;
+                let wv = self.weights.get(at..at + n * LANES).unwrap_or(&[]);
+                let (wv, _) = wv.as_chunks::<LANES>();
+                let sum = dot_in_order(wv, x_in, |w, &xi| f32x8::from(*w) * f32x8::splat(xi));
+                let z = sum + f32x8::from(eight(&self.bias, b_at + LANES * v));
                 *yv = z
-                    .simd_ge(f32x4::ZERO)
-                    .select(z, z * f32x4::splat(slope))
+                    .simd_ge(f32x8::ZERO)
+                    .select(z, z * f32x8::splat(slope))
                     .to_array();
             }
             core::mem::swap(&mut x, &mut y);
@@ -435,6 +427,24 @@ impl<'a> HostModel<'a> {
         HostLanes::Portable
     }
 
+    /// The logit of the f32 table `t` for a (validated) state, with the widest lanes available.
+    #[inline(always)]
+    fn f32_logit(&self, t: &F32Table, state: &[f32]) -> f32 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            let lanes = avx2::F32Logit {
+                simd,
+                table: t,
+                model: &self.model,
+                state,
+            };
+            if let Some(l) = simd.vectorize(lanes) {
+                return l;
+            }
+        }
+        t.logit(self.model.f32_inputs(state))
+    }
+
     /// The output accumulator of the int8 table `t` for a (validated) state, with the widest lanes
     /// available.
     #[inline(always)]
@@ -472,7 +482,7 @@ impl<'a> HostModel<'a> {
             }
             Decoded::F32(t) => {
                 self.model.validate_state(state)?;
-                let l = t.logit(self.model.f32_inputs(state));
+                let l = self.f32_logit(t, state);
                 if l.is_finite() {
                     Ok(is_feasible_logit(l, self.model.logit_threshold))
                 } else {
@@ -480,6 +490,27 @@ impl<'a> HostModel<'a> {
                 }
             }
             Decoded::None => self.model.check(state),
+        }
+    }
+
+    /// [`ConstraintModel::logit`]: the same value, bit for bit (int8: the output accumulator times
+    /// the logit scale).
+    pub fn logit(&self, state: &[f32]) -> Result<f32, StateError> {
+        match &self.decoded {
+            Decoded::Int8(t) => {
+                self.model.validate_state(state)?;
+                Ok(self.int8_accumulator(t, state) as f32 * self.model.logit_scale)
+            }
+            Decoded::F32(t) => {
+                self.model.validate_state(state)?;
+                let l = self.f32_logit(t, state);
+                if l.is_finite() {
+                    Ok(l)
+                } else {
+                    Err(StateError::Overflow)
+                }
+            }
+            Decoded::None => self.model.logit(state),
         }
     }
 

@@ -6,11 +6,12 @@
 //! path with the model), and the f32 lanes perform each channel's IEEE operations in
 //! [`dot_in_order`](super::super::eval::dot_in_order)'s order (no fused multiply-add).
 
-use core::arch::x86_64::__m256i;
+use core::arch::x86_64::{__m256, __m256i};
 
 use pulp::x86::V3;
 
-use super::{ConstraintModel, Table, LANES, MAX_PAIRS};
+use super::super::eval::normalised_entry;
+use super::{ConstraintModel, F32Table, Table, LANES, MAX_PAIRS};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
 
 /// [`Table::accumulator_avx2`] as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a
@@ -288,5 +289,172 @@ impl Table {
                 ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(xv, wv));
         }
         self.out_bias.wrapping_add(lane_sum(simd, acc))
+    }
+}
+
+/// [`F32Table::logit_avx2`] as the function [`V3::vectorize`] compiles for AVX2.
+pub(super) struct F32Logit<'t, 'm> {
+    /// The processor's AVX2.
+    pub simd: V3,
+    /// The decoded network.
+    pub table: &'t F32Table,
+    /// The model (its input normalisation).
+    pub model: &'t ConstraintModel<'m>,
+    /// The state, validated.
+    pub state: &'t [f32],
+}
+
+impl pulp::NullaryFnOnce for F32Logit<'_, '_> {
+    type Output = Option<f32>;
+
+    #[inline(always)]
+    fn call(self) -> Option<f32> {
+        self.table.logit_avx2(self.simd, self.model, self.state)
+    }
+}
+
+/// `Σ p_i` in [`dot_in_order`](super::super::eval::dot_in_order)'s order, lane by lane: eight partial
+/// sums over the blocks of eight, combined as there, then the rest one by one.
+#[inline(always)]
+fn sum_in_order<const N: usize>(simd: V3, p: &[__m256; N]) -> __m256 {
+    let zero = simd.avx._mm256_setzero_ps();
+    let mut s = [zero; 8];
+    let blocks = N / 8;
+    for chunk in p.chunks_exact(8).take(blocks) {
+        for (sk, &pk) in s.iter_mut().zip(chunk) {
+            *sk = simd.avx._mm256_add_ps(*sk, pk);
+        }
+    }
+    let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
+    let mut sum = zero;
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s0, s4));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s1, s5));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s2, s6));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s3, s7));
+    for &pk in p.iter().skip(8 * blocks) {
+        sum = simd.avx._mm256_add_ps(sum, pk);
+    }
+    sum
+}
+
+impl F32Table {
+    /// Layer `l` (`N` inputs broadcast in `bx`, `V ≤ 2` vectors of eight channels): each lane the
+    /// products `w·x`, summed in order, plus the bias, then the activation (`z ≥ 0 ? z : z·slope`);
+    /// the second vector zero when `V = 1`.
+    #[inline(always)]
+    fn register_layer<const N: usize, const V: usize>(
+        &self,
+        simd: V3,
+        l: usize,
+        bx: &[__m256; N],
+    ) -> [__m256; 2] {
+        let zero = simd.avx._mm256_setzero_ps();
+        let mut out = [zero; 2];
+        let (w_at, b_at, slope) = (
+            super::at(&self.weight_at, l),
+            super::at(&self.bias_at, l),
+            super::at(&self.slope, l),
+        );
+        let (Some(rows), Some(bias)) = (
+            self.weights.get(w_at..w_at + V * N * LANES),
+            self.bias.get(b_at..b_at + V * LANES),
+        ) else {
+            return out;
+        };
+        let (rows, _) = rows.as_chunks::<LANES>();
+        let (bias, _) = bias.as_chunks::<LANES>();
+        for (v, (o, b)) in out.iter_mut().zip(bias).enumerate() {
+            let mut p = [zero; N];
+            for ((pi, w), &xi) in p.iter_mut().zip(rows.iter().skip(v * N)).zip(bx) {
+                *pi = simd.avx._mm256_mul_ps(bytemuck::cast(*w), xi);
+            }
+            let z = simd
+                .avx
+                ._mm256_add_ps(sum_in_order(simd, &p), bytemuck::cast(*b));
+            let negative = simd.avx._mm256_mul_ps(z, simd.avx._mm256_set1_ps(slope));
+            // `z ≥ 0` (ordered: NaN takes the negative side, as `simd_ge` does).
+            let ge = simd.avx._mm256_cmp_ps::<13>(z, zero);
+            *o = simd.avx._mm256_blendv_ps(negative, z, ge);
+        }
+        out
+    }
+
+    /// The logit of a network of two hidden layers of 16 channels (`N0 ≤ 4` inputs, `N1 = N2 = 16`)
+    /// and one output, in registers.
+    #[inline(always)]
+    fn register_net<const N0: usize, const N1: usize, const N2: usize>(
+        &self,
+        simd: V3,
+        model: &ConstraintModel<'_>,
+        state: &[f32],
+    ) -> f32 {
+        let zero = simd.avx._mm256_setzero_ps();
+        let mut bx = [zero; N0];
+        let (norm, _) = model.normalisation.as_chunks::<8>();
+        for ((b, &idx), ms) in bx.iter_mut().zip(model.inputs).zip(norm) {
+            *b = simd.avx._mm256_set1_ps(normalised_entry(state, idx, ms));
+        }
+        let [lo, hi] = self.register_layer::<N0, 2>(simd, 0, &bx);
+        let mut by = [zero; N1];
+        for (k, b) in by.iter_mut().enumerate() {
+            let v = if k < LANES { lo } else { hi };
+            let idx = simd.avx._mm256_set1_epi32((k % LANES) as i32);
+            *b = simd.avx2._mm256_permutevar8x32_ps(v, idx);
+        }
+        let [lo, hi] = self.register_layer::<N1, 2>(simd, 1, &by);
+        // The output channel: lane `k` of `S` is the partial sum `s_k`, then
+        // `((((0 + (s₀ + s₄)) + (s₁ + s₅)) + (s₂ + s₆)) + (s₃ + s₇))` and the bias.
+        let w_at = super::at(&self.weight_at, 2);
+        let w = |k: usize| super::at(&self.weights, w_at + k * LANES);
+        let w0: [f32; LANES] = core::array::from_fn(w);
+        let w1: [f32; LANES] = core::array::from_fn(|k| w(k + LANES));
+        let mut s = simd
+            .avx
+            ._mm256_add_ps(zero, simd.avx._mm256_mul_ps(bytemuck::cast(w0), lo));
+        if N2 > LANES {
+            s = simd
+                .avx
+                ._mm256_add_ps(s, simd.avx._mm256_mul_ps(bytemuck::cast(w1), hi));
+        }
+        let h = simd.sse._mm_add_ps(
+            simd.avx._mm256_castps256_ps128(s),
+            simd.avx._mm256_extractf128_ps::<1>(s),
+        );
+        let h: [f32; 4] = bytemuck::cast(h);
+        let sum = (((0.0 + h[0]) + h[1]) + h[2]) + h[3];
+        let z = sum + super::at(&self.bias, super::at(&self.bias_at, 2));
+        if z >= 0.0 {
+            z
+        } else {
+            z * super::at(&self.slope, 2)
+        }
+    }
+
+    /// [`F32Table::logit`] with AVX2 lanes for the networks [`F32Table::register_net`] takes; `None`
+    /// for other shapes.
+    #[inline(always)]
+    pub(super) fn logit_avx2(
+        &self,
+        simd: V3,
+        model: &ConstraintModel<'_>,
+        state: &[f32],
+    ) -> Option<f32> {
+        if self.layers != 3 || super::at(&self.out_pad, 2) != LANES {
+            return None;
+        }
+        let dims = (
+            super::at(&self.in_dim, 0),
+            super::at(&self.in_dim, 1),
+            super::at(&self.in_dim, 2),
+            super::at(&self.out_pad, 0),
+            super::at(&self.out_pad, 1),
+        );
+        Some(match dims {
+            (1, 16, 16, 16, 16) => self.register_net::<1, 16, 16>(simd, model, state),
+            (2, 16, 16, 16, 16) => self.register_net::<2, 16, 16>(simd, model, state),
+            (3, 16, 16, 16, 16) => self.register_net::<3, 16, 16>(simd, model, state),
+            (4, 16, 16, 16, 16) => self.register_net::<4, 16, 16>(simd, model, state),
+            _ => return None,
+        })
     }
 }
