@@ -212,6 +212,14 @@ struct Table {
     out_weights: [u32; MAX_PAIRS],
     out_bias: i32,
     threshold: i32,
+    /// Up to four inputs' quantisation, decoded: the state entry each reads and `(a, b)` of
+    /// `t = s·a + b` (`inputs` is their count; more inputs leave these unused).
+    inputs: usize,
+    input_index: [usize; 4],
+    input_a: [f32; 4],
+    input_b: [f32; 4],
+    /// All ones for the inputs there are, zero past them.
+    input_mask: [i32; 4],
 }
 
 /// Two i16 in one u32 lane: `lo` in the low half.
@@ -252,7 +260,18 @@ impl Table {
             out_weights: [0; MAX_PAIRS],
             out_bias: 0,
             threshold: m.threshold_int,
+            inputs: m.inputs.len(),
+            input_index: [0; 4],
+            input_a: [0.0; 4],
+            input_b: [0.0; 4],
+            input_mask: [0; 4],
         };
+        let (coeffs, _) = m.input_quant.as_chunks::<8>();
+        for (j, (&idx, ab)) in m.inputs.iter().zip(coeffs).enumerate().take(4) {
+            t.input_index[j] = usize::from(idx);
+            (t.input_a[j], t.input_b[j]) = (f32_at(ab, 0), f32_at(ab, 4));
+            t.input_mask[j] = -1;
+        }
         let (mut c_at, mut w_at) = (0, 0);
         for (l, v) in m.layers.iter().take(t.hidden).enumerate() {
             let pairs = v.in_dim.div_ceil(2).min(MAX_PAIRS);

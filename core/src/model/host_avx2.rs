@@ -160,6 +160,35 @@ impl Table {
         requantise(simd, acc, eight(&self.mult, place.1 + LANES * v), sigma)
     }
 
+    /// The (up to four) inputs of `state`, quantised four at a time, as two pairs: each lane
+    /// [`kernel::quantise_input`](crate::kernel::quantise_input), `trunc(clamp(s·a + b, 0, 2047)) −
+    /// 1024` (clamping before the truncation gives the same integer, NaN ↦ 0 included).
+    #[inline(always)]
+    fn quantised_inputs(&self, simd: V3, state: &[f32]) -> [u32; 2] {
+        let mut s = [0.0f32; 4];
+        for (sj, &idx) in s.iter_mut().zip(&self.input_index).take(self.inputs) {
+            *sj = state.get(idx).copied().unwrap_or(0.0);
+        }
+        let t = simd.sse._mm_add_ps(
+            simd.sse
+                ._mm_mul_ps(bytemuck::cast(s), bytemuck::cast(self.input_a)),
+            bytemuck::cast(self.input_b),
+        );
+        // `maxps` returns its second operand when the first is NaN.
+        let t = simd.sse._mm_min_ps(
+            simd.sse._mm_max_ps(t, simd.sse._mm_setzero_ps()),
+            simd.sse._mm_set1_ps(2047.0),
+        );
+        let q = simd.sse2._mm_sub_epi32(
+            simd.sse2._mm_cvttps_epi32(t),
+            simd.sse2._mm_set1_epi32(1024),
+        );
+        // Inputs past the model's are 0 (their weights are 0 too).
+        let q = simd.sse2._mm_and_si128(q, bytemuck::cast(self.input_mask));
+        let packed: [u32; 4] = bytemuck::cast(simd.sse2._mm_packs_epi32(q, q));
+        [packed[0], packed[1]]
+    }
+
     /// Hidden layer `l` for `P` input pairs broadcast in `bx`, its `V ≤ 2` vectors of eight
     /// channels requantised (the second zero when `V = 1`), loops unrolled, everything in registers.
     #[inline(always)]
@@ -204,15 +233,14 @@ impl Table {
     fn register_net<const P1: usize, const V1: usize, const P2: usize, const V2: usize>(
         &self,
         simd: V3,
-        model: &ConstraintModel<'_>,
         state: &[f32],
     ) -> i32 {
         let zero = simd.avx._mm256_setzero_si256();
         let mut bx = [zero; P1];
-        for (p, b) in bx.iter_mut().enumerate() {
-            *b = simd
-                .avx
-                ._mm256_set1_epi32(model.input_pair(state, p) as i32);
+        // P1 ≤ 2: at most four inputs.
+        let pairs = self.quantised_inputs(simd, state);
+        for (b, &xp) in bx.iter_mut().zip(&pairs) {
+            *b = simd.avx._mm256_set1_epi32(xp as i32);
         }
         let [lo, hi] = self.register_layer::<P1, V1>(simd, 0, &bx);
         let y = pack_vector(simd, lo, hi);
@@ -244,14 +272,14 @@ impl Table {
             let (p1, c1, ..) = self.layer(0);
             let (p2, c2, ..) = self.layer(1);
             match (p1, c1 / LANES, p2, c2 / LANES) {
-                (1, 1, 4, 1) => return self.register_net::<1, 1, 4, 1>(simd, model, state),
-                (1, 1, 4, 2) => return self.register_net::<1, 1, 4, 2>(simd, model, state),
-                (1, 2, 8, 1) => return self.register_net::<1, 2, 8, 1>(simd, model, state),
-                (1, 2, 8, 2) => return self.register_net::<1, 2, 8, 2>(simd, model, state),
-                (2, 1, 4, 1) => return self.register_net::<2, 1, 4, 1>(simd, model, state),
-                (2, 1, 4, 2) => return self.register_net::<2, 1, 4, 2>(simd, model, state),
-                (2, 2, 8, 1) => return self.register_net::<2, 2, 8, 1>(simd, model, state),
-                (2, 2, 8, 2) => return self.register_net::<2, 2, 8, 2>(simd, model, state),
+                (1, 1, 4, 1) => return self.register_net::<1, 1, 4, 1>(simd, state),
+                (1, 1, 4, 2) => return self.register_net::<1, 1, 4, 2>(simd, state),
+                (1, 2, 8, 1) => return self.register_net::<1, 2, 8, 1>(simd, state),
+                (1, 2, 8, 2) => return self.register_net::<1, 2, 8, 2>(simd, state),
+                (2, 1, 4, 1) => return self.register_net::<2, 1, 4, 1>(simd, state),
+                (2, 1, 4, 2) => return self.register_net::<2, 1, 4, 2>(simd, state),
+                (2, 2, 8, 1) => return self.register_net::<2, 2, 8, 1>(simd, state),
+                (2, 2, 8, 2) => return self.register_net::<2, 2, 8, 2>(simd, state),
                 _ => {}
             }
         }
