@@ -538,6 +538,19 @@ impl<'a> HostModel<'a> {
         match &self.decoded {
             Decoded::Int8(t) => {
                 self.model.check_batch_lengths(states, out)?;
+                #[cfg(target_arch = "x86_64")]
+                if let Some(simd) = self.avx2 {
+                    let model = &self.model;
+                    let batch = avx2::Batch {
+                        simd,
+                        table: t,
+                        model,
+                        states,
+                        out,
+                    };
+                    simd.vectorize(batch);
+                    return Ok(());
+                }
                 self.model.lanes_batch(t, states, out);
                 Ok(())
             }
@@ -613,7 +626,19 @@ impl ConstraintModel<'_> {
 
     /// int8 verdicts of `states` with a table decoded for this call.
     pub(super) fn int8_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
-        self.lanes_batch(&Table::new(self), states, out);
+        let t = Table::new(self);
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            let batch = avx2::Batch {
+                simd,
+                table: &t,
+                model: self,
+                states,
+                out,
+            };
+            return simd.vectorize(batch);
+        }
+        self.lanes_batch(&t, states, out);
     }
 
     /// The verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a

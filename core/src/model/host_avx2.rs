@@ -486,3 +486,237 @@ impl F32Table {
         })
     }
 }
+
+/// [`Table::batch_avx2`] as the function [`V3::vectorize`] compiles for AVX2.
+pub(super) struct Batch<'t, 'm> {
+    /// The processor's AVX2.
+    pub simd: V3,
+    /// The decoded network.
+    pub table: &'t Table,
+    /// The model (its state length).
+    pub model: &'t ConstraintModel<'m>,
+    /// The states, row-major, `out.len()` of them (lengths checked).
+    pub states: &'t [f32],
+    /// One verdict per state.
+    pub out: &'t mut [bool],
+}
+
+impl pulp::NullaryFnOnce for Batch<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        self.table
+            .batch_avx2(self.simd, self.model, self.states, self.out)
+    }
+}
+
+/// `y` clamped to `ACT_MIN ..= ACT_MAX` lane by lane.
+#[inline(always)]
+fn clamp_lanes(simd: V3, y: __m256i) -> __m256i {
+    simd.avx2._mm256_min_epi32(
+        simd.avx2
+            ._mm256_max_epi32(y, simd.avx._mm256_set1_epi32(ACT_MIN)),
+        simd.avx._mm256_set1_epi32(ACT_MAX),
+    )
+}
+
+/// Two requantised channels of eight states, clamped, as the states' input pairs `[y₀, y₁]` of the
+/// next layer (one pair per 32-bit lane).
+#[inline(always)]
+fn pair_lanes(simd: V3, y0: __m256i, y1: __m256i) -> __m256i {
+    let (y0, y1) = (clamp_lanes(simd, y0), clamp_lanes(simd, y1));
+    simd.avx2._mm256_or_si256(
+        simd.avx2
+            ._mm256_and_si256(y0, simd.avx._mm256_set1_epi32(0xFFFF)),
+        simd.avx2._mm256_slli_epi32::<16>(y1),
+    )
+}
+
+impl Table {
+    /// The verdicts of `states` with the *states* in the eight lanes ([`ConstraintModel`]'s
+    /// `lanes_batch` with 256-bit lanes; networks of at most four inputs, else that one runs).
+    #[inline(always)]
+    pub(super) fn batch_avx2(
+        &self,
+        simd: V3,
+        model: &ConstraintModel<'_>,
+        states: &[f32],
+        out: &mut [bool],
+    ) {
+        if self.inputs > 4 {
+            return model.lanes_batch(self, states, out);
+        }
+        let n = model.state_dim.max(1);
+        let zero = simd.avx._mm256_setzero_si256();
+        let (mut front, mut back) = ([zero; MAX_PAIRS], [zero; MAX_PAIRS]);
+        for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
+            // The inputs, quantised, as pairs: lane `s` of `x[p]` holds inputs `2p, 2p+1` of state `s`.
+            let mut q = [zero; 4];
+            for (j, qj) in q.iter_mut().enumerate().take(self.inputs) {
+                let mut s = [0.0f32; LANES];
+                let idx = self.input_index[j % 4];
+                for (sv, state) in s.iter_mut().zip(chunk.chunks_exact(n)) {
+                    *sv = state.get(idx).copied().unwrap_or(0.0);
+                }
+                let t = simd.avx._mm256_add_ps(
+                    simd.avx._mm256_mul_ps(
+                        bytemuck::cast(s),
+                        simd.avx._mm256_set1_ps(self.input_a[j % 4]),
+                    ),
+                    simd.avx._mm256_set1_ps(self.input_b[j % 4]),
+                );
+                // As `quantised_inputs`: clamp, truncate, centre (`maxps` maps NaN to 0).
+                let t = simd.avx._mm256_min_ps(
+                    simd.avx._mm256_max_ps(t, simd.avx._mm256_setzero_ps()),
+                    simd.avx._mm256_set1_ps(2047.0),
+                );
+                *qj = simd.avx2._mm256_sub_epi32(
+                    simd.avx._mm256_cvttps_epi32(t),
+                    simd.avx._mm256_set1_epi32(1024),
+                );
+            }
+            let (mut x, mut y) = (&mut front, &mut back);
+            let mask = simd.avx._mm256_set1_epi32(0xFFFF);
+            for (p, xp) in x.iter_mut().enumerate().take(2) {
+                let (lo, hi) = (q[2 * p], q[2 * p + 1]);
+                *xp = simd.avx2._mm256_or_si256(
+                    simd.avx2._mm256_and_si256(lo, mask),
+                    simd.avx2._mm256_slli_epi32::<16>(hi),
+                );
+            }
+            for l in 0..self.hidden.min(MAX_LAYERS) {
+                let (pairs, channels, ..) = self.layer(l);
+                let unrolled = match (pairs, channels / LANES) {
+                    (1, 1) => self.fixed_lanes_layer::<1, 1>(simd, l, x, y),
+                    (1, 2) => self.fixed_lanes_layer::<1, 2>(simd, l, x, y),
+                    (2, 1) => self.fixed_lanes_layer::<2, 1>(simd, l, x, y),
+                    (2, 2) => self.fixed_lanes_layer::<2, 2>(simd, l, x, y),
+                    (4, 1) => self.fixed_lanes_layer::<4, 1>(simd, l, x, y),
+                    (4, 2) => self.fixed_lanes_layer::<4, 2>(simd, l, x, y),
+                    (8, 1) => self.fixed_lanes_layer::<8, 1>(simd, l, x, y),
+                    (8, 2) => self.fixed_lanes_layer::<8, 2>(simd, l, x, y),
+                    _ => false,
+                };
+                if !unrolled {
+                    self.lanes_layer_avx2(simd, l, x, y);
+                }
+                core::mem::swap(&mut x, &mut y);
+            }
+            let mut acc = simd.avx._mm256_set1_epi32(self.out_bias);
+            for (xp, &w) in x.iter().zip(&self.out_weights).take(self.out_pairs) {
+                let w = simd.avx._mm256_set1_epi32(w as i32);
+                acc = simd
+                    .avx2
+                    ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(*xp, w));
+            }
+            // Feasible where not `threshold > acc`.
+            let below = simd
+                .avx2
+                ._mm256_cmpgt_epi32(simd.avx._mm256_set1_epi32(self.threshold), acc);
+            let below: [i32; LANES] = bytemuck::cast(below);
+            for ((o, &b), state) in outs.iter_mut().zip(&below).zip(chunk.chunks_exact(n)) {
+                *o = b == 0 && state.iter().all(|&v| crate::kernel::finite(v));
+            }
+        }
+    }
+
+    /// [`Table::lanes_layer_avx2`] for a layer of `P` input pairs and `V` vectors of eight channels,
+    /// its loops unrolled without index checks; `false` (nothing written) if the table is shorter.
+    #[inline(always)]
+    fn fixed_lanes_layer<const P: usize, const V: usize>(
+        &self,
+        simd: V3,
+        l: usize,
+        x: &[__m256i; MAX_PAIRS],
+        y: &mut [__m256i; MAX_PAIRS],
+    ) -> bool {
+        let (_, _, c_at, w_at, sigma) = self.layer(l);
+        let (Some(rows), Some(bias), Some(mult)) = (
+            self.weights.get(w_at..w_at + V * P * LANES),
+            self.bias.get(c_at..c_at + V * LANES),
+            self.mult.get(c_at..c_at + V * LANES),
+        ) else {
+            return false;
+        };
+        let (rows, _) = rows.as_chunks::<LANES>();
+        let (bias, _) = bias.as_chunks::<LANES>();
+        let (mult, _) = mult.as_chunks::<LANES>();
+        let Some((x, _)) = x.split_first_chunk::<P>() else {
+            return false;
+        };
+        for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
+            let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
+            for k in 0..LANES / 2 {
+                let (j0, j1) = (2 * k, 2 * k + 1);
+                let mut a0 = simd.avx._mm256_set1_epi32(b[j0]);
+                let mut a1 = simd.avx._mm256_set1_epi32(b[j1]);
+                for (w, &xp) in row.iter().zip(x) {
+                    let (w0, w1) = (
+                        simd.avx._mm256_set1_epi32(w[j0] as i32),
+                        simd.avx._mm256_set1_epi32(w[j1] as i32),
+                    );
+                    a0 = simd
+                        .avx2
+                        ._mm256_add_epi32(a0, simd.avx2._mm256_madd_epi16(xp, w0));
+                    a1 = simd
+                        .avx2
+                        ._mm256_add_epi32(a1, simd.avx2._mm256_madd_epi16(xp, w1));
+                }
+                let y0 = requantise(simd, a0, simd.avx._mm256_set1_epi32(m[j0]), sigma);
+                let y1 = requantise(simd, a1, simd.avx._mm256_set1_epi32(m[j1]), sigma);
+                if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
+                    *yo = pair_lanes(simd, y0, y1);
+                }
+            }
+        }
+        true
+    }
+
+    /// Hidden layer `l` for eight states: `x` and `y` hold per pair one lane per state (the
+    /// portable `lanes_layer` in 256-bit lanes).
+    #[inline(always)]
+    fn lanes_layer_avx2(
+        &self,
+        simd: V3,
+        l: usize,
+        x: &[__m256i; MAX_PAIRS],
+        y: &mut [__m256i; MAX_PAIRS],
+    ) {
+        let (pairs, channels, c_at, w_at, sigma) = self.layer(l);
+        let x = x.split_at(pairs.min(MAX_PAIRS)).0;
+        for (o, yo) in y.iter_mut().enumerate().take(channels / 2) {
+            let (c0, c1) = (2 * o, 2 * o + 1);
+            let (mut a0, mut a1) = (
+                simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c0)),
+                simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c1)),
+            );
+            // The row of c0's (and c1's) vector of eight channels, pair by pair.
+            let at_row = w_at + (c0 / LANES) * pairs * LANES;
+            let row = self
+                .weights
+                .get(at_row..at_row + pairs * LANES)
+                .unwrap_or(&[]);
+            let (j0, j1) = (c0 % LANES, c1 % LANES);
+            for (w, &xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+                let (w0, w1) = (
+                    simd.avx._mm256_set1_epi32(w[j0] as i32),
+                    simd.avx._mm256_set1_epi32(w[j1] as i32),
+                );
+                a0 = simd
+                    .avx2
+                    ._mm256_add_epi32(a0, simd.avx2._mm256_madd_epi16(xp, w0));
+                a1 = simd
+                    .avx2
+                    ._mm256_add_epi32(a1, simd.avx2._mm256_madd_epi16(xp, w1));
+            }
+            let (m0, m1) = (
+                simd.avx._mm256_set1_epi32(super::at(&self.mult, c_at + c0)),
+                simd.avx._mm256_set1_epi32(super::at(&self.mult, c_at + c1)),
+            );
+            let y0 = requantise(simd, a0, m0, sigma);
+            let y1 = requantise(simd, a1, m1, sigma);
+            *yo = pair_lanes(simd, y0, y1);
+        }
+    }
+}
