@@ -98,6 +98,31 @@ fn host_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]])
     });
 }
 
+/// [`host_single`] with the portable lanes ([`HostModel::portable`]).
+fn portable_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    let host = HostModel::portable(&model);
+    one_state(
+        c,
+        &format!("HostModel::portable is_feasible {name}"),
+        states,
+        |s| host.is_feasible(s),
+    );
+}
+
+/// [`host_batch`] with the portable lanes.
+fn portable_batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
+    let model = ConstraintModel::from_bytes(bytes).expect("loads");
+    let host = HostModel::portable(&model);
+    grid_batch(
+        c,
+        "HostModel::portable is_feasible_batch",
+        name,
+        grid,
+        |s, o| host.is_feasible_batch(s, o),
+    );
+}
+
 fn batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
     let model = ConstraintModel::from_bytes(bytes).expect("loads");
     grid_batch(c, "is_feasible_batch", name, grid, |s, o| {
@@ -216,6 +241,11 @@ fn burn_forward(c: &mut Criterion, states: &[[f32; 3]], grid: &[f32]) {
 }
 
 fn bench(c: &mut Criterion) {
+    let probe = ConstraintModel::from_bytes(CIRCLE).expect("loads");
+    eprintln!(
+        "HostModel lanes on this processor: {:?}",
+        HostModel::new(&probe).lanes()
+    );
     let mlp = RandomMlp::new(42, 3, &[16, 16], 0.01, 0.3);
     let (int8, f32_bytes) = mlp.encode(&mlp.calibration(7, 2000));
     let states = random_states();
@@ -236,6 +266,10 @@ fn bench(c: &mut Criterion) {
     host_single(c, "f32 point-circle", CIRCLE_F32, &states);
     host_batch(c, "int8 point-obstacle", OBSTACLE, &grid);
     host_batch(c, "int8 point-circle", CIRCLE, &grid);
+    // The portable lanes (SSE2 / NEON) on the same processor, for the ratio.
+    portable_single(c, "int8 point-circle", CIRCLE, &states);
+    portable_single(c, "f32 point-circle", CIRCLE_F32, &states);
+    portable_batch(c, "int8 point-circle", CIRCLE, &grid);
     c.bench_function("HostModel::new int8 point-obstacle", |b| {
         let model = ConstraintModel::from_bytes(OBSTACLE).expect("loads");
         b.iter(|| black_box(HostModel::new(black_box(&model))))
