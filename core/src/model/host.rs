@@ -364,6 +364,15 @@ impl Table {
         acc
     }
 
+    /// The weight pairs of channel `c`'s vector of eight channels in the layer at `w_at` (with
+    /// `pairs` input pairs), pair by pair: entry `c % 8` of each is `c`'s.
+    #[inline(always)]
+    fn vector_row(&self, w_at: usize, c: usize, pairs: usize) -> &[[u32; LANES]] {
+        let at = w_at + (c / LANES) * pairs * LANES;
+        let row = self.weights.get(at..at + pairs * LANES).unwrap_or(&[]);
+        row.as_chunks::<LANES>().0
+    }
+
     /// Hidden layer `l` for eight states: `x` and `y` hold per pair one lane per state.
     #[inline(always)]
     fn lanes_layer(&self, l: usize, x: &[i32x8; MAX_PAIRS], y: &mut [i32x8; MAX_PAIRS]) {
@@ -375,14 +384,8 @@ impl Table {
                 i32x8::splat(at(&self.bias, c_at + c0)),
                 i32x8::splat(at(&self.bias, c_at + c1)),
             );
-            // The row of c0's (and c1's) vector of eight channels, pair by pair.
-            let at_row = w_at + (c0 / LANES) * pairs * LANES;
-            let row = self
-                .weights
-                .get(at_row..at_row + pairs * LANES)
-                .unwrap_or(&[]);
             let (j0, j1) = (c0 % LANES, c1 % LANES);
-            for (w, xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+            for (w, xp) in self.vector_row(w_at, c0, pairs).iter().zip(x) {
                 a0 += dot(*xp, w[j0]);
                 a1 += dot(*xp, w[j1]);
             }
@@ -451,7 +454,7 @@ impl<'a> HostModel<'a> {
     fn f32_logit(&self, t: &F32Table, state: &[f32]) -> f32 {
         #[cfg(target_arch = "x86_64")]
         if let Some(simd) = self.avx2 {
-            let lanes = avx2::F32Logit {
+            let lanes = avx2::OneState {
                 simd,
                 table: t,
                 model: &self.model,
@@ -470,7 +473,7 @@ impl<'a> HostModel<'a> {
     fn int8_accumulator(&self, t: &Table, state: &[f32]) -> i32 {
         #[cfg(target_arch = "x86_64")]
         if let Some(simd) = self.avx2 {
-            return simd.vectorize(avx2::Accumulator {
+            return simd.vectorize(avx2::OneState {
                 simd,
                 table: t,
                 model: &self.model,

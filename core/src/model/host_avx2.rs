@@ -14,26 +14,36 @@ use super::super::eval::normalised_entry;
 use super::{ConstraintModel, F32Table, Table, LANES, MAX_PAIRS};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
 
-/// [`Table::accumulator_avx2`] as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a
-/// closure: its `call` is inlined there, so every intrinsic below is one instruction).
-pub(super) struct Accumulator<'t, 'm> {
+/// One state's computation on the decoded table `T` ([`Table`]: the int8 accumulator, [`F32Table`]:
+/// the f32 logit) as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a closure: its
+/// `call` is inlined there, so every intrinsic below is one instruction).
+pub(super) struct OneState<'t, 'm, T> {
     /// The processor's AVX2.
     pub simd: V3,
     /// The decoded network.
-    pub table: &'t Table,
-    /// The model (its input quantisation).
+    pub table: &'t T,
+    /// The model (its input quantisation or normalisation).
     pub model: &'t ConstraintModel<'m>,
     /// The state, validated.
     pub state: &'t [f32],
 }
 
-impl pulp::NullaryFnOnce for Accumulator<'_, '_> {
+impl pulp::NullaryFnOnce for OneState<'_, '_, Table> {
     type Output = i32;
 
     #[inline(always)]
     fn call(self) -> i32 {
         self.table
             .accumulator_avx2(self.simd, self.model, self.state)
+    }
+}
+
+impl pulp::NullaryFnOnce for OneState<'_, '_, F32Table> {
+    type Output = Option<f32>;
+
+    #[inline(always)]
+    fn call(self) -> Option<f32> {
+        self.table.logit_avx2(self.simd, self.model, self.state)
     }
 }
 
@@ -122,7 +132,35 @@ fn lane_sum(simd: V3, v: __m256i) -> i32 {
     simd.sse2._mm_cvtsi128_si32(s)
 }
 
+/// A hidden layer of `P` input pairs and `V` vectors of eight channels, as slices of exactly its
+/// lengths (so that unrolled reads need no index checks).
+struct FixedLayer<'t> {
+    /// `V · P` rows of eight weight pairs: vector `v`'s pair `p` at `v · P + p`.
+    rows: &'t [[u32; LANES]],
+    /// `V` vectors of biases and of multipliers.
+    bias: &'t [[i32; LANES]],
+    mult: &'t [[i32; LANES]],
+    /// The LeakyReLU slope in fixed point.
+    sigma: i32,
+}
+
 impl Table {
+    /// Layer `l` as a [`FixedLayer`] of `P` pairs and `V` vectors (`None` if the table is shorter,
+    /// which a layer of that shape never is).
+    #[inline(always)]
+    fn fixed_layer<const P: usize, const V: usize>(&self, l: usize) -> Option<FixedLayer<'_>> {
+        let (_, _, c_at, w_at, sigma) = self.layer(l);
+        let rows = self.weights.get(w_at..w_at + V * P * LANES)?;
+        let bias = self.bias.get(c_at..c_at + V * LANES)?;
+        let mult = self.mult.get(c_at..c_at + V * LANES)?;
+        Some(FixedLayer {
+            rows: rows.as_chunks::<LANES>().0,
+            bias: bias.as_chunks::<LANES>().0,
+            mult: mult.as_chunks::<LANES>().0,
+            sigma,
+        })
+    }
+
     /// The accumulator of the eight channels of vector `v` of layer `l` (at `w_at`, `c_at`, with
     /// `pairs` input pairs) over the inputs `x`: one 16-bit multiply-add per input pair.
     #[inline(always)]
@@ -198,21 +236,17 @@ impl Table {
         l: usize,
         bx: &[__m256i; P],
     ) -> [__m256i; 2] {
-        let (_, _, c_at, w_at, sigma) = self.layer(l);
         let zero = simd.avx._mm256_setzero_si256();
         let mut r = [zero; 2];
-        // Slices of the layer's exact lengths, so that the unrolled reads below need no checks (the
-        // table always holds them: `None` cannot happen for a layer of this shape).
-        let (Some(rows), Some(bias), Some(mult)) = (
-            self.weights.get(w_at..w_at + V * P * LANES),
-            self.bias.get(c_at..c_at + V * LANES),
-            self.mult.get(c_at..c_at + V * LANES),
-        ) else {
+        let Some(FixedLayer {
+            rows,
+            bias,
+            mult,
+            sigma,
+        }) = self.fixed_layer::<P, V>(l)
+        else {
             return r;
         };
-        let (rows, _) = rows.as_chunks::<LANES>();
-        let (bias, _) = bias.as_chunks::<LANES>();
-        let (mult, _) = mult.as_chunks::<LANES>();
         for (v, (slot, (b, m))) in r.iter_mut().zip(bias.iter().zip(mult)).enumerate() {
             let mut acc: __m256i = bytemuck::cast(*b);
             for (w, &xp) in rows.iter().skip(v * P).zip(bx) {
@@ -317,27 +351,6 @@ impl Table {
                 ._mm256_add_epi32(acc, simd.avx2._mm256_madd_epi16(xv, wv));
         }
         self.out_bias.wrapping_add(lane_sum(simd, acc))
-    }
-}
-
-/// [`F32Table::logit_avx2`] as the function [`V3::vectorize`] compiles for AVX2.
-pub(super) struct F32Logit<'t, 'm> {
-    /// The processor's AVX2.
-    pub simd: V3,
-    /// The decoded network.
-    pub table: &'t F32Table,
-    /// The model (its input normalisation).
-    pub model: &'t ConstraintModel<'m>,
-    /// The state, validated.
-    pub state: &'t [f32],
-}
-
-impl pulp::NullaryFnOnce for F32Logit<'_, '_> {
-    type Output = Option<f32>;
-
-    #[inline(always)]
-    fn call(self) -> Option<f32> {
-        self.table.logit_avx2(self.simd, self.model, self.state)
     }
 }
 
@@ -631,17 +644,15 @@ impl Table {
         x: &[__m256i; MAX_PAIRS],
         y: &mut [__m256i; MAX_PAIRS],
     ) -> bool {
-        let (_, _, c_at, w_at, sigma) = self.layer(l);
-        let (Some(rows), Some(bias), Some(mult)) = (
-            self.weights.get(w_at..w_at + V * P * LANES),
-            self.bias.get(c_at..c_at + V * LANES),
-            self.mult.get(c_at..c_at + V * LANES),
-        ) else {
+        let Some(FixedLayer {
+            rows,
+            bias,
+            mult,
+            sigma,
+        }) = self.fixed_layer::<P, V>(l)
+        else {
             return false;
         };
-        let (rows, _) = rows.as_chunks::<LANES>();
-        let (bias, _) = bias.as_chunks::<LANES>();
-        let (mult, _) = mult.as_chunks::<LANES>();
         let Some((x, _)) = x.split_first_chunk::<P>() else {
             return false;
         };
@@ -691,14 +702,8 @@ impl Table {
                 simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c0)),
                 simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c1)),
             );
-            // The row of c0's (and c1's) vector of eight channels, pair by pair.
-            let at_row = w_at + (c0 / LANES) * pairs * LANES;
-            let row = self
-                .weights
-                .get(at_row..at_row + pairs * LANES)
-                .unwrap_or(&[]);
             let (j0, j1) = (c0 % LANES, c1 % LANES);
-            for (w, &xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+            for (w, &xp) in self.vector_row(w_at, c0, pairs).iter().zip(x) {
                 let (w0, w1) = (
                     simd.avx._mm256_set1_epi32(w[j0] as i32),
                     simd.avx._mm256_set1_epi32(w[j1] as i32),
