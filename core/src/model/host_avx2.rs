@@ -546,6 +546,36 @@ fn pair_lanes(simd: V3, y0: __m256i, y1: __m256i) -> __m256i {
     )
 }
 
+/// The accumulators of two channels (entries `j0`, `j1` of each row of eight weight pairs) of eight
+/// states, from their biases and the states' input pairs `x`: one 16-bit multiply-add per pair.
+#[inline(always)]
+fn pair_macs(
+    simd: V3,
+    (b0, b1): (i32, i32),
+    row: &[[u32; LANES]],
+    x: &[__m256i],
+    (j0, j1): (usize, usize),
+) -> (__m256i, __m256i) {
+    let (mut a0, mut a1) = (
+        simd.avx._mm256_set1_epi32(b0),
+        simd.avx._mm256_set1_epi32(b1),
+    );
+    for (w, &xp) in row.iter().zip(x) {
+        let at = |j: usize| w.get(j).copied().unwrap_or(0) as i32;
+        let (w0, w1) = (
+            simd.avx._mm256_set1_epi32(at(j0)),
+            simd.avx._mm256_set1_epi32(at(j1)),
+        );
+        a0 = simd
+            .avx2
+            ._mm256_add_epi32(a0, simd.avx2._mm256_madd_epi16(xp, w0));
+        a1 = simd
+            .avx2
+            ._mm256_add_epi32(a1, simd.avx2._mm256_madd_epi16(xp, w1));
+    }
+    (a0, a1)
+}
+
 impl Table {
     /// The verdicts of `states` with the *states* in the eight lanes ([`ConstraintModel`]'s
     /// `lanes_batch` with 256-bit lanes; networks of at most four inputs, else that one runs).
@@ -660,20 +690,7 @@ impl Table {
             let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
             for k in 0..LANES / 2 {
                 let (j0, j1) = (2 * k, 2 * k + 1);
-                let mut a0 = simd.avx._mm256_set1_epi32(b[j0]);
-                let mut a1 = simd.avx._mm256_set1_epi32(b[j1]);
-                for (w, &xp) in row.iter().zip(x) {
-                    let (w0, w1) = (
-                        simd.avx._mm256_set1_epi32(w[j0] as i32),
-                        simd.avx._mm256_set1_epi32(w[j1] as i32),
-                    );
-                    a0 = simd
-                        .avx2
-                        ._mm256_add_epi32(a0, simd.avx2._mm256_madd_epi16(xp, w0));
-                    a1 = simd
-                        .avx2
-                        ._mm256_add_epi32(a1, simd.avx2._mm256_madd_epi16(xp, w1));
-                }
+                let (a0, a1) = pair_macs(simd, (b[j0], b[j1]), row, x, (j0, j1));
                 let y0 = requantise(simd, a0, simd.avx._mm256_set1_epi32(m[j0]), sigma);
                 let y1 = requantise(simd, a1, simd.avx._mm256_set1_epi32(m[j1]), sigma);
                 if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
@@ -698,23 +715,12 @@ impl Table {
         let x = x.split_at(pairs.min(MAX_PAIRS)).0;
         for (o, yo) in y.iter_mut().enumerate().take(channels / 2) {
             let (c0, c1) = (2 * o, 2 * o + 1);
-            let (mut a0, mut a1) = (
-                simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c0)),
-                simd.avx._mm256_set1_epi32(super::at(&self.bias, c_at + c1)),
+            let bias = (
+                super::at(&self.bias, c_at + c0),
+                super::at(&self.bias, c_at + c1),
             );
-            let (j0, j1) = (c0 % LANES, c1 % LANES);
-            for (w, &xp) in self.vector_row(w_at, c0, pairs).iter().zip(x) {
-                let (w0, w1) = (
-                    simd.avx._mm256_set1_epi32(w[j0] as i32),
-                    simd.avx._mm256_set1_epi32(w[j1] as i32),
-                );
-                a0 = simd
-                    .avx2
-                    ._mm256_add_epi32(a0, simd.avx2._mm256_madd_epi16(xp, w0));
-                a1 = simd
-                    .avx2
-                    ._mm256_add_epi32(a1, simd.avx2._mm256_madd_epi16(xp, w1));
-            }
+            let row = self.vector_row(w_at, c0, pairs);
+            let (a0, a1) = pair_macs(simd, bias, row, x, (c0 % LANES, c1 % LANES));
             let (m0, m1) = (
                 simd.avx._mm256_set1_epi32(super::at(&self.mult, c_at + c0)),
                 simd.avx._mm256_set1_epi32(super::at(&self.mult, c_at + c1)),
