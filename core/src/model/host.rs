@@ -210,6 +210,10 @@ struct Table {
     hidden: usize,
     out_pairs: usize,
     out_weights: [u32; MAX_PAIRS],
+    /// The first eight output weight pairs in the lane order the AVX2 kernel packs activations in
+    /// (x86-64: `out_packed[PACKED[p]] = out_weights[p]`).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    out_packed: [u32; LANES],
     out_bias: i32,
     threshold: i32,
     /// Up to four inputs' quantisation, decoded: the state entry each reads and `(a, b)` of
@@ -258,6 +262,7 @@ impl Table {
             hidden: m.layer_count.saturating_sub(1),
             out_pairs: 0,
             out_weights: [0; MAX_PAIRS],
+            out_packed: [0; LANES],
             out_bias: 0,
             threshold: m.threshold_int,
             inputs: m.inputs.len(),
@@ -316,6 +321,12 @@ impl Table {
             *slot = pack(w(2 * p), w(2 * p + 1));
         }
         t.out_bias = last.bias;
+        #[cfg(target_arch = "x86_64")]
+        for (p, &lane) in avx2::PACKED.iter().enumerate() {
+            if let Some(slot) = t.out_packed.get_mut(lane) {
+                *slot = at(&t.out_weights, p);
+            }
+        }
         t
     }
 

@@ -89,6 +89,21 @@ fn pack_pairs(simd: V3, lo: __m256i, hi: __m256i) -> [u32; LANES] {
     bytemuck::cast(pack_vector(simd, lo, hi))
 }
 
+/// The lane in which [`pack_unordered`] leaves pair `p` of sixteen channels (`packs` interleaves its
+/// operands' 128-bit halves; the map is its own inverse).
+pub(super) const PACKED: [usize; LANES] = [0, 1, 4, 5, 2, 3, 6, 7];
+
+/// [`pack_vector`] without its lane permutation: pair `p` in lane [`PACKED`]`[p]`.
+#[inline(always)]
+fn pack_unordered(simd: V3, lo: __m256i, hi: __m256i) -> __m256i {
+    let packed = simd.avx2._mm256_packs_epi32(lo, hi);
+    simd.avx2._mm256_min_epi16(
+        simd.avx2
+            ._mm256_max_epi16(packed, simd.avx._mm256_set1_epi16(ACT_MIN as i16)),
+        simd.avx._mm256_set1_epi16(ACT_MAX as i16),
+    )
+}
+
 /// Sixteen requantised channels (`lo`: channels 0–7, `hi`: 8–15) as the eight next-layer input pairs
 /// `[y(2p), y(2p+1)]` in order (one per 32-bit lane), clamped to `ACT_MIN ..= ACT_MAX` (saturating to
 /// i16 first changes nothing: the clamp is monotone).
@@ -107,12 +122,6 @@ fn pack_vector(simd: V3, lo: __m256i, hi: __m256i) -> __m256i {
 /// Eight consecutive i32 of `v` from `i` as a vector (zeros past the end).
 #[inline(always)]
 fn eight(v: &[i32], i: usize) -> __m256i {
-    bytemuck::cast(super::eight(v, i))
-}
-
-/// Eight consecutive u32 of `v` from `i` as a vector (zeros past the end).
-#[inline(always)]
-fn eight_u32(v: &[u32], i: usize) -> __m256i {
     bytemuck::cast(super::eight(v, i))
 }
 
@@ -277,17 +286,21 @@ impl Table {
             *b = simd.avx._mm256_set1_epi32(xp as i32);
         }
         let [lo, hi] = self.register_layer::<P1, V1>(simd, 0, &bx);
-        let y = pack_vector(simd, lo, hi);
+        // The pairs as `packs` leaves them (no lane permutation on the chain): pair `p` in lane
+        // `PACKED[p]`, which is where it is broadcast from.
+        let y = pack_unordered(simd, lo, hi);
         let mut by = [zero; P2];
-        for (p, b) in by.iter_mut().enumerate() {
+        for (b, &lane) in by.iter_mut().zip(&PACKED) {
             *b = simd
                 .avx2
-                ._mm256_permutevar8x32_epi32(y, simd.avx._mm256_set1_epi32(p as i32));
+                ._mm256_permutevar8x32_epi32(y, simd.avx._mm256_set1_epi32(lane as i32));
         }
         let [lo, hi] = self.register_layer::<P2, V2>(simd, 1, &by);
-        let y = pack_vector(simd, lo, hi);
-        let w = eight_u32(&self.out_weights, 0);
-        let acc = simd.avx2._mm256_madd_epi16(y, w);
+        // The output weights are stored in the same lane order (`out_packed`).
+        let y = pack_unordered(simd, lo, hi);
+        let acc = simd
+            .avx2
+            ._mm256_madd_epi16(y, bytemuck::cast(self.out_packed));
         self.out_bias.wrapping_add(lane_sum(simd, acc))
     }
 
