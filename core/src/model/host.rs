@@ -218,6 +218,7 @@ struct Table {
     threshold: i32,
     /// Up to four inputs' quantisation, decoded: the state entry each reads and `(a, b)` of
     /// `t = s·a + b` (`inputs` is their count; more inputs leave these unused).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     inputs: usize,
     input_index: [usize; 4],
     input_a: [f32; 4],
@@ -428,12 +429,14 @@ impl<'a> HostModel<'a> {
     /// Decodes `model`'s network for the host (a copy of the model is kept: it borrows the same
     /// file bytes), with the widest lanes the processor has ([`HostModel::lanes`]).
     pub fn new(model: &ConstraintModel<'a>) -> Self {
-        let mut host = Self::portable(model);
         #[cfg(target_arch = "x86_64")]
         {
+            let mut host = Self::portable(model);
             host.avx2 = pulp::x86::V3::try_new();
+            host
         }
-        host
+        #[cfg(not(target_arch = "x86_64"))]
+        Self::portable(model)
     }
 
     /// [`HostModel::new`] with the lanes every processor of the architecture has (SSE2, NEON): the
