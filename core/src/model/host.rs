@@ -571,6 +571,15 @@ impl<'a> HostModel<'a> {
                 self.model.lanes_batch(t, states, out);
                 Ok(())
             }
+            Decoded::F32(_) if self.lanes() == HostLanes::Portable => {
+                // The portable lanes explicitly (the model's own batch takes AVX2 where it can).
+                self.model.check_batch_lengths(states, out)?;
+                if out.len() >= MIN_F32_LANE_BATCH {
+                    self.model.f32_batch_portable(states, out);
+                    return Ok(());
+                }
+                self.model.is_feasible_batch(states, out)
+            }
             Decoded::F32(_) | Decoded::None => self.model.is_feasible_batch(states, out),
         }
     }
@@ -584,10 +593,43 @@ impl ConstraintModel<'_> {
     /// verdict, bit for bit; a state whose logit is not finite, or with a non-finite entry, is
     /// infeasible. The weights are read in place, one broadcast per weight and pass.
     pub(super) fn f32_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            let batch = avx2::F32Batch {
+                simd,
+                model: self,
+                states,
+                out,
+            };
+            return simd.vectorize(batch);
+        }
+        self.f32_batch_portable(states, out);
+    }
+
+    /// [`ConstraintModel::f32_batch_lanes`] in the lanes every processor of the architecture has.
+    pub(super) fn f32_batch_portable(&self, states: &[f32], out: &mut [bool]) {
+        let n = self.state_dim.max(1);
+        self.f32_portable_logits(states, out.len(), |k, l| {
+            let state = states.get(k * n..k * n + n).unwrap_or(&[]);
+            if let Some(o) = out.get_mut(k) {
+                *o = l.is_finite()
+                    && is_feasible_logit(l, self.logit_threshold)
+                    && state.iter().all(|&v| kernel::finite(v));
+            }
+        });
+    }
+
+    /// The f32 logits of the first `count` of `states`, eight states per pass, handed to
+    /// `each(k, logit)` (see [`ConstraintModel::f32_batch_lanes`]).
+    fn f32_portable_logits(&self, states: &[f32], count: usize, mut each: impl FnMut(usize, f32)) {
         let n = self.state_dim.max(1);
         let (norm, _) = self.normalisation.as_chunks::<8>();
         let (mut front, mut back) = ([f32x8::ZERO; MAX_WIDTH], [f32x8::ZERO; MAX_WIDTH]);
-        for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
+        for (c, chunk) in states
+            .chunks(LANES * n)
+            .enumerate()
+            .take(count.div_ceil(LANES))
+        {
             let (mut x, mut y) = (&mut front, &mut back);
             for (xj, (&idx, ms)) in x.iter_mut().zip(self.inputs.iter().zip(norm)) {
                 let lane = |s: usize| normalised_entry(chunk.get(s * n..).unwrap_or(&[]), idx, ms);
@@ -608,12 +650,11 @@ impl ConstraintModel<'_> {
                 }
                 core::mem::swap(&mut x, &mut y);
             }
-            let logits = x[0].to_array();
-            for (s, (o, state)) in outs.iter_mut().zip(chunk.chunks_exact(n)).enumerate() {
-                let l = logits[s];
-                *o = l.is_finite()
-                    && is_feasible_logit(l, self.logit_threshold)
-                    && state.iter().all(|&v| kernel::finite(v));
+            for (s, &l) in x[0].to_array().iter().enumerate() {
+                let k = c * LANES + s;
+                if k < count {
+                    each(k, l);
+                }
             }
         }
     }
@@ -694,6 +735,109 @@ impl ConstraintModel<'_> {
             let feasible = acc.simd_ge(i32x8::splat(t.threshold)).to_array();
             for (s, (o, state)) in outs.iter_mut().zip(chunk.chunks_exact(n)).enumerate() {
                 *o = feasible[s] != 0 && state.iter().all(|&v| kernel::finite(v));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec::Vec;
+
+    use crate::WeightLayout;
+    use crate::{encode_f32, Activation, ConstraintModel, FloatLayer, FloatModelSpec, Metadata};
+
+    /// A deterministic 3 → 16 → 16 → 1 f32 network (LeakyReLU 0.01) reading state entries 0 and 2.
+    fn network(seed: u64) -> Vec<u8> {
+        let mut r = seed;
+        let mut next = move || {
+            r = r
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((r >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let w: [Vec<f32>; 3] = [
+            (0..32).map(|_| next()).collect(),
+            (0..256).map(|_| next() * 0.5).collect(),
+            (0..16).map(|_| next()).collect(),
+        ];
+        let b: [Vec<f32>; 3] = [
+            (0..16).map(|_| next() * 0.3).collect(),
+            (0..16).map(|_| next() * 0.3).collect(),
+            (0..1).map(|_| next() * 0.1).collect(),
+        ];
+        let leaky = Activation::LeakyRelu { slope: 0.01 };
+        let dims = [
+            (2, 16, leaky),
+            (16, 16, leaky),
+            (16, 1, Activation::Identity),
+        ];
+        let layers: Vec<FloatLayer<'_>> = dims
+            .iter()
+            .zip(w.iter().zip(&b))
+            .map(|(&(in_dim, out_dim, activation), (w, b))| FloatLayer {
+                in_dim,
+                out_dim,
+                weights: w,
+                layout: WeightLayout::OutIn,
+                bias: b,
+                activation,
+            })
+            .collect();
+        let spec = FloatModelSpec {
+            state_dim: 3,
+            inputs: &[0, 2],
+            mean: &[0.5, -1.0],
+            scale: &[0.3, 0.2],
+            layers: &layers,
+            threshold: 0.5,
+        };
+        let mut buf = std::vec![0u8; 8192];
+        let n = encode_f32(&spec, &Metadata::new("test", &[], 1), &mut buf).expect("encodes");
+        buf.truncate(n);
+        buf
+    }
+
+    /// Both f32 batch kernels give every state's logit bit for bit as the one-state pass does (a
+    /// verdict test alone would miss a summation order that differs only in the last bit).
+    #[test]
+    fn f32_batch_logits_equal_one_state_logits_bit_for_bit() {
+        for seed in [1u64, 2, 3] {
+            let bytes = network(seed);
+            let m = ConstraintModel::from_bytes(&bytes).expect("loads");
+            let mut r = seed;
+            let states: Vec<f32> = (0..3 * 203)
+                .map(|_| {
+                    r = r.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    ((r >> 40) as f32 / (1u64 << 24) as f32) * 40.0 - 20.0
+                })
+                .collect();
+            let count = states.len() / 3;
+            let mut portable = std::vec![f32::NAN; count];
+            m.f32_portable_logits(&states, count, |k, l| portable[k] = l);
+            #[allow(unused_mut)]
+            let mut lanes: Vec<(&str, Vec<f32>)> = std::vec![("portable", portable)];
+            #[cfg(target_arch = "x86_64")]
+            if let Some(simd) = pulp::x86::V3::try_new() {
+                let mut avx2 = std::vec![f32::NAN; count];
+                simd.vectorize(super::avx2::F32BatchLogits {
+                    simd,
+                    model: &m,
+                    states: &states,
+                    out: &mut avx2,
+                });
+                lanes.push(("avx2", avx2));
+            }
+            for (name, logits) in &lanes {
+                for (k, s) in states.chunks_exact(3).enumerate() {
+                    let one = m.logit(s).expect("finite");
+                    assert_eq!(
+                        logits[k].to_bits(),
+                        one.to_bits(),
+                        "{name}, seed {seed}, state {k}"
+                    );
+                }
             }
         }
     }

@@ -12,7 +12,9 @@ use pulp::x86::V3;
 
 use super::super::eval::normalised_entry;
 use super::{ConstraintModel, F32Table, Table, LANES, MAX_PAIRS};
+use crate::format::{f32_at, MAX_WIDTH};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
+use crate::verdict::is_feasible_logit;
 
 /// One state's computation on the decoded table `T` ([`Table`]: the int8 accumulator, [`F32Table`]:
 /// the f32 logit) as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a closure: its
@@ -741,6 +743,154 @@ impl Table {
             let y0 = requantise(simd, a0, m0, sigma);
             let y1 = requantise(simd, a1, m1, sigma);
             *yo = pair_lanes(simd, y0, y1);
+        }
+    }
+}
+
+/// [`ConstraintModel`]'s f32 batch (`f32_batch_lanes`) in AVX2 lanes, as the function
+/// [`V3::vectorize`] compiles for AVX2.
+pub(super) struct F32Batch<'t, 'm> {
+    /// The processor's AVX2.
+    pub simd: V3,
+    /// The model (its weights are read in place).
+    pub model: &'t ConstraintModel<'m>,
+    /// The states, row-major, `out.len()` of them (lengths checked).
+    pub states: &'t [f32],
+    /// One verdict per state.
+    pub out: &'t mut [bool],
+}
+
+impl pulp::NullaryFnOnce for F32Batch<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        let (m, n) = (self.model, self.model.state_dim.max(1));
+        let out = self.out;
+        f32_batch_logits(self.simd, m, self.states, out.len(), |k, l| {
+            let state = self.states.get(k * n..k * n + n).unwrap_or(&[]);
+            if let Some(o) = out.get_mut(k) {
+                *o = l.is_finite()
+                    && is_feasible_logit(l, m.logit_threshold)
+                    && state.iter().all(|&v| crate::kernel::finite(v));
+            }
+        })
+    }
+}
+
+/// The f32 logits of `count` states for the unit tests (`host.rs`), bit for bit what the batch decides on.
+#[cfg(test)]
+pub(super) struct F32BatchLogits<'t, 'm> {
+    /// The processor's AVX2.
+    pub simd: V3,
+    /// The model.
+    pub model: &'t ConstraintModel<'m>,
+    /// The states, row-major.
+    pub states: &'t [f32],
+    /// One logit per state.
+    pub out: &'t mut [f32],
+}
+
+#[cfg(test)]
+impl pulp::NullaryFnOnce for F32BatchLogits<'_, '_> {
+    type Output = ();
+
+    fn call(self) {
+        let out = self.out;
+        f32_batch_logits(self.simd, self.model, self.states, out.len(), |k, l| {
+            if let Some(o) = out.get_mut(k) {
+                *o = l;
+            }
+        })
+    }
+}
+
+/// `Σ_i w_i·x_i` of one channel for eight states (`w`: the channel's f32 LE weights, broadcast;
+/// `x`: the inputs, one lane per state), each lane in
+/// [`dot_in_order`](super::super::eval::dot_in_order)'s order.
+#[inline(always)]
+fn dot_lanes(simd: V3, w: &[[u8; 4]], x: &[__m256]) -> __m256 {
+    let n = w.len().min(x.len());
+    let (w, x) = (w.split_at(n).0, x.split_at(n).0);
+    let (w8, w_rest) = w.as_chunks::<8>();
+    let (x8, x_rest) = x.as_chunks::<8>();
+    let zero = simd.avx._mm256_setzero_ps();
+    let mut s = [zero; 8];
+    for (wb, xb) in w8.iter().zip(x8) {
+        for ((sk, wk), &xk) in s.iter_mut().zip(wb).zip(xb) {
+            let p = simd
+                .avx
+                ._mm256_mul_ps(simd.avx._mm256_set1_ps(f32::from_le_bytes(*wk)), xk);
+            *sk = simd.avx._mm256_add_ps(*sk, p);
+        }
+    }
+    let [s0, s1, s2, s3, s4, s5, s6, s7] = s;
+    let mut sum = zero;
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s0, s4));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s1, s5));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s2, s6));
+    sum = simd.avx._mm256_add_ps(sum, simd.avx._mm256_add_ps(s3, s7));
+    for (wk, &xk) in w_rest.iter().zip(x_rest) {
+        let p = simd
+            .avx
+            ._mm256_mul_ps(simd.avx._mm256_set1_ps(f32::from_le_bytes(*wk)), xk);
+        sum = simd.avx._mm256_add_ps(sum, p);
+    }
+    sum
+}
+
+/// The f32 logits of the first `count` of `states` (row-major), eight states per vector, handed to
+/// `each(k, logit)`: every lane the one-state arithmetic in its order (the portable
+/// `f32_batch_portable` in 256-bit lanes). `each` is scalar code: no intrinsics in a closure.
+#[inline(always)]
+fn f32_batch_logits(
+    simd: V3,
+    m: &ConstraintModel<'_>,
+    states: &[f32],
+    count: usize,
+    mut each: impl FnMut(usize, f32),
+) {
+    let n = m.state_dim.max(1);
+    let (norm, _) = m.normalisation.as_chunks::<8>();
+    let zero = simd.avx._mm256_setzero_ps();
+    let (mut front, mut back) = ([zero; MAX_WIDTH], [zero; MAX_WIDTH]);
+    for (c, chunk) in states
+        .chunks(LANES * n)
+        .enumerate()
+        .take(count.div_ceil(LANES))
+    {
+        let (mut x, mut y) = (&mut front, &mut back);
+        for (xj, (&idx, ms)) in x.iter_mut().zip(m.inputs.iter().zip(norm)) {
+            let mut lanes = [0.0f32; LANES];
+            for (s, v) in lanes.iter_mut().enumerate() {
+                *v = normalised_entry(chunk.get(s * n..).unwrap_or(&[]), idx, ms);
+            }
+            *xj = bytemuck::cast(lanes);
+        }
+        for layer in m.layers.iter().take(m.layer_count) {
+            let k = layer.in_dim.clamp(1, MAX_WIDTH);
+            let slope = simd.avx._mm256_set1_ps(layer.activation.negative_slope());
+            let (rows, _) = layer.weights.as_chunks::<4>();
+            let (biases, _) = layer.channels.as_chunks::<4>();
+            for (o, (yo, bias)) in y.iter_mut().zip(biases).enumerate() {
+                let row = rows.get(o * k..o * k + k).unwrap_or(&[]);
+                let dot = dot_lanes(simd, row, x.split_at(k).0);
+                let z = simd
+                    .avx
+                    ._mm256_add_ps(dot, simd.avx._mm256_set1_ps(f32_at(bias, 0)));
+                let negative = simd.avx._mm256_mul_ps(z, slope);
+                // `z ≥ 0` (ordered: NaN takes the negative side, as `simd_ge` does).
+                let ge = simd.avx._mm256_cmp_ps::<13>(z, zero);
+                *yo = simd.avx._mm256_blendv_ps(negative, z, ge);
+            }
+            core::mem::swap(&mut x, &mut y);
+        }
+        let logits: [f32; LANES] = bytemuck::cast(x[0]);
+        for (s, &l) in logits.iter().enumerate() {
+            let k = c * LANES + s;
+            if k < count {
+                each(k, l);
+            }
         }
     }
 }
