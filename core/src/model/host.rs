@@ -8,8 +8,8 @@
 //! `[w(c, 2p), w(c, 2p+1)]` (two i16 in one u32; per vector of eight channels its input pairs in one
 //! row, the eight channels of a pair side by side),
 //! the activations are kept as the same pairs, and one 16-bit multiply-add (SSE2 `pmaddwd`, NEON
-//! `smull` + pairwise add, AVX2 `vpmaddwd` when the build enables it) forms two exact int8 MACs per
-//! lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
+//! `smull` + pairwise add; AVX2 `vpmaddwd` in `host_avx2.rs` when the processor has it) forms two
+//! exact int8 MACs per lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
 //! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
 
 use wide::{f32x8, i16x16, i32x8};

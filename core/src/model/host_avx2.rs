@@ -1,10 +1,13 @@
 //! [`HostModel`](super::HostModel)'s kernels for x86-64 processors with AVX2, chosen at run time
-//! (`pulp::x86::V3`: the CPU is asked once, when the `HostModel` is built; the safe intrinsics need no
-//! `unsafe` here). Same table, same integer arithmetic as the portable lanes in `host.rs`, 256-bit
-//! lanes instead of two 128-bit halves: the int8 verdicts are the model's bit for bit (the
-//! requantisation is [`kernel::requantise`] written for eight lanes; `host.rs`'s tests compare every
-//! path with the model), and the f32 lanes perform each channel's IEEE operations in
-//! [`dot_in_order`](super::super::eval::dot_in_order)'s order (no fused multiply-add).
+//! (`pulp::x86::V3`: the CPU is asked once, when the `HostModel` is built, or per batch call of a
+//! bare `ConstraintModel`; the safe intrinsics need no `unsafe` here): one state (int8 and f32; the
+//! point robots' two-hidden-layer networks with their activations in registers) and batches with
+//! eight states per vector (int8 and f32). Same table, same integer arithmetic as the portable lanes
+//! in `host.rs`, 256-bit lanes instead of two 128-bit halves: the int8 verdicts are the model's bit
+//! for bit (the requantisation is `kernel::requantise` written for eight lanes), and the f32 lanes
+//! perform each channel's IEEE operations in `dot_in_order`'s order (no fused multiply-add);
+//! `core/tests/batch.rs` and `host.rs`'s unit test compare every path with the model, logits bit for
+//! bit.
 
 use core::arch::x86_64::{__m256, __m256i};
 
