@@ -595,8 +595,9 @@ impl ConstraintModel<'_> {
     pub(super) fn f32_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
         #[cfg(target_arch = "x86_64")]
         if let Some(simd) = pulp::x86::V3::try_new() {
-            let batch = avx2::F32Batch {
+            let batch = avx2::Batch {
                 simd,
+                table: &avx2::F32InPlace,
                 model: self,
                 states,
                 out,

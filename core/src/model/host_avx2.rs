@@ -518,13 +518,13 @@ impl F32Table {
     }
 }
 
-/// [`Table::batch_avx2`] as the function [`V3::vectorize`] compiles for AVX2.
-pub(super) struct Batch<'t, 'm> {
+/// A batch as the function [`V3::vectorize`] compiles for AVX2 ([`Table::batch_avx2`] for int8).
+pub(super) struct Batch<'t, 'm, T> {
     /// The processor's AVX2.
     pub simd: V3,
-    /// The decoded network.
-    pub table: &'t Table,
-    /// The model (its state length).
+    /// The decoded network ([`Table`]), or [`F32InPlace`] for the f32 batch.
+    pub table: &'t T,
+    /// The model (its state length, input maps and f32 weights).
     pub model: &'t ConstraintModel<'m>,
     /// The states, row-major, `out.len()` of them (lengths checked).
     pub states: &'t [f32],
@@ -532,7 +532,10 @@ pub(super) struct Batch<'t, 'm> {
     pub out: &'t mut [bool],
 }
 
-impl pulp::NullaryFnOnce for Batch<'_, '_> {
+/// The f32 batch's "table": it reads the model's weights where they lie.
+pub(super) struct F32InPlace;
+
+impl pulp::NullaryFnOnce for Batch<'_, '_, Table> {
     type Output = ();
 
     #[inline(always)]
@@ -750,20 +753,8 @@ impl Table {
     }
 }
 
-/// [`ConstraintModel`]'s f32 batch (`f32_batch_lanes`) in AVX2 lanes, as the function
-/// [`V3::vectorize`] compiles for AVX2.
-pub(super) struct F32Batch<'t, 'm> {
-    /// The processor's AVX2.
-    pub simd: V3,
-    /// The model (its weights are read in place).
-    pub model: &'t ConstraintModel<'m>,
-    /// The states, row-major, `out.len()` of them (lengths checked).
-    pub states: &'t [f32],
-    /// One verdict per state.
-    pub out: &'t mut [bool],
-}
-
-impl pulp::NullaryFnOnce for F32Batch<'_, '_> {
+/// [`ConstraintModel`]'s f32 batch (`f32_batch_lanes`) in AVX2 lanes.
+impl pulp::NullaryFnOnce for Batch<'_, '_, F32InPlace> {
     type Output = ();
 
     #[inline(always)]
