@@ -41,16 +41,8 @@ impl ConstraintModel<'_> {
         self.check_batch_lengths(states, out)?;
         // On the host, larger batches run with the states in vector lanes (`host.rs`).
         #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-        match self.kind {
-            ModelKind::Int8 if out.len() >= super::host::MIN_LANE_BATCH => {
-                self.int8_batch_lanes(states, out);
-                return Ok(());
-            }
-            ModelKind::F32 if out.len() >= super::host::MIN_F32_LANE_BATCH => {
-                self.f32_batch_lanes(states, out);
-                return Ok(());
-            }
-            _ => {}
+        if self.lanes_batch_with(states, out, super::host::Lanes::detect()) {
+            return Ok(());
         }
         // `n ≥ 1` (a model reads at least one state entry); `max(1)` only spares `chunks_exact` its panic.
         let states = states.chunks_exact(self.state_dim.max(1));

@@ -65,9 +65,110 @@ const fn max_layer_pairs() -> usize {
 pub struct HostModel<'a> {
     model: ConstraintModel<'a>,
     decoded: Decoded,
-    /// The processor's AVX2, when [`HostModel::new`] found it (x86-64 only).
+    /// The lanes [`HostModel::new`] found (or the portable ones).
+    lanes: Lanes,
+}
+
+/// The vector lanes the host kernels may use beyond the portable ones: AVX2 where [`Lanes::detect`]
+/// found it (x86-64). The one place that chooses between the AVX2 kernels (`host_avx2.rs`) and the
+/// portable ones, for `HostModel` (asked once, when built) and for
+/// [`ConstraintModel::is_feasible_batch`] (asked per call).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Lanes {
     #[cfg(target_arch = "x86_64")]
     avx2: Option<pulp::x86::V3>,
+}
+
+impl Lanes {
+    /// The widest lanes this processor has.
+    pub(super) fn detect() -> Self {
+        Lanes {
+            #[cfg(target_arch = "x86_64")]
+            avx2: pulp::x86::V3::try_new(),
+        }
+    }
+
+    /// The lanes every processor of the architecture has (SSE2, NEON).
+    fn portable() -> Self {
+        Lanes {
+            #[cfg(target_arch = "x86_64")]
+            avx2: None,
+        }
+    }
+
+    /// Which these are.
+    fn kind(self) -> HostLanes {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2.is_some() {
+            return HostLanes::Avx2;
+        }
+        HostLanes::Portable
+    }
+
+    /// The output accumulator of the int8 table `t` of `m` for a (validated) state.
+    #[inline(always)]
+    fn int8_accumulator(self, t: &Table, m: &ConstraintModel<'_>, state: &[f32]) -> i32 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            return simd.vectorize(avx2::OneState {
+                simd,
+                table: t,
+                model: m,
+                state,
+            });
+        }
+        t.accumulator(m.input_pairs(state))
+    }
+
+    /// The logit of the f32 table `t` of `m` for a (validated) state.
+    #[inline(always)]
+    fn f32_logit(self, t: &F32Table, m: &ConstraintModel<'_>, state: &[f32]) -> f32 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            let one = avx2::OneState {
+                simd,
+                table: t,
+                model: m,
+                state,
+            };
+            if let Some(l) = simd.vectorize(one) {
+                return l;
+            }
+        }
+        t.logit(m.f32_inputs(state))
+    }
+
+    /// The int8 verdicts of `states` (lengths checked) with the states in vector lanes.
+    fn int8_batch(self, t: &Table, m: &ConstraintModel<'_>, states: &[f32], out: &mut [bool]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            let batch = avx2::Batch {
+                simd,
+                table: t,
+                model: m,
+                states,
+                out,
+            };
+            return simd.vectorize(batch);
+        }
+        m.lanes_batch(t, states, out);
+    }
+
+    /// The f32 verdicts of `states` (lengths checked) with the states in vector lanes.
+    fn f32_batch(self, m: &ConstraintModel<'_>, states: &[f32], out: &mut [bool]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx2 {
+            let batch = avx2::Batch {
+                simd,
+                table: &avx2::F32InPlace,
+                model: m,
+                states,
+                out,
+            };
+            return simd.vectorize(batch);
+        }
+        m.f32_batch_portable(states, out);
+    }
 }
 
 /// The vector lanes a [`HostModel`] computes with ([`HostModel::lanes`]).
@@ -223,8 +324,6 @@ struct Table {
     input_index: [usize; 4],
     input_a: [f32; 4],
     input_b: [f32; 4],
-    /// All ones for the inputs there are, zero past them.
-    input_mask: [i32; 4],
 }
 
 /// Two i16 in one u32 lane: `lo` in the low half.
@@ -269,14 +368,13 @@ impl Table {
             inputs: m.inputs.len(),
             input_index: [0; 4],
             input_a: [0.0; 4],
-            input_b: [0.0; 4],
-            input_mask: [0; 4],
+            // Inputs past the model's: `t = 0·s + 1024.5` quantises to 0 (and their weights are 0).
+            input_b: [1024.5; 4],
         };
         let (coeffs, _) = m.input_quant.as_chunks::<8>();
         for (j, (&idx, ab)) in m.inputs.iter().zip(coeffs).enumerate().take(4) {
             t.input_index[j] = usize::from(idx);
             (t.input_a[j], t.input_b[j]) = (f32_at(ab, 0), f32_at(ab, 4));
-            t.input_mask[j] = -1;
         }
         let (mut c_at, mut w_at) = (0, 0);
         for (l, v) in m.layers.iter().take(t.hidden).enumerate() {
@@ -429,19 +527,16 @@ impl<'a> HostModel<'a> {
     /// Decodes `model`'s network for the host (a copy of the model is kept: it borrows the same
     /// file bytes), with the widest lanes the processor has ([`HostModel::lanes`]).
     pub fn new(model: &ConstraintModel<'a>) -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            let mut host = Self::portable(model);
-            host.avx2 = pulp::x86::V3::try_new();
-            host
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        Self::portable(model)
+        Self::with_lanes(model, Lanes::detect())
     }
 
     /// [`HostModel::new`] with the lanes every processor of the architecture has (SSE2, NEON): the
     /// same verdicts, for comparing the paths or timing them.
     pub fn portable(model: &ConstraintModel<'a>) -> Self {
+        Self::with_lanes(model, Lanes::portable())
+    }
+
+    fn with_lanes(model: &ConstraintModel<'a>, lanes: Lanes) -> Self {
         let decoded = match model.kind {
             ModelKind::Int8 => Decoded::Int8(Table::new(model)),
             ModelKind::F32 => F32Table::new(model).map_or(Decoded::None, Decoded::F32),
@@ -449,52 +544,13 @@ impl<'a> HostModel<'a> {
         HostModel {
             decoded,
             model: model.clone(),
-            #[cfg(target_arch = "x86_64")]
-            avx2: None,
+            lanes,
         }
     }
 
     /// The lanes this model computes with.
     pub fn lanes(&self) -> HostLanes {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2.is_some() {
-            return HostLanes::Avx2;
-        }
-        HostLanes::Portable
-    }
-
-    /// The logit of the f32 table `t` for a (validated) state, with the widest lanes available.
-    #[inline(always)]
-    fn f32_logit(&self, t: &F32Table, state: &[f32]) -> f32 {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(simd) = self.avx2 {
-            let lanes = avx2::OneState {
-                simd,
-                table: t,
-                model: &self.model,
-                state,
-            };
-            if let Some(l) = simd.vectorize(lanes) {
-                return l;
-            }
-        }
-        t.logit(self.model.f32_inputs(state))
-    }
-
-    /// The output accumulator of the int8 table `t` for a (validated) state, with the widest lanes
-    /// available.
-    #[inline(always)]
-    fn int8_accumulator(&self, t: &Table, state: &[f32]) -> i32 {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(simd) = self.avx2 {
-            return simd.vectorize(avx2::OneState {
-                simd,
-                table: t,
-                model: &self.model,
-                state,
-            });
-        }
-        t.accumulator(self.model.input_pairs(state))
+        self.lanes.kind()
     }
 
     /// The model this was built from.
@@ -514,17 +570,11 @@ impl<'a> HostModel<'a> {
         match &self.decoded {
             Decoded::Int8(t) => {
                 self.model.validate_state(state)?;
-                Ok(self.int8_accumulator(t, state) >= t.threshold)
+                Ok(self.lanes.int8_accumulator(t, &self.model, state) >= t.threshold)
             }
-            Decoded::F32(t) => {
-                self.model.validate_state(state)?;
-                let l = self.f32_logit(t, state);
-                if l.is_finite() {
-                    Ok(is_feasible_logit(l, self.model.logit_threshold))
-                } else {
-                    Err(StateError::Overflow)
-                }
-            }
+            Decoded::F32(t) => self
+                .f32_table_logit(t, state)
+                .map(|l| is_feasible_logit(l, self.model.logit_threshold)),
             Decoded::None => self.model.check(state),
         }
     }
@@ -535,93 +585,84 @@ impl<'a> HostModel<'a> {
         match &self.decoded {
             Decoded::Int8(t) => {
                 self.model.validate_state(state)?;
-                Ok(self.int8_accumulator(t, state) as f32 * self.model.logit_scale)
+                let acc = self.lanes.int8_accumulator(t, &self.model, state);
+                Ok(acc as f32 * self.model.logit_scale)
             }
-            Decoded::F32(t) => {
-                self.model.validate_state(state)?;
-                let l = self.f32_logit(t, state);
-                if l.is_finite() {
-                    Ok(l)
-                } else {
-                    Err(StateError::Overflow)
-                }
-            }
+            Decoded::F32(t) => self.f32_table_logit(t, state),
             Decoded::None => self.model.logit(state),
+        }
+    }
+
+    /// The logit of the decoded f32 network `t` ([`HostModel::logit`]'s f32 case).
+    #[inline(always)]
+    fn f32_table_logit(&self, t: &F32Table, state: &[f32]) -> Result<f32, StateError> {
+        self.model.validate_state(state)?;
+        let l = self.lanes.f32_logit(t, &self.model, state);
+        if l.is_finite() {
+            Ok(l)
+        } else {
+            Err(StateError::Overflow)
         }
     }
 
     /// [`ConstraintModel::is_feasible_batch`]: the same verdicts and errors, eight states per pass.
     pub fn is_feasible_batch(&self, states: &[f32], out: &mut [bool]) -> Result<(), StateError> {
+        self.model.check_batch_lengths(states, out)?;
         match &self.decoded {
-            Decoded::Int8(t) => {
-                self.model.check_batch_lengths(states, out)?;
-                #[cfg(target_arch = "x86_64")]
-                if let Some(simd) = self.avx2 {
-                    let model = &self.model;
-                    let batch = avx2::Batch {
-                        simd,
-                        table: t,
-                        model,
-                        states,
-                        out,
-                    };
-                    simd.vectorize(batch);
-                    return Ok(());
+            Decoded::Int8(t) => self.lanes.int8_batch(t, &self.model, states, out),
+            Decoded::F32(_) | Decoded::None => {
+                if !self.model.lanes_batch_with(states, out, self.lanes) {
+                    return self.model.is_feasible_batch(states, out);
                 }
-                self.model.lanes_batch(t, states, out);
-                Ok(())
             }
-            Decoded::F32(_) if self.lanes() == HostLanes::Portable => {
-                // The portable lanes explicitly (the model's own batch takes AVX2 where it can).
-                self.model.check_batch_lengths(states, out)?;
-                if out.len() >= MIN_F32_LANE_BATCH {
-                    self.model.f32_batch_portable(states, out);
-                    return Ok(());
-                }
-                self.model.is_feasible_batch(states, out)
-            }
-            Decoded::F32(_) | Decoded::None => self.model.is_feasible_batch(states, out),
         }
+        Ok(())
     }
 }
 
 impl ConstraintModel<'_> {
-    /// f32 verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a
-    /// time with one state per lane: every lane performs [`dot_in_order`]'s IEEE operations
-    /// in its order (eight partial sums over the blocks of eight products, combined as there, then the
+    /// The verdicts of `states` (`out.len()` states of `state_dim` entries, row-major, lengths
+    /// checked) with the states in `lanes`' vector lanes, eight at a time; `false`, nothing written,
+    /// for batches too small to gain from it. int8: a table decoded for the call
+    /// ([`MIN_LANE_BATCH`] states or more). f32 ([`MIN_F32_LANE_BATCH`] or more): the weights read in
+    /// place, one broadcast per weight and pass, every lane [`dot_in_order`]'s IEEE operations in
+    /// its order (eight partial sums over the blocks of eight products, combined as there, then the
     /// remaining products), then the bias and the activation, so each verdict is the one-state
     /// verdict, bit for bit; a state whose logit is not finite, or with a non-finite entry, is
-    /// infeasible. The weights are read in place, one broadcast per weight and pass.
-    pub(super) fn f32_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(simd) = pulp::x86::V3::try_new() {
-            let batch = avx2::Batch {
-                simd,
-                table: &avx2::F32InPlace,
-                model: self,
-                states,
-                out,
-            };
-            return simd.vectorize(batch);
+    /// infeasible.
+    pub(super) fn lanes_batch_with(&self, states: &[f32], out: &mut [bool], lanes: Lanes) -> bool {
+        match self.kind {
+            ModelKind::Int8 if out.len() >= MIN_LANE_BATCH => {
+                lanes.int8_batch(&Table::new(self), self, states, out)
+            }
+            ModelKind::F32 if out.len() >= MIN_F32_LANE_BATCH => lanes.f32_batch(self, states, out),
+            _ => return false,
         }
-        self.f32_batch_portable(states, out);
+        true
     }
 
-    /// [`ConstraintModel::f32_batch_lanes`] in the lanes every processor of the architecture has.
-    pub(super) fn f32_batch_portable(&self, states: &[f32], out: &mut [bool]) {
+    /// Verdict `k` of an f32 batch from its logit `l`: finite, feasible at the threshold, and the
+    /// state's entries finite.
+    #[inline(always)]
+    pub(super) fn f32_batch_verdict(&self, states: &[f32], k: usize, l: f32) -> bool {
         let n = self.state_dim.max(1);
+        let state = states.get(k * n..k * n + n).unwrap_or(&[]);
+        l.is_finite()
+            && is_feasible_logit(l, self.logit_threshold)
+            && state.iter().all(|&v| kernel::finite(v))
+    }
+
+    /// The f32 batch in the lanes every processor of the architecture has.
+    pub(super) fn f32_batch_portable(&self, states: &[f32], out: &mut [bool]) {
         self.f32_portable_logits(states, out.len(), |k, l| {
-            let state = states.get(k * n..k * n + n).unwrap_or(&[]);
             if let Some(o) = out.get_mut(k) {
-                *o = l.is_finite()
-                    && is_feasible_logit(l, self.logit_threshold)
-                    && state.iter().all(|&v| kernel::finite(v));
+                *o = self.f32_batch_verdict(states, k, l);
             }
         });
     }
 
     /// The f32 logits of the first `count` of `states`, eight states per pass, handed to
-    /// `each(k, logit)` (see [`ConstraintModel::f32_batch_lanes`]).
+    /// `each(k, logit)` (see [`ConstraintModel::lanes_batch_with`]).
     fn f32_portable_logits(&self, states: &[f32], count: usize, mut each: impl FnMut(usize, f32)) {
         let n = self.state_dim.max(1);
         let (norm, _) = self.normalisation.as_chunks::<8>();
@@ -681,23 +722,6 @@ impl ConstraintModel<'_> {
             _ => 0,
         };
         pack(q(2 * p), q(2 * p + 1))
-    }
-
-    /// int8 verdicts of `states` with a table decoded for this call.
-    pub(super) fn int8_batch_lanes(&self, states: &[f32], out: &mut [bool]) {
-        let t = Table::new(self);
-        #[cfg(target_arch = "x86_64")]
-        if let Some(simd) = pulp::x86::V3::try_new() {
-            let batch = avx2::Batch {
-                simd,
-                table: &t,
-                model: self,
-                states,
-                out,
-            };
-            return simd.vectorize(batch);
-        }
-        self.lanes_batch(&t, states, out);
     }
 
     /// The verdicts of `states` (`out.len()` states of `state_dim` entries, row-major), eight at a

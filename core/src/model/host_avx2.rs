@@ -17,7 +17,6 @@ use super::super::eval::normalised_entry;
 use super::{ConstraintModel, F32Table, Table, LANES, MAX_PAIRS};
 use crate::format::{f32_at, MAX_WIDTH};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
-use crate::verdict::is_feasible_logit;
 
 /// One state's computation on the decoded table `T` ([`Table`]: the int8 accumulator, [`F32Table`]:
 /// the f32 logit) as the function [`V3::vectorize`] compiles for AVX2 (a struct, not a closure: its
@@ -186,9 +185,7 @@ impl Table {
         x: &[u32; MAX_PAIRS],
     ) -> __m256i {
         let mut acc = eight(&self.bias, c_at + LANES * v);
-        let at = w_at + v * pairs * LANES;
-        let row = self.weights.get(at..at + pairs * LANES).unwrap_or(&[]);
-        for (w, &xp) in row.as_chunks::<LANES>().0.iter().zip(x) {
+        for (w, &xp) in self.vector_row(w_at, LANES * v, pairs).iter().zip(x) {
             let w: __m256i = bytemuck::cast(*w);
             let xp = simd.avx._mm256_set1_epi32(xp as i32);
             acc = simd
@@ -214,7 +211,8 @@ impl Table {
 
     /// The (up to four) inputs of `state`, quantised four at a time, as two pairs: each lane
     /// [`kernel::quantise_input`](crate::kernel::quantise_input), `trunc(clamp(s·a + b, 0, 2047)) −
-    /// 1024` (clamping before the truncation gives the same integer, NaN ↦ 0 included).
+    /// 1024` (clamping before the truncation gives the same integer, NaN ↦ 0 included); inputs past
+    /// the model's read 0 and have `(a, b) = (0, 1024.5)`, so they quantise to 0.
     #[inline(always)]
     fn quantised_inputs(&self, simd: V3, state: &[f32]) -> [u32; 2] {
         let mut s = [0.0f32; 4];
@@ -235,8 +233,6 @@ impl Table {
             simd.sse2._mm_cvttps_epi32(t),
             simd.sse2._mm_set1_epi32(1024),
         );
-        // Inputs past the model's are 0 (their weights are 0 too).
-        let q = simd.sse2._mm_and_si128(q, bytemuck::cast(self.input_mask));
         let packed: [u32; 4] = bytemuck::cast(simd.sse2._mm_packs_epi32(q, q));
         [packed[0], packed[1]]
     }
@@ -617,18 +613,19 @@ impl Table {
         for (outs, chunk) in out.chunks_mut(LANES).zip(states.chunks(LANES * n)) {
             // The inputs, quantised, as pairs: lane `s` of `x[p]` holds inputs `2p, 2p+1` of state `s`.
             let mut q = [zero; 4];
-            for (j, qj) in q.iter_mut().enumerate().take(self.inputs) {
+            let maps = self
+                .input_index
+                .iter()
+                .zip(self.input_a.iter().zip(&self.input_b));
+            for (qj, (&idx, (&a, &b))) in q.iter_mut().zip(maps).take(self.inputs) {
                 let mut s = [0.0f32; LANES];
-                let idx = self.input_index[j % 4];
                 for (sv, state) in s.iter_mut().zip(chunk.chunks_exact(n)) {
                     *sv = state.get(idx).copied().unwrap_or(0.0);
                 }
                 let t = simd.avx._mm256_add_ps(
-                    simd.avx._mm256_mul_ps(
-                        bytemuck::cast(s),
-                        simd.avx._mm256_set1_ps(self.input_a[j % 4]),
-                    ),
-                    simd.avx._mm256_set1_ps(self.input_b[j % 4]),
+                    simd.avx
+                        ._mm256_mul_ps(bytemuck::cast(s), simd.avx._mm256_set1_ps(a)),
+                    simd.avx._mm256_set1_ps(b),
                 );
                 // As `quantised_inputs`: clamp, truncate, centre (`maxps` maps NaN to 0).
                 let t = simd.avx._mm256_min_ps(
@@ -753,20 +750,16 @@ impl Table {
     }
 }
 
-/// [`ConstraintModel`]'s f32 batch (`f32_batch_lanes`) in AVX2 lanes.
+/// [`ConstraintModel`]'s f32 batch (`lanes_batch_with`) in AVX2 lanes.
 impl pulp::NullaryFnOnce for Batch<'_, '_, F32InPlace> {
     type Output = ();
 
     #[inline(always)]
     fn call(self) {
-        let (m, n) = (self.model, self.model.state_dim.max(1));
-        let out = self.out;
-        f32_batch_logits(self.simd, m, self.states, out.len(), |k, l| {
-            let state = self.states.get(k * n..k * n + n).unwrap_or(&[]);
+        let (m, states, out) = (self.model, self.states, self.out);
+        f32_batch_logits(self.simd, m, states, out.len(), |k, l| {
             if let Some(o) = out.get_mut(k) {
-                *o = l.is_finite()
-                    && is_feasible_logit(l, m.logit_threshold)
-                    && state.iter().all(|&v| crate::kernel::finite(v));
+                *o = m.f32_batch_verdict(states, k, l);
             }
         })
     }
