@@ -17,7 +17,7 @@ use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::{activation, Device, Tensor, TensorData};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use pucl_core::{Channel, ConstraintModel, HostModel, StateError};
+use pucl_core::{Channel, ConstraintModel, HostLanes, HostModel, StateError};
 use random_mlp::{RandomMlp, Rng};
 use std::hint::black_box;
 
@@ -110,13 +110,16 @@ fn portable_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 
     );
 }
 
-/// [`host_batch`] with the portable lanes.
-fn portable_batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
+/// [`host_batch`] with the lanes `kind` (the narrower ones on the same processor, for the ratio),
+/// if this processor has them.
+fn lanes_batch(c: &mut Criterion, kind: HostLanes, name: &str, bytes: &[u8], grid: &[f32]) {
     let model = ConstraintModel::from_bytes(bytes).expect("loads");
-    let host = HostModel::portable(&model);
+    let Some(host) = HostModel::with_host_lanes(&model, kind) else {
+        return;
+    };
     grid_batch(
         c,
-        "HostModel::portable is_feasible_batch",
+        &format!("HostModel {kind:?} is_feasible_batch"),
         name,
         grid,
         |s, o| host.is_feasible_batch(s, o),
@@ -269,7 +272,8 @@ fn bench(c: &mut Criterion) {
     // The portable lanes (SSE2 / NEON) on the same processor, for the ratio.
     portable_single(c, "int8 point-circle", CIRCLE, &states);
     portable_single(c, "f32 point-circle", CIRCLE_F32, &states);
-    portable_batch(c, "int8 point-circle", CIRCLE, &grid);
+    lanes_batch(c, HostLanes::Portable, "int8 point-circle", CIRCLE, &grid);
+    lanes_batch(c, HostLanes::Avx2, "int8 point-circle", CIRCLE, &grid);
     c.bench_function("HostModel::new int8 point-obstacle", |b| {
         let model = ConstraintModel::from_bytes(OBSTACLE).expect("loads");
         b.iter(|| black_box(HostModel::new(black_box(&model))))

@@ -8,7 +8,7 @@ mod common;
 
 use common::random_mlp::RandomMlp;
 use proptest::prelude::*;
-use pucl_core::{ConstraintModel, HostModel, StateError};
+use pucl_core::{ConstraintModel, HostLanes, HostModel, StateError};
 
 static SHIPPED: [(&str, &[u8]); 4] = [
     (
@@ -43,6 +43,10 @@ fn models() -> Vec<(String, Vec<u8>)> {
         (12, 3, &[60][..], 0.0),
         (14, 5, &[7, 5][..], 0.1),
         (13, 4, &[32, 16, 8][..], 0.2),
+        // The AVX-512 batch's other unrolled shapes: four entries per state, layers of 8 and 16
+        // channels on 2, 4 and 8 input pairs; one entry per state.
+        (15, 4, &[8, 16, 8][..], 0.05),
+        (16, 1, &[16][..], 0.0),
     ] {
         let mlp = RandomMlp::new(seed, dim, widths, slope, 0.5);
         let (int8, f32) = mlp.encode(&mlp.calibration(seed, 300));
@@ -50,6 +54,22 @@ fn models() -> Vec<(String, Vec<u8>)> {
         v.push((format!("random {seed} f32"), f32));
     }
     v
+}
+
+/// A `HostModel` of `m` for every kind of lanes this processor has (the portable ones always; AVX2
+/// and AVX-512 where found), so that each kernel is compared, not only the widest.
+fn hosts<'a>(m: &ConstraintModel<'a>) -> Vec<HostModel<'a>> {
+    let all = [HostLanes::Portable, HostLanes::Avx2, HostLanes::Avx512];
+    let hosts: Vec<HostModel<'a>> = all
+        .iter()
+        .filter_map(|&k| HostModel::with_host_lanes(m, k))
+        .collect();
+    assert_eq!(
+        hosts.last().map(HostModel::lanes),
+        Some(HostModel::new(m).lanes()),
+        "HostModel::new takes the widest lanes"
+    );
+    hosts
 }
 
 /// Batch and one-by-one verdicts of `states` (row-major) agree.
@@ -61,8 +81,7 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
     for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
         assert_eq!(b, m.is_feasible(s), "{name}: state {k} = {s:?}");
     }
-    // The widest lanes this processor has, and the portable ones.
-    for host in [HostModel::new(m), HostModel::portable(m)] {
+    for host in hosts(m) {
         let lanes = host.lanes();
         let mut host_out = vec![true; states.len() / n];
         host.is_feasible_batch(states, &mut host_out)
@@ -158,7 +177,7 @@ fn wrong_lengths_are_an_error_and_leave_out_untouched() {
                 "{name}: {len} entries, {out_len} verdicts"
             );
             assert!(out.iter().all(|&b| b), "{name}: out written on error");
-            for host in [HostModel::new(&m), HostModel::portable(&m)] {
+            for host in hosts(&m) {
                 assert_eq!(
                     host.is_feasible_batch(&states[..len], &mut out),
                     m.is_feasible_batch(&states[..len], &mut out),

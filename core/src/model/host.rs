@@ -25,6 +25,10 @@ use crate::verdict::is_feasible_logit;
 #[path = "host_avx2.rs"]
 mod avx2;
 
+#[cfg(target_arch = "x86_64")]
+#[path = "host_avx512.rs"]
+mod avx512;
+
 /// Vector lanes per pass: eight channels of one state, or one channel of eight states.
 const LANES: usize = 8;
 
@@ -77,6 +81,9 @@ pub struct HostModel<'a> {
 pub(super) struct Lanes {
     #[cfg(target_arch = "x86_64")]
     avx2: Option<pulp::x86::V3>,
+    /// AVX-512 (F, BW, DQ, VL; never without `avx2`): the int8 batch's sixteen-state lanes.
+    #[cfg(target_arch = "x86_64")]
+    avx512: Option<pulp::x86::V4>,
 }
 
 impl Lanes {
@@ -85,6 +92,8 @@ impl Lanes {
         Lanes {
             #[cfg(target_arch = "x86_64")]
             avx2: pulp::x86::V3::try_new(),
+            #[cfg(target_arch = "x86_64")]
+            avx512: pulp::x86::V4::try_new(),
         }
     }
 
@@ -93,16 +102,37 @@ impl Lanes {
         Lanes {
             #[cfg(target_arch = "x86_64")]
             avx2: None,
+            #[cfg(target_arch = "x86_64")]
+            avx512: None,
         }
     }
 
     /// Which these are.
     fn kind(self) -> HostLanes {
         #[cfg(target_arch = "x86_64")]
+        if self.avx512.is_some() {
+            return HostLanes::Avx512;
+        }
+        #[cfg(target_arch = "x86_64")]
         if self.avx2.is_some() {
             return HostLanes::Avx2;
         }
         HostLanes::Portable
+    }
+
+    /// The lanes of `kind`, if this processor has them.
+    fn of_kind(kind: HostLanes) -> Option<Self> {
+        let found = Lanes::detect();
+        #[cfg(target_arch = "x86_64")]
+        let found = match kind {
+            HostLanes::Portable => Lanes::portable(),
+            HostLanes::Avx2 => Lanes {
+                avx512: None,
+                ..found
+            },
+            HostLanes::Avx512 => found,
+        };
+        (found.kind() == kind).then_some(found)
     }
 
     /// The output accumulator of the int8 table `t` of `m` for a (validated) state.
@@ -140,6 +170,17 @@ impl Lanes {
 
     /// The int8 verdicts of `states` (lengths checked) with the states in vector lanes.
     fn int8_batch(self, t: &Table, m: &ConstraintModel<'_>, states: &[f32], out: &mut [bool]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.avx512 {
+            let batch = avx512::Batch {
+                simd,
+                table: t,
+                model: m,
+                states,
+                out,
+            };
+            return simd.vectorize(batch);
+        }
         #[cfg(target_arch = "x86_64")]
         if let Some(simd) = self.avx2 {
             let batch = avx2::Batch {
@@ -179,6 +220,9 @@ pub enum HostLanes {
     Portable,
     /// 256-bit AVX2 lanes, found at run time (x86-64).
     Avx2,
+    /// AVX-512 (F, BW, DQ, VL), found at run time (x86-64): the int8 batch in 512-bit lanes,
+    /// everything else in AVX2's.
+    Avx512,
 }
 
 /// What [`HostModel::new`] decoded.
@@ -510,6 +554,38 @@ impl Table {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+/// A hidden layer of `P` input pairs and `V` vectors of eight channels, as slices of exactly its
+/// lengths (so that unrolled reads need no index checks).
+pub(super) struct FixedLayer<'t> {
+    /// `V · P` rows of eight weight pairs: vector `v`'s pair `p` at `v · P + p`.
+    pub rows: &'t [[u32; LANES]],
+    /// `V` vectors of biases and of multipliers.
+    pub bias: &'t [[i32; LANES]],
+    pub mult: &'t [[i32; LANES]],
+    /// The LeakyReLU slope in fixed point.
+    pub sigma: i32,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Table {
+    /// Layer `l` as a [`FixedLayer`] of `P` pairs and `V` vectors (`None` if the table is shorter,
+    /// which a layer of that shape never is).
+    #[inline(always)]
+    pub(super) fn fixed_layer<const P: usize, const V: usize>(&self, l: usize) -> Option<FixedLayer<'_>> {
+        let (_, _, c_at, w_at, sigma) = self.layer(l);
+        let rows = self.weights.get(w_at..w_at + V * P * LANES)?;
+        let bias = self.bias.get(c_at..c_at + V * LANES)?;
+        let mult = self.mult.get(c_at..c_at + V * LANES)?;
+        Some(FixedLayer {
+            rows: rows.as_chunks::<LANES>().0,
+            bias: bias.as_chunks::<LANES>().0,
+            mult: mult.as_chunks::<LANES>().0,
+            sigma,
+        })
+    }
+}
+
 /// Where a layer's table holds pair `p` of channel `c` ([`Table::weights`]).
 #[inline(always)]
 fn slot_of(c: usize, p: usize, pairs: usize) -> usize {
@@ -534,6 +610,12 @@ impl<'a> HostModel<'a> {
     /// same verdicts, for comparing the paths or timing them.
     pub fn portable(model: &ConstraintModel<'a>) -> Self {
         Self::with_lanes(model, Lanes::portable())
+    }
+
+    /// [`HostModel::new`] with the lanes `kind` (for comparing the paths or timing them), or `None`
+    /// if this processor does not have them. `HostLanes::Portable` is [`HostModel::portable`].
+    pub fn with_host_lanes(model: &ConstraintModel<'a>, kind: HostLanes) -> Option<Self> {
+        Lanes::of_kind(kind).map(|lanes| Self::with_lanes(model, lanes))
     }
 
     fn with_lanes(model: &ConstraintModel<'a>, lanes: Lanes) -> Self {

@@ -14,7 +14,7 @@ use core::arch::x86_64::{__m256, __m256i};
 use pulp::x86::V3;
 
 use super::super::eval::normalised_entry;
-use super::{ConstraintModel, F32Table, Table, LANES, MAX_PAIRS};
+use super::{ConstraintModel, F32Table, FixedLayer, Table, LANES, MAX_PAIRS};
 use crate::format::{f32_at, MAX_WIDTH};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
 
@@ -145,35 +145,7 @@ fn lane_sum(simd: V3, v: __m256i) -> i32 {
     simd.sse2._mm_cvtsi128_si32(s)
 }
 
-/// A hidden layer of `P` input pairs and `V` vectors of eight channels, as slices of exactly its
-/// lengths (so that unrolled reads need no index checks).
-struct FixedLayer<'t> {
-    /// `V · P` rows of eight weight pairs: vector `v`'s pair `p` at `v · P + p`.
-    rows: &'t [[u32; LANES]],
-    /// `V` vectors of biases and of multipliers.
-    bias: &'t [[i32; LANES]],
-    mult: &'t [[i32; LANES]],
-    /// The LeakyReLU slope in fixed point.
-    sigma: i32,
-}
-
 impl Table {
-    /// Layer `l` as a [`FixedLayer`] of `P` pairs and `V` vectors (`None` if the table is shorter,
-    /// which a layer of that shape never is).
-    #[inline(always)]
-    fn fixed_layer<const P: usize, const V: usize>(&self, l: usize) -> Option<FixedLayer<'_>> {
-        let (_, _, c_at, w_at, sigma) = self.layer(l);
-        let rows = self.weights.get(w_at..w_at + V * P * LANES)?;
-        let bias = self.bias.get(c_at..c_at + V * LANES)?;
-        let mult = self.mult.get(c_at..c_at + V * LANES)?;
-        Some(FixedLayer {
-            rows: rows.as_chunks::<LANES>().0,
-            bias: bias.as_chunks::<LANES>().0,
-            mult: mult.as_chunks::<LANES>().0,
-            sigma,
-        })
-    }
-
     /// The accumulator of the eight channels of vector `v` of layer `l` (at `w_at`, `c_at`, with
     /// `pairs` input pairs) over the inputs `x`: one 16-bit multiply-add per input pair.
     #[inline(always)]

@@ -1,0 +1,341 @@
+//! The int8 batch in 512-bit AVX-512 lanes, sixteen states per vector, for x86-64 processors that
+//! have AVX-512 F/BW/DQ/VL (`pulp::x86::V4`, chosen at run time like AVX2 in `host_avx2.rs`; safe
+//! intrinsics, no `unsafe` here). The same table and integer arithmetic as the AVX2 and portable
+//! batches: one 16-bit multiply-add per input pair and state, [`kernel::requantise`] lane by lane
+//! (the 32 × 32 → 64-bit rounding multiply on the even and the odd lanes, one shuffle to put the
+//! high words back in order), so every verdict is the model's, bit for bit (`core/tests/batch.rs`).
+//! Networks of at most four inputs, states of at most four entries and hidden layers of the shapes
+//! the AVX2 batch unrolls (≤ 8 input pairs, 8 or 16 channels) take this path; others take AVX2's.
+//!
+//! [`kernel::requantise`]: crate::kernel::requantise
+
+use core::arch::x86_64::{__m512, __m512i};
+
+use pulp::x86::V4;
+
+use super::{ConstraintModel, FixedLayer, Table, LANES};
+use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
+
+/// States per vector.
+const WIDE: usize = 16;
+
+/// Input pairs of a layer this kernel unrolls, at most (and pairs of its output).
+const PAIRS: usize = 8;
+
+/// [`ConstraintModel`]'s int8 batch as the function [`V4::vectorize`] compiles for AVX-512 (a
+/// struct, not a closure, so that every intrinsic below is inlined there).
+pub(super) struct Batch<'t, 'm> {
+    /// The processor's AVX-512.
+    pub simd: V4,
+    /// The decoded network.
+    pub table: &'t Table,
+    /// The model (its state length).
+    pub model: &'t ConstraintModel<'m>,
+    /// The states, row-major, `out.len()` of them (lengths checked).
+    pub states: &'t [f32],
+    /// One verdict per state.
+    pub out: &'t mut [bool],
+}
+
+impl pulp::NullaryFnOnce for Batch<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        let Batch {
+            simd,
+            table,
+            model,
+            states,
+            out,
+        } = self;
+        if !table.batch_avx512(simd, model, states, out) {
+            let avx2 = super::avx2::Batch {
+                simd: *simd,
+                table,
+                model,
+                states,
+                out,
+            };
+            pulp::NullaryFnOnce::call(avx2);
+        }
+    }
+}
+
+/// `⌊(a·m + 2^31) / 2^32⌋` per 32-bit lane ([`kernel::mul_hi_round`](crate::kernel::mul_hi_round)
+/// for sixteen lanes): `_mm512_mul_epi32` multiplies the even lanes, the odd ones shifted down
+/// first; the shuffle moves the even products' high words down beside the odd ones'.
+#[inline(always)]
+fn mul_hi_round(simd: V4, a: __m512i, m: __m512i) -> __m512i {
+    let f = simd.avx512f;
+    let half = f._mm512_set1_epi64(1 << 31);
+    let even = f._mm512_add_epi64(f._mm512_mul_epi32(a, m), half);
+    let odd = f._mm512_add_epi64(
+        f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(a), f._mm512_srli_epi64::<32>(m)),
+        half,
+    );
+    // Even lanes: dword 2k + 1 of `even` (the swap of each dword pair); odd lanes: `odd`'s own.
+    f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even)
+}
+
+/// [`kernel::requantise`](crate::kernel::requantise) of sixteen accumulators with their multiplier
+/// `m`, before the clamp (which [`pair_lanes`] applies in i16 lanes).
+#[inline(always)]
+fn requantise(simd: V4, acc: __m512i, m: __m512i, sigma: __m512i) -> __m512i {
+    let f = simd.avx512f;
+    let t = mul_hi_round(simd, acc, m);
+    let negative = mul_hi_round(simd, f._mm512_slli_epi32::<1>(t), sigma);
+    let below = f._mm512_cmplt_epi32_mask(acc, f._mm512_setzero_si512());
+    f._mm512_mask_blend_epi32(below, t, negative)
+}
+
+/// Where [`pair_lanes`] finds state `s`'s two channels after `packs`, which works per 128-bit
+/// block: block `b` holds the first operand's lanes `4b .. 4b + 4` as words `8b ..`, then the second's.
+const PAIR_WORDS: [i16; 2 * WIDE] = pair_words();
+
+/// [`PAIR_WORDS`]: word `2s` of the result is state `s`'s first channel, word `2s + 1` its second.
+const fn pair_words() -> [i16; 2 * WIDE] {
+    let mut w = [0i16; 2 * WIDE];
+    let mut s = 0;
+    while s < WIDE {
+        let at = 8 * (s / 4) + s % 4;
+        w[2 * s] = at as i16;
+        w[2 * s + 1] = (at + 4) as i16;
+        s += 1;
+    }
+    w
+}
+
+/// Two requantised channels of sixteen states, clamped, as the states' input pairs `[y₀, y₁]` of
+/// the next layer (one pair per 32-bit lane; saturating to i16 first changes nothing, the clamp is
+/// monotone).
+#[inline(always)]
+fn pair_lanes(simd: V4, y0: __m512i, y1: __m512i) -> __m512i {
+    let bw = simd.avx512bw;
+    let packed = bw._mm512_packs_epi32(y0, y1);
+    let paired = bw._mm512_permutexvar_epi16(bytemuck::cast(PAIR_WORDS), packed);
+    bw._mm512_min_epi16(
+        bw._mm512_max_epi16(paired, simd.avx512f._mm512_set1_epi16(ACT_MIN as i16)),
+        simd.avx512f._mm512_set1_epi16(ACT_MAX as i16),
+    )
+}
+
+/// The accumulator of channel `j` (of each row of eight weight pairs) of sixteen states, from its
+/// bias and the states' input pairs `x`: one 16-bit multiply-add per pair.
+#[inline(always)]
+fn channel_macs(simd: V4, bias: i32, rows: &[[u32; LANES]], x: &[__m512i], j: usize) -> __m512i {
+    let f = simd.avx512f;
+    let mut acc = f._mm512_set1_epi32(bias);
+    for (w, &xp) in rows.iter().zip(x) {
+        let w = f._mm512_set1_epi32(w.get(j).copied().unwrap_or(0) as i32);
+        acc = f._mm512_add_epi32(acc, simd.avx512bw._mm512_madd_epi16(xp, w));
+    }
+    acc
+}
+
+/// Per-input index vectors of [`Table::quantised_lanes`]: lane `s` reads entry `s·n + e` of the
+/// sixteen states' `16·n` entries (`n ≤ 4`), from the first two vectors (`lo`, index `< 32`) or
+/// the last two (`hi`, index − 32), with the mask of the lanes that read `hi`.
+#[inline(always)]
+fn gather_indices(n: usize, e: usize) -> ([i32; WIDE], [i32; WIDE], u16) {
+    let (mut lo, mut hi, mut upper) = ([0i32; WIDE], [0i32; WIDE], 0u16);
+    for s in 0..WIDE {
+        let at = (s * n + e) as i32;
+        if at < 32 {
+            lo[s] = at;
+        } else {
+            hi[s] = at - 32;
+            upper |= 1 << s;
+        }
+    }
+    (lo, hi, upper)
+}
+
+impl Table {
+    /// The verdicts of `states` with sixteen states per vector; `false` (nothing written) for the
+    /// networks and states this kernel does not unroll (see the module doc).
+    #[inline(always)]
+    fn batch_avx512(
+        &self,
+        simd: V4,
+        model: &ConstraintModel<'_>,
+        states: &[f32],
+        out: &mut [bool],
+    ) -> bool {
+        let n = model.state_dim;
+        let shapes = (0..self.hidden.min(MAX_LAYERS)).all(|l| {
+            let (pairs, channels, ..) = self.layer(l);
+            matches!(pairs, 1 | 2 | 4 | 8) && matches!(channels, 8 | 16)
+        });
+        if self.inputs > 4 || !(1..=4).contains(&n) || self.out_pairs > PAIRS || !shapes {
+            return false;
+        }
+        // Per input: where its entry lies among a pass's `16·n` state entries.
+        let gathers: [_; 4] = core::array::from_fn(|j| {
+            let e = self.input_index.get(j).copied().unwrap_or(0).min(n - 1);
+            gather_indices(n, e)
+        });
+        let (full, tail) = (states.len() / (WIDE * n), out.len() % WIDE);
+        let head = out.len() - tail;
+        let (outs, out_tail) = out.split_at_mut(head);
+        for (pass, outs) in outs.chunks_exact_mut(WIDE).enumerate().take(full) {
+            let chunk = states.get(pass * WIDE * n..(pass + 1) * WIDE * n).unwrap_or(&[]);
+            self.pass_avx512(simd, chunk, n, &gathers, outs);
+        }
+        if tail > 0 {
+            // The last, partial pass: its states copied after zeros' worth of padding lanes, whose
+            // verdicts are dropped.
+            let mut padded = [0.0f32; 4 * WIDE];
+            let from = head * n;
+            let rest = states.get(from..from + tail * n).unwrap_or(&[]);
+            if let Some(dst) = padded.get_mut(..rest.len()) {
+                dst.copy_from_slice(rest);
+            }
+            let mut verdicts = [false; WIDE];
+            let padded = padded.get(..WIDE * n).unwrap_or(&[]);
+            self.pass_avx512(simd, padded, n, &gathers, &mut verdicts);
+            for (o, &v) in out_tail.iter_mut().zip(&verdicts) {
+                *o = v;
+            }
+        }
+        true
+    }
+
+    /// One pass: the verdicts of the sixteen states `chunk` (`16·n` entries) into `outs`.
+    #[inline(always)]
+    fn pass_avx512(
+        &self,
+        simd: V4,
+        chunk: &[f32],
+        n: usize,
+        gathers: &[([i32; WIDE], [i32; WIDE], u16); 4],
+        outs: &mut [bool],
+    ) {
+        let f = simd.avx512f;
+        let zero = f._mm512_setzero_ps();
+        // (Loops, not closures, around intrinsics: a closure is compiled outside the AVX-512
+        // function, and each intrinsic in it becomes a call.)
+        let (vectors, _) = chunk.as_chunks::<WIDE>();
+        let (mut v, mut nonfinite) = ([zero; 4], [0u16; 4]);
+        for ((vk, nk), &entries) in v.iter_mut().zip(&mut nonfinite).zip(vectors).take(n) {
+            *vk = bytemuck::cast(entries);
+            // A state with a non-finite entry is infeasible; checked sixteen entries at a time.
+            *nk = simd.avx512dq._mm512_fpclass_ps_mask::<0x99>(*vk);
+        }
+        let x = self.quantised_lanes(simd, &v, gathers);
+        let (mut front, mut back) = (x, [f._mm512_setzero_si512(); PAIRS]);
+        let (mut x, mut y) = (&mut front, &mut back);
+        for l in 0..self.hidden.min(MAX_LAYERS) {
+            let (pairs, channels, ..) = self.layer(l);
+            match (pairs, channels / LANES) {
+                (1, 1) => self.fixed_layer_avx512::<1, 1>(simd, l, x, y),
+                (1, 2) => self.fixed_layer_avx512::<1, 2>(simd, l, x, y),
+                (2, 1) => self.fixed_layer_avx512::<2, 1>(simd, l, x, y),
+                (2, 2) => self.fixed_layer_avx512::<2, 2>(simd, l, x, y),
+                (4, 1) => self.fixed_layer_avx512::<4, 1>(simd, l, x, y),
+                (4, 2) => self.fixed_layer_avx512::<4, 2>(simd, l, x, y),
+                (8, 1) => self.fixed_layer_avx512::<8, 1>(simd, l, x, y),
+                _ => self.fixed_layer_avx512::<8, 2>(simd, l, x, y),
+            }
+            core::mem::swap(&mut x, &mut y);
+        }
+        let mut acc = f._mm512_set1_epi32(self.out_bias);
+        for (xp, &w) in x.iter().zip(&self.out_weights).take(self.out_pairs) {
+            let w = f._mm512_set1_epi32(w as i32);
+            acc = f._mm512_add_epi32(acc, simd.avx512bw._mm512_madd_epi16(*xp, w));
+        }
+        let feasible = f._mm512_cmpge_epi32_mask(acc, f._mm512_set1_epi32(self.threshold));
+        let any_nonfinite = nonfinite.iter().fold(0, |a, &m| a | m);
+        for (s, o) in outs.iter_mut().enumerate() {
+            *o = feasible >> s & 1 != 0;
+        }
+        if any_nonfinite != 0 {
+            // Bit `k` of `bits`: entry `k` of the pass (`16·n ≤ 64` of them) is not finite.
+            let bits = nonfinite
+                .iter()
+                .enumerate()
+                .fold(0u64, |a, (k, &m)| a | u64::from(m) << (WIDE * k));
+            let entries = (1u64 << n) - 1;
+            for (s, o) in outs.iter_mut().enumerate() {
+                if bits >> (s * n) & entries != 0 {
+                    *o = false;
+                }
+            }
+        }
+    }
+
+    /// The (up to four) inputs of sixteen states, quantised, as two pairs per state: each lane
+    /// [`kernel::quantise_input`](crate::kernel::quantise_input), as the AVX2 batch (inputs past
+    /// the model's have `(a, b) = (0, 1024.5)` and quantise to 0).
+    #[inline(always)]
+    fn quantised_lanes(
+        &self,
+        simd: V4,
+        v: &[__m512; 4],
+        gathers: &[([i32; WIDE], [i32; WIDE], u16); 4],
+    ) -> [__m512i; PAIRS] {
+        let f = simd.avx512f;
+        let mut q = [f._mm512_setzero_si512(); 4];
+        for (qj, (&(lo, hi, upper), (&a, &b))) in q
+            .iter_mut()
+            .zip(gathers.iter().zip(self.input_a.iter().zip(&self.input_b)))
+        {
+            let low = f._mm512_permutex2var_ps(v[0], bytemuck::cast(lo), v[1]);
+            let high = f._mm512_permutex2var_ps(v[2], bytemuck::cast(hi), v[3]);
+            let s = f._mm512_mask_blend_ps(upper, low, high);
+            let t = f._mm512_add_ps(f._mm512_mul_ps(s, f._mm512_set1_ps(a)), f._mm512_set1_ps(b));
+            // Clamp, truncate, centre (`maxps` maps NaN to 0).
+            let t = f._mm512_min_ps(
+                f._mm512_max_ps(t, f._mm512_setzero_ps()),
+                f._mm512_set1_ps(2047.0),
+            );
+            *qj = f._mm512_sub_epi32(f._mm512_cvttps_epi32(t), f._mm512_set1_epi32(1024));
+        }
+        let mask = f._mm512_set1_epi32(0xFFFF);
+        let mut x = [f._mm512_setzero_si512(); PAIRS];
+        for (p, xp) in x.iter_mut().enumerate().take(2) {
+            *xp = f._mm512_or_si512(
+                f._mm512_and_si512(q[2 * p], mask),
+                f._mm512_slli_epi32::<16>(q[2 * p + 1]),
+            );
+        }
+        x
+    }
+
+    /// Hidden layer `l` (of `P` input pairs and `V` vectors of eight channels) for sixteen states:
+    /// `x` and `y` hold per pair one lane per state.
+    #[inline(always)]
+    fn fixed_layer_avx512<const P: usize, const V: usize>(
+        &self,
+        simd: V4,
+        l: usize,
+        x: &[__m512i; PAIRS],
+        y: &mut [__m512i; PAIRS],
+    ) {
+        let Some(FixedLayer {
+            rows,
+            bias,
+            mult,
+            sigma,
+        }) = self.fixed_layer::<P, V>(l)
+        else {
+            return;
+        };
+        let f = simd.avx512f;
+        let (x, _) = x.split_at(P);
+        let sigma = f._mm512_set1_epi32(sigma);
+        for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
+            let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
+            for k in 0..LANES / 2 {
+                let (j0, j1) = (2 * k, 2 * k + 1);
+                let a0 = channel_macs(simd, b[j0], row, x, j0);
+                let a1 = channel_macs(simd, b[j1], row, x, j1);
+                let y0 = requantise(simd, a0, f._mm512_set1_epi32(m[j0]), sigma);
+                let y1 = requantise(simd, a1, f._mm512_set1_epi32(m[j1]), sigma);
+                if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
+                    *yo = pair_lanes(simd, y0, y1);
+                }
+            }
+        }
+    }
+}
