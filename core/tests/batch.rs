@@ -47,6 +47,8 @@ fn models() -> Vec<(String, Vec<u8>)> {
         // channels on 2, 4 and 8 input pairs; one entry per state.
         (15, 4, &[8, 16, 8][..], 0.05),
         (16, 1, &[16][..], 0.0),
+        // A slope of ½ or more (the AVX-512 batch leaves it to AVX2's).
+        (17, 2, &[16, 16][..], 0.75),
     ] {
         let mlp = RandomMlp::new(seed, dim, widths, slope, 0.5);
         let (int8, f32) = mlp.encode(&mlp.calibration(seed, 300));

@@ -5,7 +5,8 @@
 //! (the 32 × 32 → 64-bit rounding multiply on the even and the odd lanes, one shuffle to put the
 //! high words back in order), so every verdict is the model's, bit for bit (`core/tests/batch.rs`).
 //! Networks of at most four inputs, states of at most four entries and hidden layers of the shapes
-//! the AVX2 batch unrolls (≤ 8 input pairs, 8 or 16 channels) take this path; others take AVX2's.
+//! the AVX2 batch unrolls (≤ 8 input pairs, 8 or 16 channels) with LeakyReLU slopes below ½ take
+//! this path; others take AVX2's.
 //!
 //! [`kernel::requantise`]: crate::kernel::requantise
 
@@ -63,30 +64,35 @@ impl pulp::NullaryFnOnce for Batch<'_, '_> {
 }
 
 /// `⌊(a·m + 2^31) / 2^32⌋` per 32-bit lane ([`kernel::mul_hi_round`](crate::kernel::mul_hi_round)
-/// for sixteen lanes): `_mm512_mul_epi32` multiplies the even lanes, the odd ones shifted down
-/// first; the shuffle moves the even products' high words down beside the odd ones'.
+/// for sixteen lanes) for a multiplier `m` broadcast to every lane: `_mm512_mul_epi32` multiplies
+/// the even lanes, the odd ones shifted down first (`m`'s odd lanes are its even ones); the
+/// shuffle moves the even products' high words down beside the odd ones'.
 #[inline(always)]
 fn mul_hi_round(simd: V4, a: __m512i, m: __m512i) -> __m512i {
     let f = simd.avx512f;
     let half = f._mm512_set1_epi64(1 << 31);
     let even = f._mm512_add_epi64(f._mm512_mul_epi32(a, m), half);
-    let odd = f._mm512_add_epi64(
-        f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(a), f._mm512_srli_epi64::<32>(m)),
-        half,
-    );
+    let odd = f._mm512_add_epi64(f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(a), m), half);
     // Even lanes: dword 2k + 1 of `even` (the swap of each dword pair); odd lanes: `odd`'s own.
     f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even)
 }
 
+/// The slopes whose doubled fixed-point value `2σ` is an i32 (`σ < 2^30`, slopes below ½): for
+/// them [`requantise`] multiplies `t` by `2σ` instead of `2t` by `σ` (the same product: the loader's
+/// accumulator bound `|A| < 2^23` keeps `|t| < 2^22`, so `2t` does not wrap).
+pub(super) const SIGMA_LIMIT: i32 = 1 << 30;
+
 /// [`kernel::requantise`](crate::kernel::requantise) of sixteen accumulators with their multiplier
-/// `m`, before the clamp (which [`pair_lanes`] applies in i16 lanes).
+/// `m` and the doubled slope `sigma2 = 2σ` (both broadcast), before the clamp (which
+/// [`pair_lanes`] applies in i16 lanes). The larger of `t` and its LeakyReLU value is the one the
+/// kernel's sign test picks: for a slope below ½, `round(t·slope)` is at most `t` where `t ≥ 0` and
+/// at least `t` where `t < 0` (and `t < 0` only where the accumulator is negative, `m ≥ 0`; where
+/// it is negative and `t = 0` both are 0).
 #[inline(always)]
-fn requantise(simd: V4, acc: __m512i, m: __m512i, sigma: __m512i) -> __m512i {
-    let f = simd.avx512f;
+fn requantise(simd: V4, acc: __m512i, m: __m512i, sigma2: __m512i) -> __m512i {
     let t = mul_hi_round(simd, acc, m);
-    let negative = mul_hi_round(simd, f._mm512_slli_epi32::<1>(t), sigma);
-    let below = f._mm512_cmplt_epi32_mask(acc, f._mm512_setzero_si512());
-    f._mm512_mask_blend_epi32(below, t, negative)
+    let negative = mul_hi_round(simd, t, sigma2);
+    simd.avx512f._mm512_max_epi32(t, negative)
 }
 
 /// Where [`pair_lanes`] finds state `s`'s two channels after `packs`, which works per 128-bit
@@ -120,19 +126,6 @@ fn pair_lanes(simd: V4, y0: __m512i, y1: __m512i) -> __m512i {
     )
 }
 
-/// The accumulator of channel `j` (of each row of eight weight pairs) of sixteen states, from its
-/// bias and the states' input pairs `x`: one 16-bit multiply-add per pair.
-#[inline(always)]
-fn channel_macs(simd: V4, bias: i32, rows: &[[u32; LANES]], x: &[__m512i], j: usize) -> __m512i {
-    let f = simd.avx512f;
-    let mut acc = f._mm512_set1_epi32(bias);
-    for (w, &xp) in rows.iter().zip(x) {
-        let w = f._mm512_set1_epi32(w.get(j).copied().unwrap_or(0) as i32);
-        acc = f._mm512_add_epi32(acc, simd.avx512bw._mm512_madd_epi16(xp, w));
-    }
-    acc
-}
-
 /// Per-input index vectors of [`Table::quantised_lanes`]: lane `s` reads entry `s·n + e` of the
 /// sixteen states' `16·n` entries (`n ≤ 4`), from the first two vectors (`lo`, index `< 32`) or
 /// the last two (`hi`, index − 32), with the mask of the lanes that read `hi`.
@@ -164,8 +157,8 @@ impl Table {
     ) -> bool {
         let n = model.state_dim;
         let shapes = (0..self.hidden.min(MAX_LAYERS)).all(|l| {
-            let (pairs, channels, ..) = self.layer(l);
-            matches!(pairs, 1 | 2 | 4 | 8) && matches!(channels, 8 | 16)
+            let (pairs, channels, _, _, sigma) = self.layer(l);
+            matches!(pairs, 1 | 2 | 4 | 8) && matches!(channels, 8 | 16) && sigma < SIGMA_LIMIT
         });
         if self.inputs > 4 || !(1..=4).contains(&n) || self.out_pairs > PAIRS || !shapes {
             return false;
@@ -246,8 +239,13 @@ impl Table {
         }
         let feasible = f._mm512_cmpge_epi32_mask(acc, f._mm512_set1_epi32(self.threshold));
         let any_nonfinite = nonfinite.iter().fold(0, |a, &m| a | m);
-        for (s, o) in outs.iter_mut().enumerate() {
-            *o = feasible >> s & 1 != 0;
+        // The mask as sixteen bytes 0 / 1.
+        let bytes = simd
+            .avx512bw
+            ._mm_maskz_mov_epi8(feasible, simd.sse2._mm_set1_epi8(1));
+        let bytes: [u8; WIDE] = bytemuck::cast(bytes);
+        for (o, &b) in outs.iter_mut().zip(&bytes) {
+            *o = b != 0;
         }
         if any_nonfinite != 0 {
             // Bit `k` of `bits`: entry `k` of the pass (`16·n ≤ 64` of them) is not finite.
@@ -323,17 +321,27 @@ impl Table {
         };
         let f = simd.avx512f;
         let (x, _) = x.split_at(P);
-        let sigma = f._mm512_set1_epi32(sigma);
+        let sigma2 = f._mm512_set1_epi32(2 * sigma.min(SIGMA_LIMIT - 1));
         for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
             let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
-            for k in 0..LANES / 2 {
-                let (j0, j1) = (2 * k, 2 * k + 1);
-                let a0 = channel_macs(simd, b[j0], row, x, j0);
-                let a1 = channel_macs(simd, b[j1], row, x, j1);
-                let y0 = requantise(simd, a0, f._mm512_set1_epi32(m[j0]), sigma);
-                let y1 = requantise(simd, a1, f._mm512_set1_epi32(m[j1]), sigma);
+            // Eight channels at a time, stage by stage (their chains are independent).
+            let mut acc = [f._mm512_setzero_si512(); LANES];
+            for (a, &bj) in acc.iter_mut().zip(b) {
+                *a = f._mm512_set1_epi32(bj);
+            }
+            for (w, &xp) in row.iter().zip(x) {
+                for (a, &wj) in acc.iter_mut().zip(w) {
+                    let wj = f._mm512_set1_epi32(wj as i32);
+                    *a = f._mm512_add_epi32(*a, simd.avx512bw._mm512_madd_epi16(xp, wj));
+                }
+            }
+            let mut ys = [f._mm512_setzero_si512(); LANES];
+            for ((yj, &a), &mj) in ys.iter_mut().zip(&acc).zip(m) {
+                *yj = requantise(simd, a, f._mm512_set1_epi32(mj), sigma2);
+            }
+            for (k, pair) in ys.as_chunks::<2>().0.iter().enumerate() {
                 if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
-                    *yo = pair_lanes(simd, y0, y1);
+                    *yo = pair_lanes(simd, pair[0], pair[1]);
                 }
             }
         }
