@@ -6,7 +6,8 @@
 //! read from `models/point-obstacle-f32.pucl`), one state and a batch of the 4,096 grid states, each
 //! ending in the verdict `logit > logit(d)`.
 //!
-//! The same through a `HostModel` (one state, the grid, and its construction).
+//! The same through a `HostModel` (one state, the grid, and its construction), with the widest lanes
+//! the processor has and, for the ratio, the narrower ones (`HostModel::with_host_lanes`).
 //!
 //! `cargo bench -p pucl-core --bench is_feasible`
 
@@ -98,13 +99,16 @@ fn host_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]])
     });
 }
 
-/// [`host_single`] with the portable lanes ([`HostModel::portable`]).
-fn portable_single(c: &mut Criterion, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
+/// [`host_single`] with the lanes `kind` (the narrower ones on the same processor, for the ratio),
+/// if this processor has them.
+fn lanes_single(c: &mut Criterion, kind: HostLanes, name: &str, bytes: &[u8], states: &[[f32; 3]]) {
     let model = ConstraintModel::from_bytes(bytes).expect("loads");
-    let host = HostModel::portable(&model);
+    let Some(host) = HostModel::with_host_lanes(&model, kind) else {
+        return;
+    };
     one_state(
         c,
-        &format!("HostModel::portable is_feasible {name}"),
+        &format!("HostModel {kind:?} is_feasible {name}"),
         states,
         |s| host.is_feasible(s),
     );
@@ -269,9 +273,16 @@ fn bench(c: &mut Criterion) {
     host_single(c, "f32 point-circle", CIRCLE_F32, &states);
     host_batch(c, "int8 point-obstacle", OBSTACLE, &grid);
     host_batch(c, "int8 point-circle", CIRCLE, &grid);
-    // The portable lanes (SSE2 / NEON) on the same processor, for the ratio.
-    portable_single(c, "int8 point-circle", CIRCLE, &states);
-    portable_single(c, "f32 point-circle", CIRCLE_F32, &states);
+    // The narrower lanes (portable: SSE2 / NEON; AVX2) on the same processor, for the ratio.
+    lanes_single(c, HostLanes::Portable, "int8 point-circle", CIRCLE, &states);
+    lanes_single(
+        c,
+        HostLanes::Portable,
+        "f32 point-circle",
+        CIRCLE_F32,
+        &states,
+    );
+    lanes_single(c, HostLanes::Avx2, "int8 point-circle", CIRCLE, &states);
     lanes_batch(c, HostLanes::Portable, "int8 point-circle", CIRCLE, &grid);
     lanes_batch(c, HostLanes::Avx2, "int8 point-circle", CIRCLE, &grid);
     c.bench_function("HostModel::new int8 point-obstacle", |b| {

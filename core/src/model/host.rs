@@ -8,8 +8,10 @@
 //! `[w(c, 2p), w(c, 2p+1)]` (two i16 in one u32; per vector of eight channels its input pairs in one
 //! row, the eight channels of a pair side by side),
 //! the activations are kept as the same pairs, and one 16-bit multiply-add (SSE2 `pmaddwd`, NEON
-//! `smull` + pairwise add; AVX2 `vpmaddwd` in `host_avx2.rs` when the processor has it) forms two
-//! exact int8 MACs per lane. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
+//! `smull` + pairwise add; AVX2 `vpmaddwd` in `host_avx2.rs`, and its 512-bit form in
+//! `host_avx512.rs`, when the processor has them) forms two exact int8 MACs per lane. With AVX-512,
+//! one state of the point robots' shape runs with each layer's sixteen channels in one vector
+//! ([`avx512::Wide`], decoded by [`HostModel::new`]) and int8 batches with sixteen states per vector. Requantisation is [`kernel::requantise`] lane by lane ([`kernel::requantise_lanes`]), so every
 //! verdict is the one of [`ConstraintModel::is_feasible`], bit for bit (`core/tests/batch.rs`).
 
 use wide::{f32x8, i16x16, i32x8};
@@ -73,10 +75,11 @@ pub struct HostModel<'a> {
     lanes: Lanes,
 }
 
-/// The vector lanes the host kernels may use beyond the portable ones: AVX2 where [`Lanes::detect`]
-/// found it (x86-64). The one place that chooses between the AVX2 kernels (`host_avx2.rs`) and the
-/// portable ones, for `HostModel` (asked once, when built) and for
-/// [`ConstraintModel::is_feasible_batch`] (asked per call).
+/// The vector lanes the host kernels may use beyond the portable ones: AVX2 and AVX-512 where
+/// [`Lanes::detect`] found them (x86-64). The one place that chooses between the AVX-512 kernels
+/// (`host_avx512.rs`: int8 one state and batches), the AVX2 ones (`host_avx2.rs`) and the portable
+/// ones, for `HostModel` (asked once, when built) and for [`ConstraintModel::is_feasible_batch`]
+/// (asked per call).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Lanes {
     #[cfg(target_arch = "x86_64")]
@@ -138,6 +141,15 @@ impl Lanes {
     /// The output accumulator of the int8 table `t` of `m` for a (validated) state.
     #[inline(always)]
     fn int8_accumulator(self, t: &Table, m: &ConstraintModel<'_>, state: &[f32]) -> i32 {
+        #[cfg(target_arch = "x86_64")]
+        if let (Some(simd), Some(wide)) = (self.avx512, t.wide.as_ref()) {
+            return simd.vectorize(avx512::OneState {
+                simd,
+                wide,
+                table: t,
+                state,
+            });
+        }
         #[cfg(target_arch = "x86_64")]
         if let Some(simd) = self.avx2 {
             return simd.vectorize(avx2::OneState {
@@ -368,6 +380,10 @@ struct Table {
     input_index: [usize; 4],
     input_a: [f32; 4],
     input_b: [f32; 4],
+    /// The network laid out for one state in AVX-512 lanes, where [`HostModel`] found AVX-512 and
+    /// the shape fits (`None` in a table decoded for a batch).
+    #[cfg(target_arch = "x86_64")]
+    wide: Option<avx512::Wide>,
 }
 
 /// Two i16 in one u32 lane: `lo` in the low half.
@@ -414,6 +430,8 @@ impl Table {
             input_a: [0.0; 4],
             // Inputs past the model's: `t = 0·s + 1024.5` quantises to 0 (and their weights are 0).
             input_b: [1024.5; 4],
+            #[cfg(target_arch = "x86_64")]
+            wide: None,
         };
         let (coeffs, _) = m.input_quant.as_chunks::<8>();
         for (j, (&idx, ab)) in m.inputs.iter().zip(coeffs).enumerate().take(4) {
@@ -572,7 +590,10 @@ impl Table {
     /// Layer `l` as a [`FixedLayer`] of `P` pairs and `V` vectors (`None` if the table is shorter,
     /// which a layer of that shape never is).
     #[inline(always)]
-    pub(super) fn fixed_layer<const P: usize, const V: usize>(&self, l: usize) -> Option<FixedLayer<'_>> {
+    pub(super) fn fixed_layer<const P: usize, const V: usize>(
+        &self,
+        l: usize,
+    ) -> Option<FixedLayer<'_>> {
         let (_, _, c_at, w_at, sigma) = self.layer(l);
         let rows = self.weights.get(w_at..w_at + V * P * LANES)?;
         let bias = self.bias.get(c_at..c_at + V * LANES)?;
@@ -620,7 +641,15 @@ impl<'a> HostModel<'a> {
 
     fn with_lanes(model: &ConstraintModel<'a>, lanes: Lanes) -> Self {
         let decoded = match model.kind {
-            ModelKind::Int8 => Decoded::Int8(Table::new(model)),
+            ModelKind::Int8 => {
+                #[allow(unused_mut)]
+                let mut t = Table::new(model);
+                #[cfg(target_arch = "x86_64")]
+                if lanes.avx512.is_some() {
+                    t.wide = avx512::Wide::new(&t);
+                }
+                Decoded::Int8(t)
+            }
             ModelKind::F32 => F32Table::new(model).map_or(Decoded::None, Decoded::F32),
         };
         HostModel {

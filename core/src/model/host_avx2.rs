@@ -2,7 +2,8 @@
 //! (`pulp::x86::V3`: the CPU is asked once, when the `HostModel` is built, or per batch call of a
 //! bare `ConstraintModel`; the safe intrinsics need no `unsafe` here): one state (int8 and f32; the
 //! point robots' two-hidden-layer networks with their activations in registers) and batches with
-//! eight states per vector (int8 and f32). Same table, same integer arithmetic as the portable lanes
+//! eight states per vector (int8 and f32; with AVX-512, `host_avx512.rs` takes the int8 batch and the
+//! int8 one-state call of the point robots' shape). Same table, same integer arithmetic as the portable lanes
 //! in `host.rs`, 256-bit lanes instead of two 128-bit halves: the int8 verdicts are the model's bit
 //! for bit (the requantisation is `kernel::requantise` written for eight lanes), and the f32 lanes
 //! perform each channel's IEEE operations in `dot_in_order`'s order (no fused multiply-add);
@@ -131,7 +132,7 @@ fn eight(v: &[i32], i: usize) -> __m256i {
 
 /// The sum of the eight i32 lanes (wrapping, like every accumulator here).
 #[inline(always)]
-fn lane_sum(simd: V3, v: __m256i) -> i32 {
+pub(super) fn lane_sum(simd: V3, v: __m256i) -> i32 {
     let s = simd.sse2._mm_add_epi32(
         simd.avx._mm256_castsi256_si128(v),
         simd.avx2._mm256_extracti128_si256::<1>(v),
@@ -186,7 +187,7 @@ impl Table {
     /// 1024` (clamping before the truncation gives the same integer, NaN ↦ 0 included); inputs past
     /// the model's read 0 and have `(a, b) = (0, 1024.5)`, so they quantise to 0.
     #[inline(always)]
-    fn quantised_inputs(&self, simd: V3, state: &[f32]) -> [u32; 2] {
+    pub(super) fn quantised_inputs(&self, simd: V3, state: &[f32]) -> [u32; 2] {
         let mut s = [0.0f32; 4];
         for (sj, &idx) in s.iter_mut().zip(&self.input_index).take(self.inputs) {
             *sj = state.get(idx).copied().unwrap_or(0.0);

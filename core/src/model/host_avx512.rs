@@ -1,12 +1,20 @@
-//! The int8 batch in 512-bit AVX-512 lanes, sixteen states per vector, for x86-64 processors that
-//! have AVX-512 F/BW/DQ/VL (`pulp::x86::V4`, chosen at run time like AVX2 in `host_avx2.rs`; safe
-//! intrinsics, no `unsafe` here). The same table and integer arithmetic as the AVX2 and portable
-//! batches: one 16-bit multiply-add per input pair and state, [`kernel::requantise`] lane by lane
+//! [`HostModel`](super::HostModel)'s int8 kernels in 512-bit AVX-512 lanes, for x86-64 processors
+//! that have AVX-512 F/BW/DQ/VL (`pulp::x86::V4`, chosen at run time like AVX2 in `host_avx2.rs`;
+//! safe intrinsics, no `unsafe` here):
+//!
+//! - **batches**, sixteen states per vector: one 16-bit multiply-add per input pair and state;
+//!   networks of at most four inputs, states of at most four entries and hidden layers of the
+//!   shapes the AVX2 batch unrolls (≤ 8 input pairs, 8 or 16 channels) with LeakyReLU slopes below
+//!   ½ (others take AVX2's batch);
+//! - **one state** of the point robots' shape (two hidden layers of ≤ 16 channels on ≤ 4 inputs,
+//!   slopes below ½): each layer's sixteen channels in one vector ([`Wide`], decoded once by
+//!   `HostModel::new`), the activations narrowed to the next layer's eight input pairs in order.
+//!
+//! The same integer arithmetic as the AVX2 and portable lanes: [`kernel::requantise`] lane by lane
 //! (the 32 × 32 → 64-bit rounding multiply on the even and the odd lanes, one shuffle to put the
-//! high words back in order), so every verdict is the model's, bit for bit (`core/tests/batch.rs`).
-//! Networks of at most four inputs, states of at most four entries and hidden layers of the shapes
-//! the AVX2 batch unrolls (≤ 8 input pairs, 8 or 16 channels) with LeakyReLU slopes below ½ take
-//! this path; others take AVX2's.
+//! high words back in order; the LeakyReLU side as `max(t, round(t·slope))`, see [`requantise`]),
+//! so every verdict and accumulator is the model's, bit for bit (`core/tests/batch.rs` runs every
+//! comparison for each kind of lanes the processor has).
 //!
 //! [`kernel::requantise`]: crate::kernel::requantise
 
@@ -172,7 +180,9 @@ impl Table {
         let head = out.len() - tail;
         let (outs, out_tail) = out.split_at_mut(head);
         for (pass, outs) in outs.chunks_exact_mut(WIDE).enumerate().take(full) {
-            let chunk = states.get(pass * WIDE * n..(pass + 1) * WIDE * n).unwrap_or(&[]);
+            let chunk = states
+                .get(pass * WIDE * n..(pass + 1) * WIDE * n)
+                .unwrap_or(&[]);
             self.pass_avx512(simd, chunk, n, &gathers, outs);
         }
         if tail > 0 {
@@ -345,5 +355,189 @@ impl Table {
                 }
             }
         }
+    }
+}
+
+/// The network of [`Table`] laid out for one state in 512-bit lanes: two hidden layers of at most
+/// sixteen channels (one vector each, channels past the layer's zero), at most four inputs, output
+/// layer of at most eight input pairs; built by [`HostModel`](super::HostModel) when the processor
+/// has AVX-512 and the network has that shape (and slopes below ½).
+#[derive(Clone, Debug)]
+pub(super) struct Wide {
+    /// Input pairs of the first layer (1 or 2).
+    pairs: usize,
+    /// Per layer and input pair, the sixteen channels' weight pairs (the second layer's eight
+    /// input pairs are the first layer's channel pairs).
+    rows1: [[u32; WIDE]; 2],
+    rows2: [[u32; WIDE]; PAIRS],
+    /// Per layer the sixteen biases, multipliers, the multipliers of the odd lanes in the even ones
+    /// (what `_mm512_mul_epi32` reads for them), and `2σ`.
+    bias: [[i32; WIDE]; 2],
+    mult: [[i32; WIDE]; 2],
+    mult_odd: [[i32; WIDE]; 2],
+    sigma2: [i32; 2],
+    /// The output layer's eight weight pairs.
+    out: [u32; PAIRS],
+}
+
+impl Wide {
+    /// `t`'s network in this layout, or `None` if it has another shape.
+    pub(super) fn new(t: &Table) -> Option<Self> {
+        let (p1, c1, ..) = t.layer(0);
+        let (p2, c2, ..) = t.layer(1);
+        let slopes = (0..2).all(|l| t.layer(l).4 < SIGMA_LIMIT);
+        let fits = t.hidden == 2 && t.inputs <= 4 && p1 <= 2 && p2 <= PAIRS;
+        if !fits || c1 > WIDE || c2 > WIDE || t.out_pairs > PAIRS || !slopes {
+            return None;
+        }
+        let mut w = Wide {
+            pairs: p1.max(1),
+            rows1: [[0; WIDE]; 2],
+            rows2: [[0; WIDE]; PAIRS],
+            bias: [[0; WIDE]; 2],
+            mult: [[0; WIDE]; 2],
+            mult_odd: [[0; WIDE]; 2],
+            sigma2: [0; 2],
+            out: [0; PAIRS],
+        };
+        for l in 0..2 {
+            let (pairs, channels, c_at, w_at, sigma) = t.layer(l);
+            let rows: &mut [[u32; WIDE]] = if l == 0 { &mut w.rows1 } else { &mut w.rows2 };
+            for (p, row) in rows.iter_mut().enumerate().take(pairs) {
+                for (c, slot) in row.iter_mut().enumerate().take(channels) {
+                    *slot = super::at(&t.weights, w_at + super::slot_of(c, p, pairs));
+                }
+            }
+            let (bias, mult, odd) = (&mut w.bias[l], &mut w.mult[l], &mut w.mult_odd[l]);
+            for (c, (b, m)) in bias
+                .iter_mut()
+                .zip(mult.iter_mut())
+                .enumerate()
+                .take(channels)
+            {
+                (*b, *m) = (super::at(&t.bias, c_at + c), super::at(&t.mult, c_at + c));
+            }
+            for (o, m) in odd
+                .as_chunks_mut::<2>()
+                .0
+                .iter_mut()
+                .zip(mult.as_chunks::<2>().0)
+            {
+                o[0] = m[1];
+            }
+            w.sigma2[l] = 2 * sigma;
+        }
+        for (o, &tw) in w.out.iter_mut().zip(&t.out_weights) {
+            *o = tw;
+        }
+        Some(w)
+    }
+}
+
+/// The products of input pair `p` (lane `p` of `y`, broadcast) with its sixteen channels' weights.
+#[inline(always)]
+fn pair_product(simd: V4, y: __m512i, row: &[u32; WIDE], p: i32) -> __m512i {
+    let f = simd.avx512f;
+    let yp = f._mm512_permutexvar_epi32(f._mm512_set1_epi32(p), y);
+    simd.avx512bw._mm512_madd_epi16(yp, bytemuck::cast(*row))
+}
+
+/// One state's output accumulator through [`Wide`], as the function [`V4::vectorize`] compiles.
+pub(super) struct OneState<'t> {
+    /// The processor's AVX-512.
+    pub simd: V4,
+    /// The network in one-state lanes.
+    pub wide: &'t Wide,
+    /// Its table (the input quantisation and the output bias).
+    pub table: &'t Table,
+    /// The state, validated.
+    pub state: &'t [f32],
+}
+
+impl pulp::NullaryFnOnce for OneState<'_> {
+    type Output = i32;
+
+    #[inline(always)]
+    fn call(self) -> i32 {
+        if self.wide.pairs == 1 {
+            self.net::<1>()
+        } else {
+            self.net::<2>()
+        }
+    }
+}
+
+impl OneState<'_> {
+    /// The accumulator for a first layer of `P` input pairs: each layer's sixteen channels in one
+    /// vector, its requantised activations narrowed to the next layer's eight pairs in order.
+    #[inline(always)]
+    fn net<const P: usize>(&self) -> i32 {
+        let OneState {
+            simd,
+            wide: w,
+            table,
+            state,
+        } = *self;
+        let f = simd.avx512f;
+        let pairs = table.quantised_inputs(*simd, state);
+        let mut acc: __m512i = bytemuck::cast(w.bias[0]);
+        for (row, &xp) in w.rows1.iter().zip(&pairs).take(P) {
+            let m = simd
+                .avx512bw
+                ._mm512_madd_epi16(f._mm512_set1_epi32(xp as i32), bytemuck::cast(*row));
+            acc = f._mm512_add_epi32(acc, m);
+        }
+        let y = f._mm512_castsi256_si512(self.layer_output(0, acc));
+        // The second layer: pair `p` broadcast from lane `p`, the eight products summed as a tree
+        // (written out: a loop over an array of vectors is kept in memory).
+        let r = &w.rows2;
+        let (m0, m1) = (
+            pair_product(simd, y, &r[0], 0),
+            pair_product(simd, y, &r[1], 1),
+        );
+        let (m2, m3) = (
+            pair_product(simd, y, &r[2], 2),
+            pair_product(simd, y, &r[3], 3),
+        );
+        let (m4, m5) = (
+            pair_product(simd, y, &r[4], 4),
+            pair_product(simd, y, &r[5], 5),
+        );
+        let (m6, m7) = (
+            pair_product(simd, y, &r[6], 6),
+            pair_product(simd, y, &r[7], 7),
+        );
+        let (s01, s23) = (f._mm512_add_epi32(m0, m1), f._mm512_add_epi32(m2, m3));
+        let (s45, s67) = (f._mm512_add_epi32(m4, m5), f._mm512_add_epi32(m6, m7));
+        let sum = f._mm512_add_epi32(f._mm512_add_epi32(s01, s23), f._mm512_add_epi32(s45, s67));
+        let acc = f._mm512_add_epi32(sum, bytemuck::cast(w.bias[1]));
+        let y = self.layer_output(1, acc);
+        let out = simd.avx2._mm256_madd_epi16(y, bytemuck::cast(w.out));
+        table
+            .out_bias
+            .wrapping_add(super::avx2::lane_sum(*simd, out))
+    }
+
+    /// Layer `l`'s sixteen accumulators requantised and clamped, as eight i16 pairs in order.
+    #[inline(always)]
+    fn layer_output(&self, l: usize, acc: __m512i) -> core::arch::x86_64::__m256i {
+        let (simd, w) = (self.simd, self.wide);
+        let f = simd.avx512f;
+        let half = f._mm512_set1_epi64(1 << 31);
+        let m: __m512i = bytemuck::cast(w.mult[l]);
+        let m_odd: __m512i = bytemuck::cast(w.mult_odd[l]);
+        let even = f._mm512_add_epi64(f._mm512_mul_epi32(acc, m), half);
+        let odd = f._mm512_add_epi64(
+            f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(acc), m_odd),
+            half,
+        );
+        let t = f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even);
+        let negative = mul_hi_round(simd, t, f._mm512_set1_epi32(w.sigma2[l]));
+        let y = f._mm512_max_epi32(t, negative);
+        let y = f._mm512_min_epi32(
+            f._mm512_max_epi32(y, f._mm512_set1_epi32(ACT_MIN)),
+            f._mm512_set1_epi32(ACT_MAX),
+        );
+        f._mm512_cvtepi32_epi16(y)
     }
 }
