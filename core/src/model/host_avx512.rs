@@ -507,10 +507,11 @@ impl OneState<'_> {
             pair_product(simd, y, &r[6], 6),
             pair_product(simd, y, &r[7], 7),
         );
+        // The bias joins a product at the first level of the tree (three additions deep).
+        let m7 = f._mm512_add_epi32(m7, bytemuck::cast(w.bias[1]));
         let (s01, s23) = (f._mm512_add_epi32(m0, m1), f._mm512_add_epi32(m2, m3));
         let (s45, s67) = (f._mm512_add_epi32(m4, m5), f._mm512_add_epi32(m6, m7));
-        let sum = f._mm512_add_epi32(f._mm512_add_epi32(s01, s23), f._mm512_add_epi32(s45, s67));
-        let acc = f._mm512_add_epi32(sum, bytemuck::cast(w.bias[1]));
+        let acc = f._mm512_add_epi32(f._mm512_add_epi32(s01, s23), f._mm512_add_epi32(s45, s67));
         let y = self.layer_output(1, acc);
         let out = simd.avx2._mm256_madd_epi16(y, bytemuck::cast(w.out));
         table
@@ -532,10 +533,22 @@ impl OneState<'_> {
             half,
         );
         let t = f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even);
-        let negative = mul_hi_round(simd, t, f._mm512_set1_epi32(w.sigma2[l]));
-        let y = f._mm512_max_epi32(t, negative);
+        // The LeakyReLU side multiplies `t`'s even and odd lanes, i.e. the high words of `even` and
+        // `odd` shifted down, so that it does not wait for the shuffle (a shorter chain: this call
+        // is latency-bound).
+        let sigma2 = f._mm512_set1_epi32(w.sigma2[l]);
+        let even2 = f._mm512_add_epi64(
+            f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(even), sigma2),
+            half,
+        );
+        let odd2 = f._mm512_add_epi64(
+            f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(odd), sigma2),
+            half,
+        );
+        let negative = f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd2, 0x5555, even2);
+        let t = f._mm512_max_epi32(t, f._mm512_set1_epi32(ACT_MIN));
         let y = f._mm512_min_epi32(
-            f._mm512_max_epi32(y, f._mm512_set1_epi32(ACT_MIN)),
+            f._mm512_max_epi32(t, negative),
             f._mm512_set1_epi32(ACT_MAX),
         );
         f._mm512_cvtepi32_epi16(y)
