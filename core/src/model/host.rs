@@ -572,9 +572,19 @@ impl Table {
     }
 }
 
+/// A [`FixedLayer`] of no channels (a placeholder).
+#[cfg(target_arch = "x86_64")]
+pub(super) const EMPTY_FIXED: FixedLayer<'static> = FixedLayer {
+    rows: &[],
+    bias: &[],
+    mult: &[],
+    sigma: 0,
+};
+
 #[cfg(target_arch = "x86_64")]
 /// A hidden layer of `P` input pairs and `V` vectors of eight channels, as slices of exactly its
 /// lengths (so that unrolled reads need no index checks).
+#[derive(Clone, Copy)]
 pub(super) struct FixedLayer<'t> {
     /// `V · P` rows of eight weight pairs: vector `v`'s pair `p` at `v · P + p`.
     pub rows: &'t [[u32; LANES]],
@@ -594,10 +604,22 @@ impl Table {
         &self,
         l: usize,
     ) -> Option<FixedLayer<'_>> {
+        self.layer_slices(l, P, V)
+    }
+
+    /// Layer `l` as a [`FixedLayer`] of `pairs` input pairs and `vectors` vectors of eight channels
+    /// (`None` if the table is shorter).
+    #[inline(always)]
+    pub(super) fn layer_slices(
+        &self,
+        l: usize,
+        pairs: usize,
+        vectors: usize,
+    ) -> Option<FixedLayer<'_>> {
         let (_, _, c_at, w_at, sigma) = self.layer(l);
-        let rows = self.weights.get(w_at..w_at + V * P * LANES)?;
-        let bias = self.bias.get(c_at..c_at + V * LANES)?;
-        let mult = self.mult.get(c_at..c_at + V * LANES)?;
+        let rows = self.weights.get(w_at..w_at + vectors * pairs * LANES)?;
+        let bias = self.bias.get(c_at..c_at + vectors * LANES)?;
+        let mult = self.mult.get(c_at..c_at + vectors * LANES)?;
         Some(FixedLayer {
             rows: rows.as_chunks::<LANES>().0,
             bias: bias.as_chunks::<LANES>().0,

@@ -22,7 +22,7 @@ use core::arch::x86_64::{__m512, __m512i};
 
 use pulp::x86::V4;
 
-use super::{ConstraintModel, FixedLayer, Table, LANES};
+use super::{ConstraintModel, FixedLayer, Table, EMPTY_FIXED, LANES};
 use crate::format::{ACT_MAX, ACT_MIN, MAX_LAYERS};
 
 /// States per vector.
@@ -176,6 +176,27 @@ impl Table {
             let e = self.input_index.get(j).copied().unwrap_or(0).min(n - 1);
             gather_indices(n, e)
         });
+        // The hidden layers' shapes and slices, once per call (not per pass).
+        let mut layers = [(0u8, EMPTY_FIXED); MAX_LAYERS];
+        for (l, slot) in layers.iter_mut().enumerate().take(self.hidden) {
+            let (pairs, channels, ..) = self.layer(l);
+            let vectors = channels / LANES;
+            let shape = match (pairs, vectors) {
+                (1, 1) => 0,
+                (1, 2) => 1,
+                (2, 1) => 2,
+                (2, 2) => 3,
+                (4, 1) => 4,
+                (4, 2) => 5,
+                (8, 1) => 6,
+                _ => 7,
+            };
+            let Some(layer) = self.layer_slices(l, pairs, vectors) else {
+                return false;
+            };
+            *slot = (shape, layer);
+        }
+        let layers = layers.get(..self.hidden.min(MAX_LAYERS)).unwrap_or(&[]);
         let (full, tail) = (states.len() / (WIDE * n), out.len() % WIDE);
         let head = out.len() - tail;
         let (outs, out_tail) = out.split_at_mut(head);
@@ -183,7 +204,7 @@ impl Table {
             let chunk = states
                 .get(pass * WIDE * n..(pass + 1) * WIDE * n)
                 .unwrap_or(&[]);
-            self.pass_avx512(simd, chunk, n, &gathers, outs);
+            self.pass_avx512(simd, chunk, n, (&gathers, layers), outs);
         }
         if tail > 0 {
             // The last, partial pass: its states copied after zeros' worth of padding lanes, whose
@@ -196,7 +217,7 @@ impl Table {
             }
             let mut verdicts = [false; WIDE];
             let padded = padded.get(..WIDE * n).unwrap_or(&[]);
-            self.pass_avx512(simd, padded, n, &gathers, &mut verdicts);
+            self.pass_avx512(simd, padded, n, (&gathers, layers), &mut verdicts);
             for (o, &v) in out_tail.iter_mut().zip(&verdicts) {
                 *o = v;
             }
@@ -211,7 +232,10 @@ impl Table {
         simd: V4,
         chunk: &[f32],
         n: usize,
-        gathers: &[([i32; WIDE], [i32; WIDE], u16); 4],
+        (gathers, layers): (
+            &[([i32; WIDE], [i32; WIDE], u16); 4],
+            &[(u8, FixedLayer<'_>)],
+        ),
         outs: &mut [bool],
     ) {
         let f = simd.avx512f;
@@ -228,17 +252,16 @@ impl Table {
         let x = self.quantised_lanes(simd, &v, gathers);
         let (mut front, mut back) = (x, [f._mm512_setzero_si512(); PAIRS]);
         let (mut x, mut y) = (&mut front, &mut back);
-        for l in 0..self.hidden.min(MAX_LAYERS) {
-            let (pairs, channels, ..) = self.layer(l);
-            match (pairs, channels / LANES) {
-                (1, 1) => self.fixed_layer_avx512::<1, 1>(simd, l, x, y),
-                (1, 2) => self.fixed_layer_avx512::<1, 2>(simd, l, x, y),
-                (2, 1) => self.fixed_layer_avx512::<2, 1>(simd, l, x, y),
-                (2, 2) => self.fixed_layer_avx512::<2, 2>(simd, l, x, y),
-                (4, 1) => self.fixed_layer_avx512::<4, 1>(simd, l, x, y),
-                (4, 2) => self.fixed_layer_avx512::<4, 2>(simd, l, x, y),
-                (8, 1) => self.fixed_layer_avx512::<8, 1>(simd, l, x, y),
-                _ => self.fixed_layer_avx512::<8, 2>(simd, l, x, y),
+        for (shape, layer) in layers {
+            match shape {
+                0 => fixed_layer_avx512::<1, 1>(simd, layer, x, y),
+                1 => fixed_layer_avx512::<1, 2>(simd, layer, x, y),
+                2 => fixed_layer_avx512::<2, 1>(simd, layer, x, y),
+                3 => fixed_layer_avx512::<2, 2>(simd, layer, x, y),
+                4 => fixed_layer_avx512::<4, 1>(simd, layer, x, y),
+                5 => fixed_layer_avx512::<4, 2>(simd, layer, x, y),
+                6 => fixed_layer_avx512::<8, 1>(simd, layer, x, y),
+                _ => fixed_layer_avx512::<8, 2>(simd, layer, x, y),
             }
             core::mem::swap(&mut x, &mut y);
         }
@@ -309,50 +332,46 @@ impl Table {
         }
         x
     }
+}
 
-    /// Hidden layer `l` (of `P` input pairs and `V` vectors of eight channels) for sixteen states:
-    /// `x` and `y` hold per pair one lane per state.
-    #[inline(always)]
-    fn fixed_layer_avx512<const P: usize, const V: usize>(
-        &self,
-        simd: V4,
-        l: usize,
-        x: &[__m512i; PAIRS],
-        y: &mut [__m512i; PAIRS],
-    ) {
-        let Some(FixedLayer {
-            rows,
-            bias,
-            mult,
-            sigma,
-        }) = self.fixed_layer::<P, V>(l)
-        else {
-            return;
-        };
-        let f = simd.avx512f;
-        let (x, _) = x.split_at(P);
-        let sigma2 = f._mm512_set1_epi32(2 * sigma.min(SIGMA_LIMIT - 1));
-        for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
-            let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
-            // Eight channels at a time, stage by stage (their chains are independent).
-            let mut acc = [f._mm512_setzero_si512(); LANES];
-            for (a, &bj) in acc.iter_mut().zip(b) {
-                *a = f._mm512_set1_epi32(bj);
+/// A hidden layer (of `P` input pairs and `V` vectors of eight channels, `layer`'s slices of exactly
+/// those lengths) for sixteen states: `x` and `y` hold per pair one lane per state.
+#[inline(always)]
+fn fixed_layer_avx512<const P: usize, const V: usize>(
+    simd: V4,
+    layer: &FixedLayer<'_>,
+    x: &[__m512i; PAIRS],
+    y: &mut [__m512i; PAIRS],
+) {
+    let FixedLayer {
+        rows,
+        bias,
+        mult,
+        sigma,
+    } = *layer;
+    let f = simd.avx512f;
+    let (x, _) = x.split_at(P);
+    let sigma2 = f._mm512_set1_epi32(2 * sigma.min(SIGMA_LIMIT - 1));
+    for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
+        let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
+        // Eight channels at a time, stage by stage (their chains are independent).
+        let mut acc = [f._mm512_setzero_si512(); LANES];
+        for (a, &bj) in acc.iter_mut().zip(b) {
+            *a = f._mm512_set1_epi32(bj);
+        }
+        for (w, &xp) in row.iter().zip(x) {
+            for (a, &wj) in acc.iter_mut().zip(w) {
+                let wj = f._mm512_set1_epi32(wj as i32);
+                *a = f._mm512_add_epi32(*a, simd.avx512bw._mm512_madd_epi16(xp, wj));
             }
-            for (w, &xp) in row.iter().zip(x) {
-                for (a, &wj) in acc.iter_mut().zip(w) {
-                    let wj = f._mm512_set1_epi32(wj as i32);
-                    *a = f._mm512_add_epi32(*a, simd.avx512bw._mm512_madd_epi16(xp, wj));
-                }
-            }
-            let mut ys = [f._mm512_setzero_si512(); LANES];
-            for ((yj, &a), &mj) in ys.iter_mut().zip(&acc).zip(m) {
-                *yj = requantise(simd, a, f._mm512_set1_epi32(mj), sigma2);
-            }
-            for (k, pair) in ys.as_chunks::<2>().0.iter().enumerate() {
-                if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
-                    *yo = pair_lanes(simd, pair[0], pair[1]);
-                }
+        }
+        let mut ys = [f._mm512_setzero_si512(); LANES];
+        for ((yj, &a), &mj) in ys.iter_mut().zip(&acc).zip(m) {
+            *yj = requantise(simd, a, f._mm512_set1_epi32(mj), sigma2);
+        }
+        for (k, pair) in ys.as_chunks::<2>().0.iter().enumerate() {
+            if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
+                *yo = pair_lanes(simd, pair[0], pair[1]);
             }
         }
     }
