@@ -134,11 +134,14 @@ fn pair_lanes(simd: V4, y0: __m512i, y1: __m512i) -> __m512i {
     )
 }
 
+/// Where one input's entries lie in a pass ([`gather_indices`]).
+type Gather = ([i32; WIDE], [i32; WIDE], u16);
+
 /// Per-input index vectors of [`Table::quantised_lanes`]: lane `s` reads entry `s·n + e` of the
 /// sixteen states' `16·n` entries (`n ≤ 4`), from the first two vectors (`lo`, index `< 32`) or
 /// the last two (`hi`, index − 32), with the mask of the lanes that read `hi`.
 #[inline(always)]
-fn gather_indices(n: usize, e: usize) -> ([i32; WIDE], [i32; WIDE], u16) {
+fn gather_indices(n: usize, e: usize) -> Gather {
     let (mut lo, mut hi, mut upper) = ([0i32; WIDE], [0i32; WIDE], 0u16);
     for s in 0..WIDE {
         let at = (s * n + e) as i32;
@@ -232,10 +235,7 @@ impl Table {
         simd: V4,
         chunk: &[f32],
         n: usize,
-        (gathers, layers): (
-            &[([i32; WIDE], [i32; WIDE], u16); 4],
-            &[(u8, FixedLayer<'_>)],
-        ),
+        (gathers, layers): (&[Gather; 4], &[(u8, FixedLayer<'_>)]),
         outs: &mut [bool],
     ) {
         let f = simd.avx512f;
@@ -303,7 +303,7 @@ impl Table {
         &self,
         simd: V4,
         v: &[__m512; 4],
-        gathers: &[([i32; WIDE], [i32; WIDE], u16); 4],
+        gathers: &[Gather; 4],
     ) -> [__m512i; PAIRS] {
         let f = simd.avx512f;
         let mut q = [f._mm512_setzero_si512(); 4];
