@@ -65,7 +65,7 @@ const fn max_layer_pairs() -> usize {
 
 /// A [`ConstraintModel`] with its network decoded for the host's vector lanes: the same verdicts, bit
 /// for bit, faster (`cargo bench -p pucl-core --bench is_feasible`). Build it once, after loading
-/// ([`HostModel::new`]); it is about 20 KiB. An f32 network of more than [`HOST_F32_CAPACITY`] weights
+/// ([`HostModel::new`]); it is about 25 KiB. An f32 network of more than [`HOST_F32_CAPACITY`] weights
 /// (channels rounded up to eight) is evaluated by the model itself.
 #[derive(Clone, Debug)]
 pub struct HostModel<'a> {
