@@ -203,11 +203,19 @@ impl Table {
         let (full, tail) = (states.len() / (WIDE * n), out.len() % WIDE);
         let head = out.len() - tail;
         let (outs, out_tail) = out.split_at_mut(head);
-        for (pass, outs) in outs.chunks_exact_mut(WIDE).enumerate().take(full) {
-            let chunk = states
-                .get(pass * WIDE * n..(pass + 1) * WIDE * n)
-                .unwrap_or(&[]);
-            self.pass_avx512(simd, chunk, n, (&gathers, layers), outs);
+        // Two passes at a time, layer by layer in turn: each layer of one pass has the other's to
+        // overlap with while its last channels' requantisation finishes.
+        let (states_full, _) = states.split_at((full * WIDE * n).min(states.len()));
+        let mut out_pairs = outs.chunks_exact_mut(2 * WIDE);
+        let mut state_pairs = states_full.chunks_exact(2 * WIDE * n);
+        for (o2, s2) in (&mut out_pairs).zip(&mut state_pairs) {
+            let (oa, ob) = o2.split_at_mut(WIDE);
+            let (sa, sb) = s2.split_at(WIDE * n);
+            self.passes_avx512(simd, [sa, sb], n, (&gathers, layers), [oa, ob]);
+        }
+        let (o_rest, s_rest) = (out_pairs.into_remainder(), state_pairs.remainder());
+        if !o_rest.is_empty() {
+            self.passes_avx512(simd, [s_rest], n, (&gathers, layers), [o_rest]);
         }
         if tail > 0 {
             // The last, partial pass: its states copied after zeros' worth of padding lanes, whose
@@ -220,7 +228,7 @@ impl Table {
             }
             let mut verdicts = [false; WIDE];
             let padded = padded.get(..WIDE * n).unwrap_or(&[]);
-            self.pass_avx512(simd, padded, n, (&gathers, layers), &mut verdicts);
+            self.passes_avx512(simd, [padded], n, (&gathers, layers), [&mut verdicts]);
             for (o, &v) in out_tail.iter_mut().zip(&verdicts) {
                 *o = v;
             }
@@ -228,43 +236,66 @@ impl Table {
         true
     }
 
-    /// One pass: the verdicts of the sixteen states `chunk` (`16·n` entries) into `outs`.
+    /// `K` passes: the verdicts of the sixteen states of each of `chunks` (`16·n` entries each)
+    /// into its `outs`, the passes' layers computed in turn.
     #[inline(always)]
-    fn pass_avx512(
+    fn passes_avx512<const K: usize>(
         &self,
         simd: V4,
-        chunk: &[f32],
+        chunks: [&[f32]; K],
         n: usize,
         (gathers, layers): (&[Gather; 4], &[(u8, FixedLayer<'_>)]),
-        outs: &mut [bool],
+        outs: [&mut [bool]; K],
     ) {
         let f = simd.avx512f;
         let zero = f._mm512_setzero_ps();
         // (Loops, not closures, around intrinsics: a closure is compiled outside the AVX-512
         // function, and each intrinsic in it becomes a call.)
-        let (vectors, _) = chunk.as_chunks::<WIDE>();
-        let (mut v, mut nonfinite) = ([zero; 4], [0u16; 4]);
-        for ((vk, nk), &entries) in v.iter_mut().zip(&mut nonfinite).zip(vectors).take(n) {
-            *vk = bytemuck::cast(entries);
-            // A state with a non-finite entry is infeasible; checked sixteen entries at a time.
-            *nk = simd.avx512dq._mm512_fpclass_ps_mask::<0x99>(*vk);
+        let mut nonfinite = [[0u16; 4]; K];
+        let mut front = [[f._mm512_setzero_si512(); PAIRS]; K];
+        let mut back = [[f._mm512_setzero_si512(); PAIRS]; K];
+        for ((chunk, nf), x) in chunks.iter().zip(&mut nonfinite).zip(&mut front) {
+            let (vectors, _) = chunk.as_chunks::<WIDE>();
+            let mut v = [zero; 4];
+            for ((vk, nk), &entries) in v.iter_mut().zip(nf.iter_mut()).zip(vectors).take(n) {
+                *vk = bytemuck::cast(entries);
+                // A state with a non-finite entry is infeasible; checked sixteen entries at a time.
+                *nk = simd.avx512dq._mm512_fpclass_ps_mask::<0x99>(*vk);
+            }
+            *x = self.quantised_lanes(simd, &v, gathers);
         }
-        let x = self.quantised_lanes(simd, &v, gathers);
-        let (mut front, mut back) = (x, [f._mm512_setzero_si512(); PAIRS]);
         let (mut x, mut y) = (&mut front, &mut back);
         for (shape, layer) in layers {
-            match shape {
-                0 => fixed_layer_avx512::<1, 1>(simd, layer, x, y),
-                1 => fixed_layer_avx512::<1, 2>(simd, layer, x, y),
-                2 => fixed_layer_avx512::<2, 1>(simd, layer, x, y),
-                3 => fixed_layer_avx512::<2, 2>(simd, layer, x, y),
-                4 => fixed_layer_avx512::<4, 1>(simd, layer, x, y),
-                5 => fixed_layer_avx512::<4, 2>(simd, layer, x, y),
-                6 => fixed_layer_avx512::<8, 1>(simd, layer, x, y),
-                _ => fixed_layer_avx512::<8, 2>(simd, layer, x, y),
+            for (xk, yk) in x.iter().zip(y.iter_mut()) {
+                match shape {
+                    0 => fixed_layer_avx512::<1, 1>(simd, layer, xk, yk),
+                    1 => fixed_layer_avx512::<1, 2>(simd, layer, xk, yk),
+                    2 => fixed_layer_avx512::<2, 1>(simd, layer, xk, yk),
+                    3 => fixed_layer_avx512::<2, 2>(simd, layer, xk, yk),
+                    4 => fixed_layer_avx512::<4, 1>(simd, layer, xk, yk),
+                    5 => fixed_layer_avx512::<4, 2>(simd, layer, xk, yk),
+                    6 => fixed_layer_avx512::<8, 1>(simd, layer, xk, yk),
+                    _ => fixed_layer_avx512::<8, 2>(simd, layer, xk, yk),
+                }
             }
             core::mem::swap(&mut x, &mut y);
         }
+        for ((xk, nf), outs) in x.iter().zip(&nonfinite).zip(outs) {
+            self.verdicts_avx512(simd, xk, nf, n, outs);
+        }
+    }
+
+    /// A pass's verdicts from its last hidden layer's pairs `x` and its entries' non-finite masks.
+    #[inline(always)]
+    fn verdicts_avx512(
+        &self,
+        simd: V4,
+        x: &[__m512i; PAIRS],
+        nonfinite: &[u16; 4],
+        n: usize,
+        outs: &mut [bool],
+    ) {
+        let f = simd.avx512f;
         let mut acc = f._mm512_set1_epi32(self.out_bias);
         for (xp, &w) in x.iter().zip(&self.out_weights).take(self.out_pairs) {
             let w = f._mm512_set1_epi32(w as i32);
