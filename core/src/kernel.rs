@@ -308,11 +308,7 @@ pub(crate) fn hidden_layer_i8(
         // `x` is never empty (in_dim ≥ 1); `max(1)` only spares `chunks_exact` its panic.
         let per_group = words.chunks_exact(x.len().max(1));
         for ((out, r), w) in y.iter_mut().zip(records).zip(per_group) {
-            let [a0, a1, b0, b1] = dot_group(w, r, x);
-            out[0] = requantise(a0, i32_le(r, 16), sigma);
-            out[1] = requantise(a1, i32_le(r, 20), sigma);
-            out[2] = requantise(b0, i32_le(r, 24), sigma);
-            out[3] = requantise(b1, i32_le(r, 28), sigma);
+            *out = group_i8(w, r, sigma, x);
         }
     }
     // ARMv6-M has no divide instruction: `chunks_exact` would call a software division per layer;
@@ -323,13 +319,64 @@ pub(crate) fn hidden_layer_i8(
         for (out, r) in y.iter_mut().zip(records) {
             let (w, tail) = rest.split_at(x.len().min(rest.len()));
             rest = tail;
-            let [a0, a1, b0, b1] = dot_group(w, r, x);
-            out[0] = requantise(a0, i32_le(r, 16), sigma);
-            out[1] = requantise(a1, i32_le(r, 20), sigma);
-            out[2] = requantise(b0, i32_le(r, 24), sigma);
-            out[3] = requantise(b1, i32_le(r, 28), sigma);
+            *out = group_i8(w, r, sigma, x);
         }
     }
+}
+
+/// One group of four channels of an int8 hidden layer: its weights `w` (per input pair one block of
+/// four words), its record `r`, the inputs `x` as pairs; the four requantised outputs.
+#[inline(always)]
+fn group_i8(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]]) -> [i16; 4] {
+    let [a0, a1, b0, b1] = dot_group(w, r, x);
+    [
+        requantise(a0, i32_le(r, 16), sigma),
+        requantise(a1, i32_le(r, 20), sigma),
+        requantise(b0, i32_le(r, 24), sigma),
+        requantise(b1, i32_le(r, 28), sigma),
+    ]
+}
+
+/// The point robots' network, two int8 hidden layers of sixteen channels (four groups) on one input
+/// pair, then the output layer: [`hidden_layer_i8`] and [`output_i8`] with every length fixed, so
+/// that the loops are unrolled and no layer or group bookkeeping runs (the same arithmetic). `l1`,
+/// `l2`: each layer's weight blocks, group records and slope; `out`: the output weights and bias.
+#[inline(always)]
+pub(crate) fn net_2x16(
+    x: &[[i16; 2]; 1],
+    l1: (&[[u8; 16]; 4], &[[u8; 32]; 4], i32),
+    l2: (&[[u8; 16]; 32], &[[u8; 32]; 4], i32),
+    (out_w, out_b): (&[u8; 16], i32),
+) -> i32 {
+    let mut y1 = [[0i16; 4]; 4];
+    for ((y, w), r) in y1.iter_mut().zip(l1.0.as_chunks::<1>().0).zip(l1.1) {
+        *y = unpack4(group_fixed(w, r, l1.2, x));
+    }
+    let (x2, _) = y1.as_flattened().as_chunks::<2>();
+    let mut y2 = [[0i16; 4]; 4];
+    for ((y, w), r) in y2.iter_mut().zip(l2.0.as_chunks::<8>().0).zip(l2.1) {
+        *y = unpack4(group_fixed(w, r, l2.2, x2));
+    }
+    output_i8(out_w, out_b, y2.as_flattened())
+}
+
+/// [`group_i8`] out of line, so that the eight groups of both layers share one copy of its loop
+/// (flash); its four outputs packed in a `u64` (returned in two registers, not through memory).
+#[inline(never)]
+fn group_fixed(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]]) -> u64 {
+    let [a, b, c, d] = group_i8(w, r, sigma, x).map(|v| u64::from(v as u16));
+    a | b << 16 | c << 32 | d << 48
+}
+
+/// The four i16 packed by [`group_fixed`].
+#[inline(always)]
+fn unpack4(v: u64) -> [i16; 4] {
+    [
+        v as i16,
+        (v >> 16) as i16,
+        (v >> 32) as i16,
+        (v >> 48) as i16,
+    ]
 }
 
 /// The int8 output layer (one channel): its accumulator `b + Σ_i w[i]·x[i]` (i8 weights, i32 bias),

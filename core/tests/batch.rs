@@ -49,6 +49,8 @@ fn models() -> Vec<(String, Vec<u8>)> {
         (16, 1, &[16][..], 0.0),
         // A slope of ½ or more (the AVX-512 batch leaves it to AVX2's).
         (17, 2, &[16, 16][..], 0.75),
+        // The point robots' shape on two inputs (the model's own fixed-length kernel).
+        (18, 2, &[16, 16][..], 0.01),
     ] {
         let mlp = RandomMlp::new(seed, dim, widths, slope, 0.5);
         let (int8, f32) = mlp.encode(&mlp.calibration(seed, 300));

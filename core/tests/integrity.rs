@@ -117,6 +117,34 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
     assert_eq!(contradictions, 0);
 }
 
+/// The same comparison for random models of the point robots' shape (one or two inputs, two hidden
+/// layers of sixteen channels), which `pucl-core` evaluates with its fixed-length kernel
+/// (`kernel::net_2x16`) instead of the general one: accumulators equal the reference's.
+#[test]
+fn differential_fixed_shape_kernel_vs_reference() {
+    let mut g = Rng(0x0216_1616);
+    let mut states = 0usize;
+    for f in 0..2_000 {
+        let n_in = 1 + f % 2;
+        let m = reference::random_model_shaped(&mut g, n_in, &[16, 16]);
+        let file = m.file();
+        let model = ConstraintModel::from_bytes(&file)
+            .unwrap_or_else(|e| panic!("file {f}: a valid file is rejected ({e:?})"));
+        for _ in 0..STATES_PER_FILE {
+            let s = random_state(&mut g, &m);
+            let acc = model.accumulator(&s).unwrap().unwrap();
+            assert_eq!(acc as i64, m.accumulator(&s), "file {f} state {s:?}");
+            assert_eq!(
+                model.is_feasible(&s),
+                m.feasible(&s),
+                "file {f} state {s:?}"
+            );
+            states += 1;
+        }
+    }
+    assert_eq!(states, 2_000 * STATES_PER_FILE);
+}
+
 /// A hand-built one-layer model: `A = bias + w·q` with the given logit scale, threshold and T.
 fn one_layer(logit_scale: f32, d: f32, t: i32, bias: i32, w: i32) -> Model {
     let (mean, scale, lo, hi) = (0.0, 1.0, -10.0, 10.0);

@@ -302,6 +302,17 @@ impl<'a> ConstraintModel<'a> {
             quant_iou,
             agreement,
             verdict,
+            net_2x16: kind == ModelKind::Int8
+                && layer_count == 3
+                && matches!(
+                    (
+                        layers[0].in_dim,
+                        layers[0].out_dim,
+                        layers[1].in_dim,
+                        layers[1].out_dim
+                    ),
+                    (1 | 2, 16, 16, 16)
+                ),
         })
     }
 }

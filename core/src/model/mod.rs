@@ -91,6 +91,9 @@ pub struct ConstraintModel<'a> {
     quant_iou: f32,
     agreement: f32,
     verdict: VerdictInfo,
+    /// An int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1), which the kernel
+    /// evaluates with every length fixed (`kernel::net_2x16`; found at load).
+    net_2x16: bool,
 }
 
 impl<'a> ConstraintModel<'a> {

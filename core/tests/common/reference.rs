@@ -394,8 +394,24 @@ fn below(g: &mut Rng, n: u64) -> u64 {
 /// (often saturating, so the clamps are exercised), logit scales from subnormal to large, thresholds
 /// from 1e-30 to 1 − 2^-24 and the exact integer threshold.
 pub fn random_model(g: &mut Rng) -> Model {
+    random_model_of(g, None)
+}
+
+/// [`random_model`] with `n_in` inputs and hidden layers of the widths `hidden` (e.g. the point
+/// robots' two of sixteen channels, which the kernel evaluates with every length fixed).
+#[allow(dead_code)] // not every test binary that includes this module uses it
+pub fn random_model_shaped(g: &mut Rng, n_in: usize, hidden: &[usize]) -> Model {
+    random_model_of(g, Some((n_in, hidden)))
+}
+
+/// A random valid model, of a random shape or of `shape = (n_in, hidden widths)` (the random stream
+/// of `None` is the one `random_model` always drew).
+fn random_model_of(g: &mut Rng, shape: Option<(usize, &[usize])>) -> Model {
     let state_dim = 1 + below(g, 5) as usize;
-    let n_in = 1 + below(g, 4) as usize;
+    let n_in = match shape {
+        Some((n, _)) => n,
+        None => 1 + below(g, 4) as usize,
+    };
     let inputs: Vec<u8> = (0..n_in)
         .map(|_| below(g, state_dim as u64) as u8)
         .collect();
@@ -430,12 +446,19 @@ pub fn random_model(g: &mut Rng) -> Model {
         _ => g.uniform(0.01, 0.99),
     };
     let threshold = threshold.clamp(f32::MIN_POSITIVE, 1.0 - f32::EPSILON / 2.0);
-    let n_layers = 1 + below(g, 3) as usize;
+    let n_layers = match shape {
+        Some((_, hidden)) => hidden.len() + 1,
+        None => 1 + below(g, 3) as usize,
+    };
     let mut layers = Vec::new();
     let mut in_dim = n_in;
     for k in 0..n_layers {
         let last = k + 1 == n_layers;
-        let out_dim = if last { 1 } else { 1 + below(g, 8) as usize };
+        let out_dim = match (last, shape) {
+            (true, _) => 1,
+            (false, Some((_, hidden))) => hidden[k],
+            (false, None) => 1 + below(g, 8) as usize,
+        };
         let slope = if last {
             None
         } else {
