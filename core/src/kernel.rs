@@ -349,10 +349,14 @@ pub(crate) fn net_2x16(
     (out_w, out_b): (&[u8; 16], i32),
 ) -> i32 {
     let mut y1 = [[0i16; 4]; 4];
+    // The first layer's one pair, padded to the second layer's eight (only the first is read).
+    let mut x1 = [[0i16; 2]; 8];
+    x1[0] = x[0];
     for ((y, w), r) in y1.iter_mut().zip(l1.0.as_chunks::<1>().0).zip(l1.1) {
-        *y = unpack4(group_fixed(w, r, l1.2, x));
+        *y = unpack4(group_fixed(w, r, l1.2, &x1));
     }
     let (x2, _) = y1.as_flattened().as_chunks::<2>();
+    let x2 = x2.first_chunk::<8>().unwrap_or(&[[0; 2]; 8]);
     let mut y2 = [[0i16; 4]; 4];
     for ((y, w), r) in y2.iter_mut().zip(l2.0.as_chunks::<8>().0).zip(l2.1) {
         *y = unpack4(group_fixed(w, r, l2.2, x2));
@@ -363,7 +367,7 @@ pub(crate) fn net_2x16(
 /// [`group_i8`] out of line, so that the eight groups of both layers share one copy of its loop
 /// (flash); its four outputs packed in a `u64` (returned in two registers, not through memory).
 #[inline(never)]
-fn group_fixed(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]]) -> u64 {
+fn group_fixed(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]; 8]) -> u64 {
     let [a, b, c, d] = group_i8(w, r, sigma, x).map(|v| u64::from(v as u16));
     a | b << 16 | c << 32 | d << 48
 }
