@@ -337,21 +337,38 @@ fn group_i8(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]]) -> [i16; 4
     ]
 }
 
+/// An int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1) as fixed-size views of
+/// its file bytes, found by the loader: what [`net_2x16`] reads.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Net2x16<'a> {
+    /// Per input: the state entry it reads and its quantisation map `(a, b)`.
+    pub inputs: [(u8, f32, f32); 2],
+    /// Each hidden layer's weight blocks, group records and LeakyReLU slope.
+    pub l1: (&'a [[u8; 16]; 4], &'a [[u8; 32]; 4], i32),
+    pub l2: (&'a [[u8; 16]; 32], &'a [[u8; 32]; 4], i32),
+    /// The output layer's weights and bias.
+    pub out: (&'a [u8; 16], i32),
+}
+
 /// The point robots' network, two int8 hidden layers of sixteen channels (four groups) on one input
 /// pair, then the output layer: [`hidden_layer_i8`] and [`output_i8`] with every length fixed, so
 /// that the loops are unrolled and no layer or group bookkeeping runs (the same arithmetic). `l1`,
 /// `l2`: each layer's weight blocks, group records and slope; `out`: the output weights and bias.
 #[inline(always)]
-pub(crate) fn net_2x16(
-    x: &[[i16; 2]; 1],
-    l1: (&[[u8; 16]; 4], &[[u8; 32]; 4], i32),
-    l2: (&[[u8; 16]; 32], &[[u8; 32]; 4], i32),
-    (out_w, out_b): (&[u8; 16], i32),
-) -> i32 {
+pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
+    let Net2x16 {
+        inputs,
+        l1,
+        l2,
+        out: (out_w, out_b),
+    } = *net;
+    let q = |(idx, a, b): (u8, f32, f32)| {
+        quantise_input(state.get(usize::from(idx)).copied().unwrap_or(0.0), a, b)
+    };
     let mut y1 = [[0i16; 4]; 4];
     // The first layer's one pair, padded to the second layer's eight (only the first is read).
     let mut x1 = [[0i16; 2]; 8];
-    x1[0] = x[0];
+    x1[0] = inputs.map(q);
     for ((y, w), r) in y1.iter_mut().zip(l1.0.as_chunks::<1>().0).zip(l1.1) {
         *y = unpack4(group_fixed(w, r, l1.2, &x1));
     }

@@ -164,37 +164,10 @@ impl ConstraintModel<'_> {
 
     #[inline(always)]
     fn int8_kernel(&self, state: &[f32]) -> i32 {
-        if self.net_2x16 {
-            if let Some(acc) = self.int8_kernel_2x16(state) {
-                return acc;
-            }
+        match &self.net_2x16 {
+            Some(net) => kernel::net_2x16(net, state),
+            None => self.int8_kernel_any(state),
         }
-        self.int8_kernel_any(state)
-    }
-
-    /// [`kernel::net_2x16`] for a model of that shape (`net_2x16`, found at load); `None` for any
-    /// other (never for one the loader marked).
-    #[inline(always)]
-    fn int8_kernel_2x16(&self, state: &[f32]) -> Option<i32> {
-        let (coeffs, _) = self.input_quant.as_chunks::<8>();
-        let q = |j: usize| match (self.inputs.get(j), coeffs.get(j)) {
-            (Some(&idx), Some(ab)) => quantised_entry(state, idx, ab),
-            _ => 0,
-        };
-        let x = [[q(0), q(1)]];
-        let [l1, l2, out, ..] = &self.layers;
-        let l1 = (
-            l1.weights.as_chunks::<16>().0.first_chunk::<4>()?,
-            l1.channels.as_chunks::<32>().0.first_chunk::<4>()?,
-            l1.sigma,
-        );
-        let l2 = (
-            l2.weights.as_chunks::<16>().0.first_chunk::<32>()?,
-            l2.channels.as_chunks::<32>().0.first_chunk::<4>()?,
-            l2.sigma,
-        );
-        let out = (out.weights.first_chunk::<16>()?, out.bias);
-        Some(kernel::net_2x16(&x, l1, l2, out))
     }
 
     /// The int8 forward pass for any layout the loader admits (out of line: a device running a

@@ -8,7 +8,7 @@ use crate::format::{
     Reader, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS,
     MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
 };
-use crate::kernel::{input_map, sigma_of, split_word};
+use crate::kernel::{input_map, sigma_of, split_word, Net2x16};
 use crate::verdict::{logit_f64, logit_scale_ok, threshold_int_of, threshold_logit, VerdictInfo};
 
 /// Takes one state name (at most [`MAX_NAME_LEN`] bytes).
@@ -302,17 +302,43 @@ impl<'a> ConstraintModel<'a> {
             quant_iou,
             agreement,
             verdict,
-            net_2x16: kind == ModelKind::Int8
-                && layer_count == 3
-                && matches!(
-                    (
-                        layers[0].in_dim,
-                        layers[0].out_dim,
-                        layers[1].in_dim,
-                        layers[1].out_dim
-                    ),
-                    (1 | 2, 16, 16, 16)
-                ),
+            net_2x16: net_2x16(kind, &layers, layer_count, inputs, input_quant),
         })
     }
+}
+
+/// The fixed-size views of an int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1)
+/// for [`kernel::net_2x16`](crate::kernel::net_2x16), or `None` for any other network.
+fn net_2x16<'a>(
+    kind: ModelKind,
+    layers: &[LayerView<'a>; MAX_LAYERS],
+    layer_count: usize,
+    inputs: &[u8],
+    input_quant: &[u8],
+) -> Option<Net2x16<'a>> {
+    let [l1, l2, out, ..] = layers;
+    let shape = (l1.in_dim, l1.out_dim, l2.in_dim, l2.out_dim, out.in_dim);
+    if kind != ModelKind::Int8 || layer_count != 3 || !matches!(shape, (1 | 2, 16, 16, 16, 16)) {
+        return None;
+    }
+    let (coeffs, _) = input_quant.as_chunks::<8>();
+    // A second input past the model's quantises to 0 (`s·0 + 1024.5`; its weights are 0 anyway).
+    let input = |j: usize| match (inputs.get(j), coeffs.get(j)) {
+        (Some(&idx), Some(ab)) => (idx, f32_at(ab, 0), f32_at(ab, 4)),
+        _ => (0, 0.0, 1024.5),
+    };
+    Some(Net2x16 {
+        inputs: [input(0), input(1)],
+        l1: (
+            l1.weights.as_chunks::<16>().0.first_chunk::<4>()?,
+            l1.channels.as_chunks::<32>().0.first_chunk::<4>()?,
+            l1.sigma,
+        ),
+        l2: (
+            l2.weights.as_chunks::<16>().0.first_chunk::<32>()?,
+            l2.channels.as_chunks::<32>().0.first_chunk::<4>()?,
+            l2.sigma,
+        ),
+        out: (out.weights.first_chunk::<16>()?, out.bias),
+    })
 }

@@ -22,6 +22,7 @@ pub use host::{HostLanes, HostModel, HOST_F32_CAPACITY};
 pub use layer::{Channel, Layer};
 
 use crate::format::{f32_at, Activation, ModelKind, Reader, MAX_LAYERS};
+use crate::kernel;
 use crate::verdict::VerdictInfo;
 use layer::LayerView;
 
@@ -91,9 +92,9 @@ pub struct ConstraintModel<'a> {
     quant_iou: f32,
     agreement: f32,
     verdict: VerdictInfo,
-    /// An int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1), which the kernel
-    /// evaluates with every length fixed (`kernel::net_2x16`; found at load).
-    net_2x16: bool,
+    /// An int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1) as the fixed-size
+    /// views `kernel::net_2x16` reads (found at load; `None` for other networks).
+    net_2x16: Option<kernel::Net2x16<'a>>,
 }
 
 impl<'a> ConstraintModel<'a> {
