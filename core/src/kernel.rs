@@ -350,10 +350,10 @@ pub(crate) struct Net2x16<'a> {
     pub out: (&'a [u8; 16], i32),
 }
 
-/// The point robots' network, two int8 hidden layers of sixteen channels (four groups) on one input
-/// pair, then the output layer: [`hidden_layer_i8`] and [`output_i8`] with every length fixed, so
-/// that the loops are unrolled and no layer or group bookkeeping runs (the same arithmetic). `l1`,
-/// `l2`: each layer's weight blocks, group records and slope; `out`: the output weights and bias.
+/// The output accumulator of `net` for a (validated) state: the inputs quantised as
+/// [`quantise_input`], two int8 hidden layers of sixteen channels (four groups each; the first on one
+/// input pair) through [`group_fixed`], then [`output_i8`] — the arithmetic of [`hidden_layer_i8`]
+/// with every length fixed and no layer or scratch bookkeeping.
 #[inline(always)]
 pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
     let Net2x16 {
