@@ -374,11 +374,14 @@ pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
     }
     let (x2, _) = y1.as_flattened().as_chunks::<2>();
     let x2 = x2.first_chunk::<8>().unwrap_or(&[[0; 2]; 8]);
-    let mut y2 = [[0i16; 4]; 4];
-    for ((y, w), r) in y2.iter_mut().zip(l2.0.as_chunks::<8>().0).zip(l2.1) {
-        *y = unpack4(group_fixed(w, r, l2.2, x2));
+    // The output layer's products summed as each group of the second layer is done.
+    let mut acc = out_b;
+    let (ow, _) = out_w.as_chunks::<4>();
+    for ((w, r), ow) in l2.0.as_chunks::<8>().0.iter().zip(l2.1).zip(ow) {
+        let y = unpack4(group_fixed(w, r, l2.2, x2));
+        acc = output_i8(ow, acc, &y);
     }
-    output_i8(out_w, out_b, y2.as_flattened())
+    acc
 }
 
 /// [`group_i8`] out of line, so that the eight groups of both layers share one copy of its loop
