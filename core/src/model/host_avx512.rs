@@ -71,18 +71,35 @@ impl pulp::NullaryFnOnce for Batch<'_, '_> {
     }
 }
 
+/// The 64-bit products of the even lanes (`even`) and of the odd lanes (`odd`, each in the qword of
+/// its even neighbour) plus `2^31`: their high words are `⌊(p + 2^31) / 2^32⌋`.
+#[inline(always)]
+fn rounded_products(simd: V4, even: __m512i, odd: __m512i) -> (__m512i, __m512i) {
+    let f = simd.avx512f;
+    let half = f._mm512_set1_epi64(1 << 31);
+    (
+        f._mm512_add_epi64(even, half),
+        f._mm512_add_epi64(odd, half),
+    )
+}
+
+/// The high words of [`rounded_products`] back in lane order: even lanes take dword `2k + 1` of
+/// `even` (the swap of each dword pair), odd lanes `odd`'s own.
+#[inline(always)]
+fn high_words(simd: V4, (even, odd): (__m512i, __m512i)) -> __m512i {
+    simd.avx512f
+        ._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even)
+}
+
 /// `⌊(a·m + 2^31) / 2^32⌋` per 32-bit lane ([`kernel::mul_hi_round`](crate::kernel::mul_hi_round)
 /// for sixteen lanes) for a multiplier `m` broadcast to every lane: `_mm512_mul_epi32` multiplies
-/// the even lanes, the odd ones shifted down first (`m`'s odd lanes are its even ones); the
-/// shuffle moves the even products' high words down beside the odd ones'.
+/// the even lanes, the odd ones shifted down first (`m`'s odd lanes are its even ones).
 #[inline(always)]
 fn mul_hi_round(simd: V4, a: __m512i, m: __m512i) -> __m512i {
     let f = simd.avx512f;
-    let half = f._mm512_set1_epi64(1 << 31);
-    let even = f._mm512_add_epi64(f._mm512_mul_epi32(a, m), half);
-    let odd = f._mm512_add_epi64(f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(a), m), half);
-    // Even lanes: dword 2k + 1 of `even` (the swap of each dword pair); odd lanes: `odd`'s own.
-    f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even)
+    let even = f._mm512_mul_epi32(a, m);
+    let odd = f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(a), m);
+    high_words(simd, rounded_products(simd, even, odd))
 }
 
 /// The slopes whose doubled fixed-point value `2σ` is an i32 (`σ < 2^30`, slopes below ½): for
@@ -134,6 +151,19 @@ fn pair_lanes(simd: V4, y0: __m512i, y1: __m512i) -> __m512i {
     )
 }
 
+/// The hidden layers' shapes the batch unrolls, `(input pairs, vectors of eight channels)`; a
+/// layer's index here is its arm in `passes_avx512`.
+const SHAPES: [(usize, usize); 8] = [
+    (1, 1),
+    (1, 2),
+    (2, 1),
+    (2, 2),
+    (4, 1),
+    (4, 2),
+    (8, 1),
+    (8, 2),
+];
+
 /// Where one input's entries lie in a pass ([`gather_indices`]).
 type Gather = ([i32; WIDE], [i32; WIDE], u16);
 
@@ -167,11 +197,7 @@ impl Table {
         out: &mut [bool],
     ) -> bool {
         let n = model.state_dim;
-        let shapes = (0..self.hidden.min(MAX_LAYERS)).all(|l| {
-            let (pairs, channels, _, _, sigma) = self.layer(l);
-            matches!(pairs, 1 | 2 | 4 | 8) && matches!(channels, 8 | 16) && sigma < SIGMA_LIMIT
-        });
-        if self.inputs > 4 || !(1..=4).contains(&n) || self.out_pairs > PAIRS || !shapes {
+        if self.inputs > 4 || !(1..=4).contains(&n) || self.out_pairs > PAIRS {
             return false;
         }
         // Per input: where its entry lies among a pass's `16·n` state entries.
@@ -179,25 +205,22 @@ impl Table {
             let e = self.input_index.get(j).copied().unwrap_or(0).min(n - 1);
             gather_indices(n, e)
         });
-        // The hidden layers' shapes and slices, once per call (not per pass).
+        // The hidden layers' shapes and slices, once per call (not per pass); a layer of another
+        // shape, or with a slope of ½ or more, leaves the batch to AVX2.
         let mut layers = [(0u8, EMPTY_FIXED); MAX_LAYERS];
         for (l, slot) in layers.iter_mut().enumerate().take(self.hidden) {
-            let (pairs, channels, ..) = self.layer(l);
+            let (pairs, channels, _, _, sigma) = self.layer(l);
             let vectors = channels / LANES;
-            let shape = match (pairs, vectors) {
-                (1, 1) => 0,
-                (1, 2) => 1,
-                (2, 1) => 2,
-                (2, 2) => 3,
-                (4, 1) => 4,
-                (4, 2) => 5,
-                (8, 1) => 6,
-                _ => 7,
+            let Some(shape) = SHAPES.iter().position(|&s| s == (pairs, vectors)) else {
+                return false;
             };
             let Some(layer) = self.layer_slices(l, pairs, vectors) else {
                 return false;
             };
-            *slot = (shape, layer);
+            if sigma >= SIGMA_LIMIT {
+                return false;
+            }
+            *slot = (shape as u8, layer);
         }
         let layers = layers.get(..self.hidden.min(MAX_LAYERS)).unwrap_or(&[]);
         let (full, tail) = (states.len() / (WIDE * n), out.len() % WIDE);
@@ -266,6 +289,7 @@ impl Table {
         }
         let (mut x, mut y) = (&mut front, &mut back);
         for (shape, layer) in layers {
+            // The arms in `SHAPES`' order.
             for (xk, yk) in x.iter().zip(y.iter_mut()) {
                 match shape {
                     0 => fixed_layer_avx512::<1, 1>(simd, layer, xk, yk),
@@ -574,28 +598,26 @@ impl OneState<'_> {
     fn layer_output(&self, l: usize, acc: __m512i) -> core::arch::x86_64::__m256i {
         let (simd, w) = (self.simd, self.wide);
         let f = simd.avx512f;
-        let half = f._mm512_set1_epi64(1 << 31);
         let m: __m512i = bytemuck::cast(w.mult[l]);
         let m_odd: __m512i = bytemuck::cast(w.mult_odd[l]);
-        let even = f._mm512_add_epi64(f._mm512_mul_epi32(acc, m), half);
-        let odd = f._mm512_add_epi64(
+        let (even, odd) = rounded_products(
+            simd,
+            f._mm512_mul_epi32(acc, m),
             f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(acc), m_odd),
-            half,
         );
-        let t = f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd, 0x5555, even);
+        let t = high_words(simd, (even, odd));
         // The LeakyReLU side multiplies `t`'s even and odd lanes, i.e. the high words of `even` and
         // `odd` shifted down, so that it does not wait for the shuffle (a shorter chain: this call
         // is latency-bound).
         let sigma2 = f._mm512_set1_epi32(w.sigma2[l]);
-        let even2 = f._mm512_add_epi64(
-            f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(even), sigma2),
-            half,
+        let negative = high_words(
+            simd,
+            rounded_products(
+                simd,
+                f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(even), sigma2),
+                f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(odd), sigma2),
+            ),
         );
-        let odd2 = f._mm512_add_epi64(
-            f._mm512_mul_epi32(f._mm512_srli_epi64::<32>(odd), sigma2),
-            half,
-        );
-        let negative = f._mm512_mask_shuffle_epi32::<0b10_11_00_01>(odd2, 0x5555, even2);
         let t = f._mm512_max_epi32(t, f._mm512_set1_epi32(ACT_MIN));
         let y = f._mm512_min_epi32(
             f._mm512_max_epi32(t, negative),
