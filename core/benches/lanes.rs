@@ -7,6 +7,8 @@
 //!
 //! `cargo bench -p pucl-core --bench lanes`
 
+mod common;
+
 use pucl_core::{ConstraintModel, HostLanes, HostModel};
 use std::hint::black_box;
 use std::time::Instant;
@@ -39,23 +41,11 @@ fn batch(host: &HostModel<'_>, grid: &[f32], out: &mut [bool], n: usize) -> f64 
 
 fn main() {
     let model = ConstraintModel::from_bytes(CIRCLE).expect("loads");
-    let kinds = [HostLanes::Portable, HostLanes::Avx2, HostLanes::Avx512];
-    let hosts: Vec<HostModel<'_>> = kinds
+    let hosts: Vec<HostModel<'_>> = HostLanes::ALL
         .iter()
         .filter_map(|&k| HostModel::with_host_lanes(&model, k))
         .collect();
-    let mut seed = 1u32;
-    let mut uniform = || {
-        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-        (seed >> 8) as f32 / (1 << 24) as f32 * 20.0 - 10.0
-    };
-    let states: Vec<[f32; 3]> = (0..1024)
-        .map(|_| [uniform(), uniform(), uniform()])
-        .collect();
-    let at = |k: usize| -12.0 + 24.0 * k as f32 / 63.0;
-    let grid: Vec<f32> = (0..64 * 64)
-        .flat_map(|k| [at(k % 64), at(k / 64), 0.3])
-        .collect();
+    let (states, grid) = (common::random_states(), common::grid());
     let mut out = vec![false; 64 * 64];
     let (mut single, mut batched) = (vec![f64::MAX; hosts.len()], vec![f64::MAX; hosts.len()]);
     for _ in 0..200 {

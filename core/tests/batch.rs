@@ -61,10 +61,10 @@ fn models() -> Vec<(String, Vec<u8>)> {
 }
 
 /// A `HostModel` of `m` for every kind of lanes this processor has (the portable ones always; AVX2
-/// and AVX-512 where found), so that each kernel is compared, not only the widest.
+/// and AVX-512 where found on x86-64, NEON on AArch64), so that each kernel is compared, not only
+/// the widest.
 fn hosts<'a>(m: &ConstraintModel<'a>) -> Vec<HostModel<'a>> {
-    let all = [HostLanes::Portable, HostLanes::Avx2, HostLanes::Avx512];
-    let hosts: Vec<HostModel<'a>> = all
+    let hosts: Vec<HostModel<'a>> = HostLanes::ALL
         .iter()
         .filter_map(|&k| HostModel::with_host_lanes(m, k))
         .collect();

@@ -31,6 +31,10 @@ mod avx2;
 #[path = "host_avx512.rs"]
 mod avx512;
 
+#[cfg(target_arch = "aarch64")]
+#[path = "host_neon.rs"]
+mod neon;
+
 /// Vector lanes per pass: eight channels of one state, or one channel of eight states.
 const LANES: usize = 8;
 
@@ -87,6 +91,9 @@ pub(super) struct Lanes {
     /// AVX-512 (F, BW, DQ, VL; never without `avx2`): the int8 batch's sixteen-state lanes.
     #[cfg(target_arch = "x86_64")]
     avx512: Option<pulp::x86::V4>,
+    /// NEON through pulp (AArch64): the int8 one-state kernel of the point robots' shape.
+    #[cfg(target_arch = "aarch64")]
+    neon: Option<pulp::aarch64::Neon>,
 }
 
 impl Lanes {
@@ -97,6 +104,8 @@ impl Lanes {
             avx2: pulp::x86::V3::try_new(),
             #[cfg(target_arch = "x86_64")]
             avx512: pulp::x86::V4::try_new(),
+            #[cfg(target_arch = "aarch64")]
+            neon: pulp::aarch64::Neon::try_new(),
         }
     }
 
@@ -107,6 +116,8 @@ impl Lanes {
             avx2: None,
             #[cfg(target_arch = "x86_64")]
             avx512: None,
+            #[cfg(target_arch = "aarch64")]
+            neon: None,
         }
     }
 
@@ -119,6 +130,10 @@ impl Lanes {
         #[cfg(target_arch = "x86_64")]
         if self.avx2.is_some() {
             return HostLanes::Avx2;
+        }
+        #[cfg(target_arch = "aarch64")]
+        if self.neon.is_some() {
+            return HostLanes::Neon;
         }
         HostLanes::Portable
     }
@@ -133,7 +148,12 @@ impl Lanes {
                 avx512: None,
                 ..found
             },
-            HostLanes::Avx512 => found,
+            HostLanes::Avx512 | HostLanes::Neon => found,
+        };
+        #[cfg(target_arch = "aarch64")]
+        let found = match kind {
+            HostLanes::Portable => Lanes::portable(),
+            _ => found,
         };
         (found.kind() == kind).then_some(found)
     }
@@ -156,6 +176,15 @@ impl Lanes {
                 simd,
                 table: t,
                 model: m,
+                state,
+            });
+        }
+        #[cfg(target_arch = "aarch64")]
+        if let (Some(simd), Some(net)) = (self.neon, t.neon.as_ref()) {
+            return simd.vectorize(neon::OneState {
+                simd,
+                net,
+                table: t,
                 state,
             });
         }
@@ -204,6 +233,17 @@ impl Lanes {
             };
             return simd.vectorize(batch);
         }
+        // AArch64: the NEON one-state kernel state by state (4 MACs an instruction already; the
+        // portable lanes' batch executes about twice its instructions per state).
+        #[cfg(target_arch = "aarch64")]
+        if self.neon.is_some() && t.neon.is_some() {
+            let n = m.state_dim.max(1);
+            for (o, state) in out.iter_mut().zip(states.chunks_exact(n)) {
+                *o = state.iter().all(|&v| kernel::finite(v))
+                    && self.int8_accumulator(t, m, state) >= t.threshold;
+            }
+            return;
+        }
         m.lanes_batch(t, states, out);
     }
 
@@ -235,6 +275,21 @@ pub enum HostLanes {
     /// AVX-512 (F, BW, DQ, VL), found at run time (x86-64): the int8 batch in 512-bit lanes,
     /// everything else in AVX2's.
     Avx512,
+    /// NEON, found at run time (AArch64): the int8 one-state kernel of the point robots' shape
+    /// (two hidden layers of ≤ 16 channels) in NEON lanes, for one state and state by state for a
+    /// batch; everything else in the portable lanes.
+    Neon,
+}
+
+impl HostLanes {
+    /// Every kind, narrowest first: what [`HostModel::with_host_lanes`] takes to compare or time
+    /// the kinds a processor has (the others give `None`).
+    pub const ALL: [HostLanes; 4] = [
+        HostLanes::Portable,
+        HostLanes::Avx2,
+        HostLanes::Avx512,
+        HostLanes::Neon,
+    ];
 }
 
 /// What [`HostModel::new`] decoded.
@@ -384,6 +439,10 @@ struct Table {
     /// the shape fits (`None` in a table decoded for a batch).
     #[cfg(target_arch = "x86_64")]
     wide: Option<avx512::Wide>,
+    /// The network laid out for one state in NEON lanes, where [`HostModel`] found NEON and the
+    /// shape fits.
+    #[cfg(target_arch = "aarch64")]
+    neon: Option<neon::NeonNet>,
 }
 
 /// Two i16 in one u32 lane: `lo` in the low half.
@@ -432,6 +491,8 @@ impl Table {
             input_b: [1024.5; 4],
             #[cfg(target_arch = "x86_64")]
             wide: None,
+            #[cfg(target_arch = "aarch64")]
+            neon: None,
         };
         let (coeffs, _) = m.input_quant.as_chunks::<8>();
         for (j, (&idx, ab)) in m.inputs.iter().zip(coeffs).enumerate().take(4) {
@@ -669,6 +730,10 @@ impl<'a> HostModel<'a> {
                 #[cfg(target_arch = "x86_64")]
                 if lanes.avx512.is_some() {
                     t.wide = avx512::Wide::new(&t);
+                }
+                #[cfg(target_arch = "aarch64")]
+                if lanes.neon.is_some() {
+                    t.neon = neon::NeonNet::new(&t);
                 }
                 Decoded::Int8(t)
             }
