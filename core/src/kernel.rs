@@ -83,7 +83,9 @@ pub(crate) fn split_word(w: i32) -> (i32, i32) {
     (w0, (w >> 24) - (w0 >> 31))
 }
 
-/// `⌊(a·m + 2^31) / 2^32⌋`: the high word of the 64-bit product, rounded half up (Cortex-M4: `smmulr`).
+/// `⌊(a·m + 2^31) / 2^32⌋`: the high word of the 64-bit product, rounded half up (Cortex-M4: `smmulr`),
+/// for `|a| < 2^23` and `0 ≤ m < 2^31` — what [`requantise`] multiplies: the accumulator and twice
+/// the rounded value (both below `2^23` by the load-time check) by a multiplier or the slope.
 #[inline(always)]
 pub(crate) fn mul_hi_round(a: i32, m: i32) -> i32 {
     #[cfg(not(all(target_arch = "arm", not(target_has_atomic = "32"))))]
@@ -97,22 +99,22 @@ pub(crate) fn mul_hi_round(a: i32, m: i32) -> i32 {
     }
 }
 
-/// [`mul_hi_round`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction).
+/// [`mul_hi_round`] from 16×16-bit products (what an ARMv6-M core can multiply in one instruction)
+/// with one carry chain: with `a = ah·2^16 + al` (`|ah| ≤ 2^7`) and `m = mh·2^16 + ml`,
+/// `a·m + 2^31 = ah·mh·2^32 + (al·mh + ah·ml + 2^15)·2^16 + al·ml`, and the floors nest exactly, so
+/// the result is `ah·mh + ⌊(al·mh + ah·ml + ⌊al·ml / 2^16⌋ + 2^15) / 2^16⌋`. That middle sum lies in
+/// `(−2^23, 2^31 + 2^24)`: offset by `2^23` it fits a u32, and the shift loses exactly `2^7` to the
+/// offset.
 #[inline(always)]
 #[allow(dead_code)] // only ARMv6-M builds and the tests call it
 pub(crate) fn mul_hi_round_16x16(a: i32, m: i32) -> i32 {
     let (ah, al) = (a >> 16, (a & 0xFFFF) as u32);
-    let (mh, ml) = (m >> 16, (m & 0xFFFF) as u32);
-    // a·m + 2^31 = ah·mh·2^32 + (lh + hl + 2^15)·2^16 + ll; carry the low parts of the middle terms
-    // first (the floors nest exactly).
-    let ll = al * ml; // < 2^32
-    let lh = ah.wrapping_mul(ml as i32); // |.| < 2^31
-    let hl = (al as i32).wrapping_mul(mh); // |.| < 2^31
-    let mid = (ll >> 16) as i32 + (lh & 0xFFFF) + (hl & 0xFFFF) + (1 << 15); // < 4·2^16
-    ah.wrapping_mul(mh)
-        .wrapping_add(lh >> 16)
-        .wrapping_add(hl >> 16)
-        .wrapping_add(mid >> 16)
+    let (mh, ml) = ((m as u32) >> 16, (m as u32) & 0xFFFF);
+    let mid = (al * mh)
+        .wrapping_add(ah.wrapping_mul(ml as i32) as u32)
+        .wrapping_add((al * ml) >> 16)
+        .wrapping_add((1 << 23) + (1 << 15));
+    ah.wrapping_mul(mh as i32) + (mid >> 16) as i32 - (1 << 7)
 }
 
 /// Fixed-point requantisation of an accumulator to an activation: `t = ⌊(acc·m + 2^31) / 2^32⌋`
@@ -597,17 +599,35 @@ mod tests {
 
     #[test]
     fn mul_hi_round_16x16_is_exact() {
+        // Its range, |a| < 2^23 and 0 ≤ m < 2^31: random pairs, the range's corners, and every a
+        // near a rounding tie of a few multipliers.
         let mut g = Lcg(3);
-        let mut cases: Vec<(i32, i32)> = (0..50_000).map(|_| (g.next(), g.next())).collect();
-        cases.extend([
-            (i32::MIN, i32::MAX),
-            (i32::MAX, i32::MAX),
-            (i32::MIN, i32::MIN),
-            (-1, 1),
-            (-1, i32::MAX),
-            (1, 1 << 30),
-            (0, 5),
-        ]);
+        let mut cases: Vec<(i32, i32)> = (0..200_000)
+            .map(|_| (g.next() >> 9, (g.next() as u32 >> 1) as i32))
+            .collect();
+        let (a_max, m_max) = ((1 << 23) - 1, i32::MAX);
+        for a in [
+            -a_max,
+            -a_max + 1,
+            -65_537,
+            -65_536,
+            -65_535,
+            -1,
+            0,
+            1,
+            65_535,
+            65_536,
+            a_max,
+        ] {
+            for m in [0, 1, 65_535, 65_536, 1 << 30, m_max - 65_536, m_max] {
+                cases.push((a, m));
+            }
+        }
+        for m in [1 << 29, 3 << 28, 0x4000_0001, m_max] {
+            for a in -4096..4096 {
+                cases.push((a, m));
+            }
+        }
         for (a, m) in cases {
             let want = ((i64::from(a) * i64::from(m) + (1i64 << 31)) >> 32) as i32;
             assert_eq!(mul_hi_round_16x16(a, m), want, "{a} {m}");
