@@ -190,16 +190,15 @@ fn lanes(acc: i64) -> (i32, i32) {
 
 /// The four accumulators of one channel group over the inputs `x` (two at a time); `w` holds per pair of
 /// inputs the words `[W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)]`.
-#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     dot_group_host(w, r, x)
 }
 
-/// ARMv7-M and other targets: [`dot_group_64`].
+/// ARMv7-M, AArch64 (`smaddl`: one 32×32→64 multiply-accumulate) and other targets: [`dot_group_64`].
 #[cfg(not(any(
     target_arch = "x86_64",
-    target_arch = "aarch64",
     all(target_arch = "arm", not(target_has_atomic = "32"))
 )))]
 #[inline(always)]
@@ -224,12 +223,13 @@ fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     [a.0, a.1, b.0, b.1]
 }
 
-/// The same sums on the host (x86-64, AArch64) with 16-bit multiply-add lanes (SSE2 `pmaddwd`, NEON
-/// `smull` + pairwise add, through the `wide` crate): per pair of inputs the group's four words are one
+/// The same sums on x86-64 with 16-bit multiply-add lanes (SSE2 `pmaddwd`, through the `wide`
+/// crate; on AArch64 [`dot_group_64`]'s `smaddl` executes 30 % fewer instructions per verdict than
+/// `wide`'s NEON `smull` + pairwise adds: `scripts/instructions.sh`): per pair of inputs the group's four words are one
 /// vector `v`. The low i16 half of `W_cd = w_c + w_d·2^24` is `w_c` exactly (`|w_c| ≤ 127`), so
 /// `dot(v, [x, 0, …])` gives `w_c·x` per word; `v − sext16(v) = w_d·2^24`, whose high i16 half is
 /// `w_d·2^8`, so `dot(that, [0, x, …])` gives `w_d·x·2^8` (`|.| < 2^31` summed: the lane limit).
-#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn dot_group_host(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     use wide::{i16x8, i32x4};
