@@ -4,7 +4,7 @@
 //! time / 4,096, criterion's `thrpt` line gives states per second); `from_bytes`; and, as the peer in the
 //! same run, a burn 0.22 (flex backend) forward pass of the same f32 Point-Obstacle network (its weights
 //! read from `models/point-obstacle-f32.pucl`), one state and a batch of the 4,096 grid states, each
-//! ending in the verdict `logit > logit(d)`.
+//! ending in the verdict `logit > logit(d)` (on x86-64; `benches/burn_peer/`).
 //!
 //! The same through a `HostModel` (one state, the grid, and its construction), with the widest lanes
 //! the processor has and, for the ratio, the narrower ones (`HostModel::with_host_lanes`).
@@ -14,11 +14,13 @@
 #[path = "../tests/common/random_mlp.rs"]
 mod random_mlp;
 
-use burn::module::Param;
-use burn::nn::Linear;
-use burn::tensor::{activation, Device, Tensor, TensorData};
+// The burn peer: pucl-core depends on burn (as a dev-dependency) on x86-64 only, so that its tests
+// built for AArch64 and run under QEMU (`scripts/test.sh`) need not build burn.
+#[cfg(target_arch = "x86_64")]
+mod burn_peer;
+
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use pucl_core::{Channel, ConstraintModel, HostLanes, HostModel, StateError};
+use pucl_core::{ConstraintModel, HostLanes, HostModel, StateError};
 use random_mlp::{RandomMlp, Rng};
 use std::hint::black_box;
 
@@ -145,108 +147,6 @@ fn host_batch(c: &mut Criterion, name: &str, bytes: &[u8], grid: &[f32]) {
     });
 }
 
-/// The f32 model as a burn network: normalisation, then `Linear` layers with the stored weights and
-/// biases, LeakyReLU between them.
-struct BurnMlp {
-    inputs: Vec<usize>,
-    norm: Vec<(f32, f32)>,
-    layers: Vec<(Linear, f32)>,
-    threshold: f32,
-    device: Device,
-}
-
-impl BurnMlp {
-    fn new(model: &ConstraintModel<'_>) -> Self {
-        let device = Device::flex();
-        let layers = (0..model.layer_count())
-            .map(|l| {
-                let layer = model.layer(l).expect("layer");
-                let (n, m) = (layer.in_dim(), layer.out_dim());
-                // burn stores the weight as [d_input, d_output].
-                let mut w = vec![0.0f32; n * m];
-                for i in 0..n {
-                    for o in 0..m {
-                        w[i * m + o] = layer.stored_weight(o, i).expect("weight");
-                    }
-                }
-                let b: Vec<f32> = (0..m)
-                    .map(|o| match layer.channel(o) {
-                        Some(Channel::F32 { bias }) => bias,
-                        _ => panic!("an f32 model"),
-                    })
-                    .collect();
-                let linear = Linear {
-                    weight: Param::from_data(TensorData::new(w, [n, m]), &device),
-                    bias: Some(Param::from_data(TensorData::new(b, [m]), &device)),
-                };
-                (linear, layer.activation().negative_slope())
-            })
-            .collect();
-        BurnMlp {
-            inputs: model.inputs().iter().map(|&i| i as usize).collect(),
-            norm: (0..model.inputs().len())
-                .map(|j| model.normalisation(j).expect("normalisation"))
-                .collect(),
-            layers,
-            threshold: model.logit_threshold(),
-            device,
-        }
-    }
-
-    /// The verdicts of `states` (row-major, `dim` entries each) from one batched forward pass.
-    fn verdicts(&self, states: &[f32], dim: usize) -> Vec<bool> {
-        let n = states.len() / dim;
-        let mut x = Vec::with_capacity(n * self.inputs.len());
-        for s in states.chunks_exact(dim) {
-            for (&i, &(mean, scale)) in self.inputs.iter().zip(&self.norm) {
-                x.push((s[i] - mean) * scale);
-            }
-        }
-        let mut h =
-            Tensor::<2>::from_data(TensorData::new(x, [n, self.inputs.len()]), &self.device);
-        let last = self.layers.len() - 1;
-        for (k, (layer, slope)) in self.layers.iter().enumerate() {
-            h = layer.forward(h);
-            if k < last {
-                h = activation::leaky_relu(h, f64::from(*slope));
-            }
-        }
-        let logits = h.into_data().try_into_vec::<f32>().expect("f32");
-        logits.iter().map(|&l| l > self.threshold).collect()
-    }
-}
-
-fn burn_forward(c: &mut Criterion, states: &[[f32; 3]], grid: &[f32]) {
-    let model = ConstraintModel::from_bytes(OBSTACLE_F32).expect("loads");
-    let mlp = BurnMlp::new(&model);
-    // The burn network gives the pucl f32 verdicts (up to f32 summation order near the threshold).
-    let flat: Vec<f32> = states.iter().flatten().copied().collect();
-    let agree = mlp
-        .verdicts(&flat, 3)
-        .iter()
-        .zip(states)
-        .filter(|(v, s)| **v == model.is_feasible(&s[..]))
-        .count();
-    assert!(
-        agree + 2 >= states.len(),
-        "burn and pucl disagree on {} states",
-        states.len() - agree
-    );
-    let mut k = 0usize;
-    c.bench_function("burn flex forward f32 point-obstacle one state", |b| {
-        b.iter(|| {
-            k = (k + 1) & 1023;
-            black_box(mlp.verdicts(black_box(&states[k][..]), 3))
-        })
-    });
-    let mut g = c.benchmark_group("burn flex forward batch");
-    g.throughput(Throughput::Elements((GRID * GRID) as u64));
-    g.bench_function(format!("f32 point-obstacle grid {}", GRID * GRID), |b| {
-        b.iter(|| black_box(mlp.verdicts(black_box(grid), 3)))
-    });
-    g.finish();
-}
-
 fn bench(c: &mut Criterion) {
     let probe = ConstraintModel::from_bytes(CIRCLE).expect("loads");
     eprintln!(
@@ -289,7 +189,10 @@ fn bench(c: &mut Criterion) {
         let model = ConstraintModel::from_bytes(OBSTACLE).expect("loads");
         b.iter(|| black_box(HostModel::new(black_box(&model))))
     });
-    burn_forward(c, &states, &grid);
+    #[cfg(target_arch = "x86_64")]
+    burn_peer::forward(c, OBSTACLE_F32, &states, &grid);
+    #[cfg(not(target_arch = "x86_64"))]
+    eprintln!("burn peer: built on x86-64 only (pucl-core's dev-dependency on burn is x86-64's)");
     c.bench_function("from_bytes int8 3-16-16-1", |b| {
         b.iter(|| black_box(ConstraintModel::from_bytes(black_box(&int8)).is_ok()))
     });
