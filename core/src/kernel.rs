@@ -196,7 +196,9 @@ fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     dot_group_host(w, r, x)
 }
 
-/// ARMv7-M, AArch64 (`smaddl`: one 32×32→64 multiply-accumulate) and other targets: [`dot_group_64`].
+/// ARMv7-M, AArch64 and other targets: [`dot_group_64`] (on AArch64 one `smaddl` per two MACs runs
+/// 30 % fewer instructions per verdict than `wide`'s NEON `smull` and pairwise adds: a count,
+/// `scripts/instructions.sh`, not a time).
 #[cfg(not(any(
     target_arch = "x86_64",
     all(target_arch = "arm", not(target_has_atomic = "32"))
@@ -208,7 +210,7 @@ fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 
 /// [`dot_group`] with one 32×32→64 multiply-accumulate per two MACs (Cortex-M4: `smlal`).
 #[inline(always)]
-#[allow(dead_code)] // the host builds run it in the tests only
+#[allow(dead_code)] // x86-64 builds run it in the tests only
 fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     // One 32×32→64 multiply-accumulate is two exact int8 MACs: |lane| < 2^23 is checked at load.
     let (mut a, mut b) = (pair_init(r, 0), pair_init(r, 1));
@@ -223,10 +225,9 @@ fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     [a.0, a.1, b.0, b.1]
 }
 
-/// The same sums on x86-64 with 16-bit multiply-add lanes (SSE2 `pmaddwd`, through the `wide`
-/// crate; on AArch64 [`dot_group_64`]'s `smaddl` executes 30 % fewer instructions per verdict than
-/// `wide`'s NEON `smull` + pairwise adds: `scripts/instructions.sh`): per pair of inputs the group's four words are one
-/// vector `v`. The low i16 half of `W_cd = w_c + w_d·2^24` is `w_c` exactly (`|w_c| ≤ 127`), so
+/// The same sums on x86-64 with 16-bit multiply-add lanes (SSE2 `pmaddwd`, through the `wide` crate;
+/// faster here than [`dot_group_64`]'s 64-bit multiplies, though it runs more instructions): per pair
+/// of inputs the group's four words are one vector `v`. The low i16 half of `W_cd = w_c + w_d·2^24` is `w_c` exactly (`|w_c| ≤ 127`), so
 /// `dot(v, [x, 0, …])` gives `w_c·x` per word; `v − sext16(v) = w_d·2^24`, whose high i16 half is
 /// `w_d·2^8`, so `dot(that, [0, x, …])` gives `w_d·x·2^8` (`|.| < 2^31` summed: the lane limit).
 #[cfg(target_arch = "x86_64")]
