@@ -19,11 +19,16 @@ use serde::{Deserialize, Serialize};
 /// The four magic bytes that open every `.pucl` file.
 pub const MAGIC: [u8; 4] = *b"PUCL";
 /// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 4;
+pub const FORMAT_VERSION: u16 = 5;
 /// Bytes before the body: magic, version, body length.
 pub const HEADER_LEN: usize = 10;
 /// Bytes after the body: the CRC-32.
 pub const TRAILER_LEN: usize = 4;
+
+/// Every layer's `weights` and `channels` byte strings start at a file offset that is a multiple of
+/// this (format v5: a `pad` byte string of `0 .. ALIGN` zero bytes precedes each), so that a file held
+/// at a 4-aligned address can be read a word at a time in place.
+pub const ALIGN: usize = 4;
 
 /// Maximum number of layers (hidden layers plus the output layer).
 pub const MAX_LAYERS: usize = 8;
@@ -332,11 +337,17 @@ pub(crate) fn finish_frame(out: &mut [u8], body_len: usize) -> Result<usize, Mod
 #[derive(Clone)]
 pub(crate) struct Reader<'a> {
     rest: &'a [u8],
+    /// The file offset just past the last byte (for [`Reader::aligned_bytes_exact`]).
+    end: usize,
 }
 
 impl<'a> Reader<'a> {
-    pub(crate) fn new(bytes: &'a [u8]) -> Self {
-        Reader { rest: bytes }
+    /// A reader of `bytes`, which start at file offset `start`.
+    pub(crate) fn new(bytes: &'a [u8], start: usize) -> Self {
+        Reader {
+            rest: bytes,
+            end: start + bytes.len(),
+        }
     }
 
     /// Takes one postcard value.
@@ -356,6 +367,23 @@ impl<'a> Reader<'a> {
     pub(crate) fn bytes_exact(&mut self, len: usize) -> Result<&'a [u8], ModelError> {
         let b = self.bytes()?;
         if b.len() == len {
+            Ok(b)
+        } else {
+            Err(ModelError::Malformed)
+        }
+    }
+
+    /// Takes a layer's aligned byte string (format v5), which must be exactly `len` bytes long: a `pad`
+    /// byte string of fewer than [`ALIGN`] zero bytes, then the byte string, whose first byte must lie
+    /// at a file offset that is a multiple of [`ALIGN`] (exactly one pad length achieves that).
+    pub(crate) fn aligned_bytes_exact(&mut self, len: usize) -> Result<&'a [u8], ModelError> {
+        let pad = self.bytes()?;
+        if pad.len() >= ALIGN || pad.iter().any(|&b| b != 0) {
+            return Err(ModelError::Malformed);
+        }
+        let b = self.bytes_exact(len)?;
+        // The content ends where the rest begins.
+        if (self.end - self.rest.len() - len).is_multiple_of(ALIGN) {
             Ok(b)
         } else {
             Err(ModelError::Malformed)
@@ -429,6 +457,28 @@ impl<'o> Writer<'o> {
         self.pos += len;
         Ok(())
     }
+
+    /// Writes a layer's aligned byte string (format v5): the `pad` byte string of zeros that puts the
+    /// first byte of the following byte string of `len` bytes at a multiple of [`ALIGN`], then that
+    /// byte string (see [`Writer::put_bytes_with`]).
+    pub(crate) fn put_aligned_bytes_with(
+        &mut self,
+        len: usize,
+        fill: impl FnOnce(&mut [u8]) -> Result<(), ModelError>,
+    ) -> Result<(), ModelError> {
+        // The pad's own length varint is one byte; the content starts after it, the pad and the
+        // content's length varint.
+        let mut varint_len = 1;
+        while len >> (7 * varint_len) != 0 {
+            varint_len += 1;
+        }
+        let pad = (ALIGN - (self.pos + 1 + varint_len) % ALIGN) % ALIGN;
+        self.put_bytes_with(pad, |r| {
+            r.fill(0);
+            Ok(())
+        })?;
+        self.put_bytes_with(len, fill)
+    }
 }
 
 #[cfg(test)]
@@ -453,7 +503,7 @@ mod tests {
         assert_eq!(split_frame(b"PUC"), Err(ModelError::Truncated));
         assert_eq!(split_frame(b"PUX"), Err(ModelError::BadMagic));
         assert_eq!(split_frame(b""), Err(ModelError::Truncated));
-        for version in [3, 5] {
+        for version in [4, 6] {
             let mut bad = buf;
             bad[4] = version;
             assert_eq!(split_frame(&bad[..n]), Err(ModelError::UnsupportedVersion));

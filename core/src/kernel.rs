@@ -176,10 +176,71 @@ fn i32_le<const N: usize>(b: &[u8; N], at: usize) -> i32 {
     }
 }
 
+/// One input pair's four weight words of a channel group (`W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)`):
+/// the file's bytes at any address (`[u8; 16]`), or the same bytes read as words in place where the
+/// file lies 4-aligned (`[u32; 4]`, format v5). Both give the same values.
+pub(crate) trait Block {
+    /// Word `k` (`0..4`).
+    fn word(&self, k: usize) -> i32;
+    /// The two int8 weights of word `k`, as [`split_word`] (for a validated file).
+    fn weights(&self, k: usize) -> (i32, i32);
+}
+
+impl Block for [u8; 16] {
+    #[inline(always)]
+    fn word(&self, k: usize) -> i32 {
+        i32_le(self, 4 * k)
+    }
+
+    /// `w₀` is byte 0 of the word, `w₁` byte 3 plus the borrow of `w₀`.
+    #[inline(always)]
+    fn weights(&self, k: usize) -> (i32, i32) {
+        let byte = |j: usize| i32::from(self.get(4 * k + j).copied().unwrap_or(0) as i8);
+        let w0 = byte(0);
+        (w0, byte(3) - (w0 >> 31))
+    }
+}
+
+impl Block for [u32; 4] {
+    #[inline(always)]
+    fn word(&self, k: usize) -> i32 {
+        self.get(k).map_or(0, |&w| u32::from_le(w) as i32)
+    }
+
+    /// `w₀` is the word's low byte (`|w₀| ≤ 127`), `w₁ = (W − w₀) / 2^24` exactly.
+    #[inline(always)]
+    fn weights(&self, k: usize) -> (i32, i32) {
+        let w = self.word(k);
+        let w0 = i32::from(w as i8);
+        (w0, w.wrapping_sub(w0) >> 24)
+    }
+}
+
+/// A channel group's 32-byte record as eight words: the file's bytes, or words read in place (as
+/// [`Block`]).
+pub(crate) trait Record {
+    /// Word `k` (`0..8`).
+    fn word(&self, k: usize) -> i32;
+}
+
+impl Record for [u8; 32] {
+    #[inline(always)]
+    fn word(&self, k: usize) -> i32 {
+        i32_le(self, 4 * k)
+    }
+}
+
+impl Record for [u32; 8] {
+    #[inline(always)]
+    fn word(&self, k: usize) -> i32 {
+        self.get(k).map_or(0, |&w| u32::from_le(w) as i32)
+    }
+}
+
 /// The initial accumulator of channel pair `p` of a group record: `(b₀ + 2^23) + b₁·2^24` (i64 LE).
 #[inline(always)]
-fn pair_init(r: &[u8; 32], p: usize) -> i64 {
-    i64::from(i32_le(r, 8 * p) as u32) | (i64::from(i32_le(r, 8 * p + 4)) << 32)
+fn pair_init(r: &impl Record, p: usize) -> i64 {
+    i64::from(r.word(2 * p) as u32) | (i64::from(r.word(2 * p + 1)) << 32)
 }
 
 /// The two accumulators `(A₀, A₁)` packed in a 64-bit pair accumulator `(A₀ + 2^23) + A₁·2^24`.
@@ -192,7 +253,7 @@ fn lanes(acc: i64) -> (i32, i32) {
 /// inputs the words `[W₀₁(i), W₂₃(i), W₀₁(i+1), W₂₃(i+1)]`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+fn dot_group(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
     dot_group_host(w, r, x)
 }
 
@@ -204,22 +265,22 @@ fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
     all(target_arch = "arm", not(target_has_atomic = "32"))
 )))]
 #[inline(always)]
-fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+fn dot_group(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
     dot_group_64(w, r, x)
 }
 
 /// [`dot_group`] with one 32×32→64 multiply-accumulate per two MACs (Cortex-M4: `smlal`).
 #[inline(always)]
 #[allow(dead_code)] // x86-64 builds run it in the tests only
-fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+fn dot_group_64(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
     // One 32×32→64 multiply-accumulate is two exact int8 MACs: |lane| < 2^23 is checked at load.
     let (mut a, mut b) = (pair_init(r, 0), pair_init(r, 1));
     for (&[x0, x1], w) in x.iter().zip(w) {
         let (x0, x1) = (i64::from(x0), i64::from(x1));
-        a = a.wrapping_add(i64::from(i32_le(w, 0)) * x0);
-        b = b.wrapping_add(i64::from(i32_le(w, 4)) * x0);
-        a = a.wrapping_add(i64::from(i32_le(w, 8)) * x1);
-        b = b.wrapping_add(i64::from(i32_le(w, 12)) * x1);
+        a = a.wrapping_add(i64::from(w.word(0)) * x0);
+        b = b.wrapping_add(i64::from(w.word(1)) * x0);
+        a = a.wrapping_add(i64::from(w.word(2)) * x1);
+        b = b.wrapping_add(i64::from(w.word(3)) * x1);
     }
     let (a, b) = (lanes(a), lanes(b));
     [a.0, a.1, b.0, b.1]
@@ -232,11 +293,11 @@ fn dot_group_64(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 /// `w_d·2^8`, so `dot(that, [0, x, …])` gives `w_d·x·2^8` (`|.| < 2^31` summed: the lane limit).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn dot_group_host(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+fn dot_group_host(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
     use wide::{i16x8, i32x4};
     let (mut lo, mut hi) = (i32x4::ZERO, i32x4::ZERO);
     for (&[x0, x1], w) in x.iter().zip(w) {
-        let v = i32x4::from([i32_le(w, 0), i32_le(w, 4), i32_le(w, 8), i32_le(w, 12)]);
+        let v = i32x4::from([w.word(0), w.word(1), w.word(2), w.word(3)]);
         let t = v - ((v << 16) >> 16);
         // [x₀, 0, x₀, 0, x₁, 0, x₁, 0] and [0, x₀, 0, x₀, 0, x₁, 0, x₁] as i16 lanes.
         let (u0, u1) = (i32::from(x0 as u16), i32::from(x1 as u16));
@@ -261,22 +322,18 @@ fn dot_group_host(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
 /// ARMv6-M: the same sums with 32-bit multiplies, reading each int8 weight as a byte of its word.
 #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
 #[inline(always)]
-fn dot_group(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
-    dot_group_bytes(w, r, x)
+fn dot_group(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
+    dot_group_32(w, r, x)
 }
 
-/// [`dot_group`] with 32-bit arithmetic: `w₀` is byte 0 of a word, `w₁` byte 3 plus the borrow of `w₀`.
+/// [`dot_group`] with 32-bit arithmetic: each word's two int8 weights apart ([`Block::weights`]).
 #[inline(always)]
 #[allow(dead_code)]
-fn dot_group_bytes(w: &[[u8; 16]], r: &[u8; 32], x: &[[i16; 2]]) -> [i32; 4] {
+fn dot_group_32(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
     let ((mut a0, mut a1), (mut b0, mut b1)) = (lanes(pair_init(r, 0)), lanes(pair_init(r, 1)));
-    let split = |w: &[u8; 16], k: usize| {
-        let w0 = i32::from(w[k] as i8);
-        (w0, i32::from(w[k + 3] as i8) - (w0 >> 31))
-    };
     for (&[x0, x1], w) in x.iter().zip(w) {
-        for (x, k) in [(i32::from(x0), 0), (i32::from(x1), 8)] {
-            let ((p0, p1), (q0, q1)) = (split(w, k), split(w, k + 4));
+        for (x, k) in [(i32::from(x0), 0), (i32::from(x1), 2)] {
+            let ((p0, p1), (q0, q1)) = (w.weights(k), w.weights(k + 1));
             a0 = a0.wrapping_add(p0 * x);
             a1 = a1.wrapping_add(p1 * x);
             b0 = b0.wrapping_add(q0 * x);
@@ -330,25 +387,26 @@ pub(crate) fn hidden_layer_i8(
 /// One group of four channels of an int8 hidden layer: its weights `w` (per input pair one block of
 /// four words), its record `r`, the inputs `x` as pairs; the four requantised outputs.
 #[inline(always)]
-fn group_i8(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]]) -> [i16; 4] {
+fn group_i8(w: &[impl Block], r: &impl Record, sigma: i32, x: &[[i16; 2]]) -> [i16; 4] {
     let [a0, a1, b0, b1] = dot_group(w, r, x);
     [
-        requantise(a0, i32_le(r, 16), sigma),
-        requantise(a1, i32_le(r, 20), sigma),
-        requantise(b0, i32_le(r, 24), sigma),
-        requantise(b1, i32_le(r, 28), sigma),
+        requantise(a0, r.word(4), sigma),
+        requantise(a1, r.word(5), sigma),
+        requantise(b0, r.word(6), sigma),
+        requantise(b1, r.word(7), sigma),
     ]
 }
 
 /// An int8 network of the point robots' shape (≤ 2 inputs → 16 → 16 → 1) as fixed-size views of
-/// its file bytes, found by the loader: what [`net_2x16`] reads.
+/// its file bytes, read as words in place (the file lies 4-aligned), found by the loader: what
+/// [`net_2x16`] reads.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Net2x16<'a> {
     /// Per input: the state entry it reads and its quantisation map `(a, b)`.
     pub inputs: [(u8, f32, f32); 2],
     /// Each hidden layer's weight blocks, group records and LeakyReLU slope.
-    pub l1: (&'a [[u8; 16]; 4], &'a [[u8; 32]; 4], i32),
-    pub l2: (&'a [[u8; 16]; 32], &'a [[u8; 32]; 4], i32),
+    pub l1: (&'a [[u32; 4]; 4], &'a [[u32; 8]; 4], i32),
+    pub l2: (&'a [[u32; 4]; 32], &'a [[u32; 8]; 4], i32),
     /// The output layer's weights and bias.
     pub out: (&'a [u8; 16], i32),
 }
@@ -390,7 +448,7 @@ pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
 /// [`group_i8`] out of line, so that the eight groups of both layers share one copy of its loop
 /// (flash); its four outputs packed in a `u64` (returned in two registers, not through memory).
 #[inline(never)]
-fn group_fixed(w: &[[u8; 16]], r: &[u8; 32], sigma: i32, x: &[[i16; 2]; 8]) -> u64 {
+fn group_fixed(w: &[[u32; 4]], r: &[u32; 8], sigma: i32, x: &[[i16; 2]; 8]) -> u64 {
     let [a, b, c, d] = group_i8(w, r, sigma, x).map(|v| u64::from(v as u16));
     a | b << 16 | c << 32 | d << 48
 }
@@ -639,12 +697,15 @@ mod tests {
     #[test]
     fn weight_words_split_into_two_int8() {
         for w0 in -127..=127i32 {
-            for w1 in [-127i32, -1, 0, 1, 127] {
+            for w1 in -127..=127i32 {
                 let word = w0.wrapping_add(w1.wrapping_shl(24));
                 assert_eq!(split_word(word), (w0, w1));
-                let b = word.to_le_bytes();
-                assert_eq!(i32::from(b[0] as i8), w0);
-                assert_eq!(i32::from(b[3] as i8) - (w0 >> 31), w1);
+                let mut bytes = [0u8; 16];
+                bytes[4..8].copy_from_slice(&word.to_le_bytes());
+                let words: [u32; 4] = bytemuck::cast(bytes);
+                assert_eq!(Block::weights(&bytes, 1), (w0, w1));
+                assert_eq!(Block::weights(&words, 1), (w0, w1));
+                assert_eq!((bytes.word(1), words.word(1)), (word, word));
             }
         }
     }
@@ -678,9 +739,15 @@ mod tests {
             let want: [i32; 4] = core::array::from_fn(|c| {
                 bias[c] + (0..n2).map(|i| w[i][c] * i32::from(x[i])).sum::<i32>()
             });
+            // The same bytes as words in place (format v5's aligned sections).
+            let blocks: Vec<[u32; 4]> = words.iter().map(|&c| bytemuck::cast(c)).collect();
+            let rec_words: [u32; 8] = bytemuck::cast(rec);
             assert_eq!(dot_group(&words, &rec, xs), want);
-            assert_eq!(dot_group_bytes(&words, &rec, xs), want);
+            assert_eq!(dot_group_32(&words, &rec, xs), want);
             assert_eq!(dot_group_64(&words, &rec, xs), want);
+            assert_eq!(dot_group(&blocks, &rec_words, xs), want);
+            assert_eq!(dot_group_32(&blocks, &rec_words, xs), want);
+            assert_eq!(dot_group_64(&blocks, &rec_words, xs), want);
         }
     }
 

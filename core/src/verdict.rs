@@ -31,7 +31,7 @@ pub fn is_feasible_logit(logit: f32, threshold_logit: f32) -> bool {
     logit > threshold_logit
 }
 
-/// How the verdict in a file was made conservative (format v4).
+/// How the verdict in a file was made conservative (since format v4).
 ///
 /// The trainer's conservative verdict is an ensemble of `members` independently trained classifiers, each
 /// with a threshold calibrated on held-out demonstration states, distilled into the one network the file

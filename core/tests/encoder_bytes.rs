@@ -3,10 +3,15 @@
 //! and f32, and the CRC-32 and length of every file must equal the values recorded when this test was
 //! written (before the encoder was split into modules for issue 14). A refactor of the encoder must
 //! leave every byte unchanged; a deliberate format change updates `PINNED` and says why.
+//!
+//! Format 5 (4-aligned layer sections) only inserted the pads before each layer's `weights` and
+//! `channels`: `PINNED` still holds the format-4 files, and each format-5 file must become its pinned
+//! format-4 file byte for byte when its pads are removed and its header says version 4.
 
 mod common;
 
 use common::random_mlp::RandomMlp;
+use common::files::format_4_of;
 use pucl_core::format::crc32;
 use pucl_core::{encode_f32, encode_int8, encoded_len_bound, Metadata, VerdictInfo};
 
@@ -70,6 +75,7 @@ fn encoder_output_is_byte_identical_to_the_pinned_files() {
     let mut got = Vec::new();
     for (k, case) in CASES.iter().enumerate() {
         let (a, b) = encode(case, k % 2 == 0);
+        let (a, b) = (format_4_of(&a), format_4_of(&b));
         // The CRC-32 of everything before the trailer (a file's CRC over itself is a constant residue).
         let crc = |f: &[u8]| crc32(&f[..f.len() - 4]);
         got.push((a.len(), crc(&a), b.len(), crc(&b)));

@@ -3,7 +3,7 @@
 mod common;
 
 use common::circle;
-use common::files::{body, frame, sample_files};
+use common::files::{body, format_4_of, frame, sample_files};
 use common::reference::Verdict;
 use pucl_core::format::crc32;
 use pucl_core::{
@@ -27,7 +27,7 @@ fn golden_bytes_are_stable() {
     }
     // The header of the golden file, spelled out.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
-    assert_eq!(&g[..6], b"PUCL\x04\x00");
+    assert_eq!(&g[..6], b"PUCL\x05\x00");
     assert_eq!(
         u32::from_le_bytes(g[6..10].try_into().unwrap()) as usize,
         g.len() - 14
@@ -172,15 +172,15 @@ fn round_trip_of_fields() {
 #[test]
 fn wrong_version_and_magic() {
     let mut f = circle::encode_int8();
-    for version in [1, 2, 3] {
-        // Format versions 1 to 3 are not read any more.
+    for version in [1, 2, 3, 4] {
+        // Format versions 1 to 4 are not read any more.
         f[4] = version;
         assert_eq!(
             ConstraintModel::from_bytes(&f).err(),
             Some(ModelError::UnsupportedVersion)
         );
     }
-    f[4] = 5;
+    f[4] = 6;
     assert_eq!(
         ConstraintModel::from_bytes(&f).err(),
         Some(ModelError::UnsupportedVersion)
@@ -197,7 +197,7 @@ fn wrong_version_and_magic() {
 }
 
 /// A version-3 file (the body without fields 19–22) is refused with `UnsupportedVersion`, also when it is
-/// correctly framed and checksummed as version 3; behind a version-4 header its body is `Malformed`
+/// correctly framed and checksummed as version 3; behind the current header its body is `Malformed`
 /// (the verdict record is missing), as is a v4 body with part of the record or bytes after it.
 #[test]
 fn version_3_files_are_refused() {
@@ -225,7 +225,64 @@ fn version_3_files_are_refused() {
             );
         }
     }
-    // The shipped v3 golden file's successor: header version 4, 13 bytes longer than in v3.
+    // The shipped v3 golden file's successors: version 4 was 13 bytes longer than v3; version 5
+    // adds the six pads of its three layers (a length byte and 0–3 zeros each), 10 bytes here.
     let g = std::fs::read(circle::INT8_PATH).unwrap();
-    assert_eq!(g.len(), 188 + 13);
+    assert_eq!(g.len(), 188 + 13 + 10);
+    assert_eq!(format_4_of(&g).len(), 188 + 13);
+}
+
+/// A version-4 file (no pads before the layers' sections) is refused with `UnsupportedVersion`; its
+/// body behind a version-5 header is `Malformed` (a section's length is read as a pad length, or a
+/// section is not 4-aligned).
+#[test]
+fn version_4_files_are_refused() {
+    for file in sample_files() {
+        let v4 = format_4_of(&file);
+        assert_eq!(
+            ConstraintModel::from_bytes(&v4).err(),
+            Some(ModelError::UnsupportedVersion)
+        );
+        assert_eq!(
+            ConstraintModel::from_bytes(&frame(body(&v4))).err(),
+            Some(ModelError::Malformed)
+        );
+    }
+}
+
+/// The pads of format 5: a non-zero pad byte, or a pad one byte longer or shorter (the section
+/// then starts off a multiple of 4), is `Malformed`; every section of a valid file starts at a file
+/// offset that is a multiple of 4 (checked by `format_4_of`).
+#[test]
+fn pads_are_zero_and_align_each_section() {
+    for file in sample_files() {
+        let v4_body = body(&format_4_of(&file)).to_vec();
+        let b = body(&file).to_vec();
+        // The first byte where the two bodies differ is the first layer's first pad length.
+        let at = b.iter().zip(&v4_body).position(|(x, y)| x != y).unwrap();
+        let pad = usize::from(b[at]);
+        assert!(pad < 4, "pad length {pad}");
+        if pad > 0 {
+            let mut nonzero = b.clone();
+            nonzero[at + 1] = 1;
+            assert_eq!(
+                ConstraintModel::from_bytes(&frame(&nonzero)).err(),
+                Some(ModelError::Malformed)
+            );
+            let mut shorter = b.clone();
+            shorter.remove(at + 1);
+            shorter[at] -= 1;
+            assert_eq!(
+                ConstraintModel::from_bytes(&frame(&shorter)).err(),
+                Some(ModelError::Malformed)
+            );
+        }
+        let mut longer = b.clone();
+        longer.insert(at + 1, 0);
+        longer[at] += 1;
+        assert_eq!(
+            ConstraintModel::from_bytes(&frame(&longer)).err(),
+            Some(ModelError::Malformed)
+        );
+    }
 }

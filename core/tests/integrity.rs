@@ -119,7 +119,8 @@ fn differential_kernel_vs_reference_over_random_valid_files() {
 
 /// The same comparison for random models of the point robots' shape (one or two inputs, two hidden
 /// layers of sixteen channels), which `pucl-core` evaluates with its fixed-length kernel
-/// (`kernel::net_2x16`) instead of the general one: accumulators equal the reference's.
+/// (`kernel::net_2x16`) instead of the general one when the file lies 4-aligned: accumulators equal
+/// the reference's, and the general loop's on the same file one byte off.
 #[test]
 fn differential_fixed_shape_kernel_vs_reference() {
     let mut g = Rng(0x0216_1616);
@@ -128,17 +129,30 @@ fn differential_fixed_shape_kernel_vs_reference() {
         let n_in = 1 + f % 2;
         let m = reference::random_model_shaped(&mut g, n_in, &[16, 16]);
         let file = m.file();
-        let model = ConstraintModel::from_bytes(&file)
+        // The file at a 4-aligned address (the fixed kernel reads its words in place) and one byte
+        // further (the general layer loop reads its bytes): both must give the reference's answers.
+        let mut storage = vec![0u32; file.len().div_ceil(4) + 1];
+        let buf: &mut [u8] = bytemuck::cast_slice_mut(&mut storage);
+        buf[..file.len()].copy_from_slice(&file);
+        let model = ConstraintModel::from_bytes(&buf[..file.len()])
             .unwrap_or_else(|e| panic!("file {f}: a valid file is rejected ({e:?})"));
+        assert!(model.reads_words_in_place(), "file {f}");
+        let mut shifted = vec![0u32; file.len().div_ceil(4) + 1];
+        let sbuf: &mut [u8] = bytemuck::cast_slice_mut(&mut shifted);
+        sbuf[1..=file.len()].copy_from_slice(&file);
+        let off = ConstraintModel::from_bytes(&sbuf[1..=file.len()]).unwrap();
+        assert!(!off.reads_words_in_place(), "file {f}");
         for _ in 0..STATES_PER_FILE {
             let s = random_state(&mut g, &m);
             let acc = model.accumulator(&s).unwrap().unwrap();
             assert_eq!(acc as i64, m.accumulator(&s), "file {f} state {s:?}");
+            assert_eq!(off.accumulator(&s), Ok(Some(acc)), "file {f} state {s:?}");
             assert_eq!(
                 model.is_feasible(&s),
                 m.feasible(&s),
                 "file {f} state {s:?}"
             );
+            assert_eq!(off.is_feasible(&s), model.is_feasible(&s));
             states += 1;
         }
     }

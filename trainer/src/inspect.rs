@@ -181,7 +181,7 @@ pub fn describe(
     Ok(s)
 }
 
-/// The `verdict` line of [`describe`]: how the file's verdict was made conservative (format v4), e.g.
+/// The `verdict` line of [`describe`]: how the file's verdict was made conservative (since format v4), e.g.
 /// `verdict     conservative: 5 members, calibrated to keep 95.0 % of held-out demonstration states
 /// feasible (measured 96.2 %), members disagree on 3.1 % of the box`, or `verdict     plain (one model)`.
 /// Unknown (NaN) figures are said to be unknown.

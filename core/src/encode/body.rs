@@ -15,6 +15,7 @@ pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usiz
     for l in spec.layers {
         let g = l.out_dim.div_ceil(INT8_GROUP);
         n += 32
+            + 2 * (1 + 3)
             + (l.in_dim * l.out_dim * 4).max(g * (l.in_dim + 1) * 8)
             + (g * INT8_GROUP_LEN).max(4 * l.out_dim);
     }
@@ -23,14 +24,25 @@ pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usiz
     n + meta.state_names.iter().map(|s| s.len() + 5).sum::<usize>()
 }
 
-/// Writes `n` f32 values `f(0) .. f(n − 1)` as one little-endian byte string.
-fn put_f32s(w: &mut Writer<'_>, n: usize, f: impl Fn(usize) -> f32) -> Result<(), ModelError> {
-    w.put_bytes_with(n * 4, |region| {
+/// Writes `n` f32 values `f(0) .. f(n − 1)` as one little-endian byte string (a layer's aligned one
+/// if `aligned`).
+fn put_f32s(
+    w: &mut Writer<'_>,
+    aligned: bool,
+    n: usize,
+    f: impl Fn(usize) -> f32,
+) -> Result<(), ModelError> {
+    let fill = |region: &mut [u8]| {
         for (k, c) in region.chunks_exact_mut(4).enumerate() {
             c.copy_from_slice(&f(k).to_le_bytes());
         }
         Ok(())
-    })
+    };
+    if aligned {
+        w.put_aligned_bytes_with(n * 4, fill)
+    } else {
+        w.put_bytes_with(n * 4, fill)
+    }
 }
 
 /// Writes the body's head: kind, state dimension, inputs, normalisation, calibrated ranges, input
@@ -59,15 +71,15 @@ pub(super) fn put_head(
             v[k / 2].1
         }
     };
-    put_f32s(w, 2 * n_in, |k| {
+    put_f32s(w, false, 2 * n_in, |k| {
         if k % 2 == 0 {
             spec.mean[k / 2]
         } else {
             spec.scale[k / 2]
         }
     })?;
-    put_f32s(w, 2 * n_in, |k| pairs(range, k))?;
-    put_f32s(w, 2 * input_quant.len(), |k| pairs(input_quant, k))?;
+    put_f32s(w, false, 2 * n_in, |k| pairs(range, k))?;
+    put_f32s(w, false, 2 * input_quant.len(), |k| pairs(input_quant, k))?;
     w.put(&logit_scale)?;
     w.put(&(spec.layers.len() as u32))
 }
@@ -122,10 +134,10 @@ pub fn encode_f32(
     for l in spec.layers {
         w.put(&(l.out_dim as u32))?;
         w.put(&l.activation)?;
-        put_f32s(&mut w, l.in_dim * l.out_dim, |k| {
+        put_f32s(&mut w, true, l.in_dim * l.out_dim, |k| {
             l.weight(k / l.in_dim, k % l.in_dim)
         })?;
-        put_f32s(&mut w, l.out_dim, |o| l.bias(o))?;
+        put_f32s(&mut w, true, l.out_dim, |o| l.bias(o))?;
         w.put(&0u8)?;
     }
     put_tail(&mut w, spec, 0, 0.0, meta)?;

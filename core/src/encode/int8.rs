@@ -368,13 +368,13 @@ fn put_layer_weights(
     };
     if last {
         // Output layer: i8 weights and an i32 bias.
-        w.put_bytes_with(n, |region| {
+        w.put_aligned_bytes_with(n, |region| {
             for (i, byte) in region.iter_mut().enumerate() {
                 *byte = qw(0, i) as i8 as u8;
             }
             Ok(())
         })?;
-        w.put_bytes_with(INT8_OUTPUT_LEN, |r| {
+        w.put_aligned_bytes_with(INT8_OUTPUT_LEN, |r| {
             r.copy_from_slice(&c.q_b[0].to_le_bytes());
             Ok(())
         })
@@ -383,7 +383,7 @@ fn put_layer_weights(
         // W23(i+1), with Wcd(i) = w[c,i] + w[d,i]·2^24; an odd in_dim gets a zero input.
         let n2 = n.next_multiple_of(2);
         let groups = m.div_ceil(INT8_GROUP);
-        w.put_bytes_with(groups * n2 * 8, |region| {
+        w.put_aligned_bytes_with(groups * n2 * 8, |region| {
             for (kk, word) in region.chunks_exact_mut(4).enumerate() {
                 let (g, j, k) = (kk / (4 * n2 / 2), (kk / 4) % (n2 / 2), kk % 4);
                 let (i, c) = (2 * j + k / 2, INT8_GROUP * g + 2 * (k % 2));
@@ -500,7 +500,7 @@ fn put_group_records(
     mults: &[i32; MAX_WIDTH],
 ) -> Result<(), ModelError> {
     let groups = m.div_ceil(INT8_GROUP);
-    w.put_bytes_with(groups * INT8_GROUP_LEN, |region| {
+    w.put_aligned_bytes_with(groups * INT8_GROUP_LEN, |region| {
         for (g, rec) in region.chunks_exact_mut(INT8_GROUP_LEN).enumerate() {
             let bias = |c: usize| i64::from(if c < m { q_b[c] } else { 0 });
             let mult = |c: usize| if c < m { mults[c] } else { 0 };

@@ -5,7 +5,7 @@ use super::layer::{pair_biases, LayerView, EMPTY_LAYER};
 use super::ConstraintModel;
 use crate::format::{
     f32_at, i32_at, is_ratio, round_up_to_group, split_frame, Activation, ModelError, ModelKind,
-    Reader, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS,
+    Reader, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS,
     MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
 };
 use crate::kernel::{input_map, sigma_of, split_word, Net2x16};
@@ -76,7 +76,7 @@ impl<'a> ConstraintModel<'a> {
     }
 
     fn from_body(body: &'a [u8]) -> Result<ConstraintModel<'a>, ModelError> {
-        let mut r = Reader::new(body);
+        let mut r = Reader::new(body, HEADER_LEN);
         let kind = ModelKind::from_tag(r.take::<u8>()?).ok_or(ModelError::Malformed)?;
         let state_dim = r.count(MAX_STATE_DIM)?;
         let inputs = r.bytes()?;
@@ -147,8 +147,8 @@ impl<'a> ConstraintModel<'a> {
             if last && (out_dim != 1 || activation != Activation::Identity) {
                 return Err(ModelError::Malformed);
             }
-            let weights = r.bytes_exact(kind.weights_len(in_dim, out_dim, last))?;
-            let channels = r.bytes_exact(kind.channels_len(out_dim, last))?;
+            let weights = r.aligned_bytes_exact(kind.weights_len(in_dim, out_dim, last))?;
+            let channels = r.aligned_bytes_exact(kind.channels_len(out_dim, last))?;
             let shift: u8 = r.take()?;
             match kind {
                 ModelKind::F32 => {
@@ -327,16 +327,20 @@ fn net_2x16<'a>(
         (Some(&idx), Some(ab)) => (idx, f32_at(ab, 0), f32_at(ab, 4)),
         _ => (0, 0.0, 1024.5),
     };
+    // Words in place: the sections start at multiples of 4 in the file (format v5), so they are
+    // 4-aligned when the file is; otherwise the general layer loop reads the bytes (same verdict).
+    let blocks = |b: &'a [u8]| bytemuck::try_cast_slice::<u8, [u32; 4]>(b).ok();
+    let records = |b: &'a [u8]| bytemuck::try_cast_slice::<u8, [u32; 8]>(b).ok();
     Some(Net2x16 {
         inputs: [input(0), input(1)],
         l1: (
-            l1.weights.as_chunks::<16>().0.first_chunk::<4>()?,
-            l1.channels.as_chunks::<32>().0.first_chunk::<4>()?,
+            blocks(l1.weights)?.first_chunk::<4>()?,
+            records(l1.channels)?.first_chunk::<4>()?,
             l1.sigma,
         ),
         l2: (
-            l2.weights.as_chunks::<16>().0.first_chunk::<32>()?,
-            l2.channels.as_chunks::<32>().0.first_chunk::<4>()?,
+            blocks(l2.weights)?.first_chunk::<32>()?,
+            records(l2.channels)?.first_chunk::<4>()?,
             l2.sigma,
         ),
         out: (out.weights.first_chunk::<16>()?, out.bias),

@@ -215,7 +215,7 @@ impl<'a> ConstraintModel<'a> {
 
     /// The names of the state entries (empty when none were recorded).
     pub fn state_names(&self) -> StateNames<'a> {
-        let mut r = Reader::new(self.state_names);
+        let mut r = Reader::new(self.state_names, 0);
         let _ = r.take::<u32>();
         StateNames {
             reader: r,
@@ -247,6 +247,14 @@ impl<'a> ConstraintModel<'a> {
     /// from, their calibration and what the trainer measured ([`VerdictInfo::PLAIN`] for a plain model).
     pub fn verdict(&self) -> VerdictInfo {
         self.verdict
+    }
+
+    /// Whether [`is_feasible`](Self::is_feasible) runs the fixed kernel of the point robots' shape
+    /// (int8, ≤ 2 inputs → 16 → 16 → 1), which reads the weight sections as words in place: true for
+    /// such a model loaded from a 4-aligned buffer (`FORMAT.md`, "Alignment"). Other networks, and any
+    /// model in a buffer off a multiple of 4, take the general layer loop: the same verdicts, slower.
+    pub fn reads_words_in_place(&self) -> bool {
+        self.net_2x16.is_some()
     }
 }
 

@@ -179,6 +179,16 @@ fn bytes(out: &mut Vec<u8>, b: &[u8]) {
     out.extend_from_slice(b);
 }
 
+/// FORMAT.md "Layer" (v5): a layer's byte string behind the `pad` of zeros that puts its first byte at
+/// a file offset that is a multiple of 4 (the body starts at offset 10).
+fn aligned(out: &mut Vec<u8>, b: &[u8]) {
+    let mut len = Vec::new();
+    varint(&mut len, b.len() as u64);
+    let pad = (4 - (10 + out.len() + 1 + len.len()) % 4) % 4;
+    bytes(out, &vec![0; pad]);
+    bytes(out, b);
+}
+
 fn f32s(out: &mut Vec<u8>, v: impl IntoIterator<Item = f32>) {
     let b: Vec<u8> = v.into_iter().flat_map(f32::to_le_bytes).collect();
     bytes(out, &b);
@@ -187,7 +197,7 @@ fn f32s(out: &mut Vec<u8>, v: impl IntoIterator<Item = f32>) {
 /// The header, body and CRC of FORMAT.md "Frame".
 pub fn frame(body: &[u8]) -> Vec<u8> {
     let mut v = b"PUCL".to_vec();
-    v.extend_from_slice(&4u16.to_le_bytes());
+    v.extend_from_slice(&5u16.to_le_bytes());
     v.extend_from_slice(&(body.len() as u32).to_le_bytes());
     v.extend_from_slice(body);
     let crc = pucl_core::format::crc32(&v);
@@ -267,8 +277,8 @@ impl Model {
             }
             if last {
                 let w: Vec<u8> = l.w[0].iter().map(|&w| w as i8 as u8).collect();
-                bytes(&mut b, &w);
-                bytes(&mut b, &l.bias[0].to_le_bytes());
+                aligned(&mut b, &w);
+                aligned(&mut b, &l.bias[0].to_le_bytes());
                 b.push(0);
             } else {
                 let groups = l.out_dim.div_ceil(4);
@@ -290,7 +300,7 @@ impl Model {
                         }
                     }
                 }
-                bytes(&mut b, &words);
+                aligned(&mut b, &words);
                 let bias = |o: usize| i64::from(if o < l.out_dim { l.bias[o] } else { 0 });
                 let mult = |o: usize| if o < l.out_dim { l.mult[o] } else { 0 };
                 let mut recs = Vec::new();
@@ -304,7 +314,7 @@ impl Model {
                         recs.extend_from_slice(&mult(4 * g + k).to_le_bytes());
                     }
                 }
-                bytes(&mut b, &recs);
+                aligned(&mut b, &recs);
                 b.push(32);
             }
             in_dim = l.out_dim;
