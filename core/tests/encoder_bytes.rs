@@ -10,8 +10,8 @@
 
 mod common;
 
-use common::random_mlp::RandomMlp;
 use common::files::format_4_of;
+use common::random_mlp::RandomMlp;
 use pucl_core::format::crc32;
 use pucl_core::{encode_f32, encode_int8, encoded_len_bound, Metadata, VerdictInfo};
 

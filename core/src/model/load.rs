@@ -5,8 +5,8 @@ use super::layer::{pair_biases, LayerView, EMPTY_LAYER};
 use super::ConstraintModel;
 use crate::format::{
     f32_at, i32_at, is_ratio, round_up_to_group, split_frame, Activation, ModelError, ModelKind,
-    Reader, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS,
-    MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
+    Reader, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS,
+    MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
 };
 use crate::kernel::{input_map, sigma_of, split_word, Net2x16};
 use crate::verdict::{logit_f64, logit_scale_ok, threshold_int_of, threshold_logit, VerdictInfo};
