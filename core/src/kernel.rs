@@ -319,7 +319,8 @@ fn dot_group_host(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4]
     ]
 }
 
-/// ARMv6-M: the same sums with 32-bit multiplies, reading each int8 weight as a byte of its word.
+/// ARMv6-M: the same sums with 32-bit multiplies, each word's two int8 weights taken apart first
+/// (two bytes of the file's bytes, or the word read in place: [`Block::weights`]).
 #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
 #[inline(always)]
 fn dot_group(w: &[impl Block], r: &impl Record, x: &[[i16; 2]]) -> [i32; 4] {
