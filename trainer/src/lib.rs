@@ -41,6 +41,7 @@ pub mod sign;
 pub mod skip;
 pub mod train;
 pub mod trajectory;
+pub mod upgrade;
 pub mod validate;
 pub mod vote;
 

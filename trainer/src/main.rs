@@ -89,6 +89,16 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Rewrite a .pucl file of format version 4 as version 5 (this pucl's), without re-quantisation:
+    /// the same model and verdicts, each layer's weights 4-aligned (core/FORMAT.md); the result is
+    /// checked to load. A signed file must be upgraded unsigned and signed again.
+    Upgrade {
+        /// The version-4 .pucl file.
+        model: PathBuf,
+        /// Output file (default: the model file itself, replaced atomically).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Load a demonstration CSV and print each trajectory's start state and return.
     Demos {
         /// Environment: point-circle, point-obstacle or ant-wall.
@@ -404,8 +414,12 @@ fn margin_text(r: &pucl_trainer::conservative::VerdictReport) -> String {
 fn inspect(model: &std::path::Path, json: bool, key: Option<&std::path::Path>) -> Result<()> {
     let bytes = pucl_trainer::read::read_limited(model)?;
     let key = key.map(pucl_trainer::sign::read_public).transpose()?;
-    let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref())
-        .with_context(|| format!("'{}'", model.display()))?;
+    let text = pucl_trainer::inspect::describe(&bytes, json, key.as_ref()).with_context(|| {
+        match pucl_trainer::upgrade::hint(&bytes) {
+            Some(hint) => format!("'{}' ({hint})", model.display()),
+            None => format!("'{}'", model.display()),
+        }
+    })?;
     println!("{text}");
     if !json {
         if let Some(line) = pucl_trainer::inspect::evaluate_against_truth(&bytes) {
@@ -517,6 +531,23 @@ fn run(cli: Cli) -> Result<()> {
                 "signed {} (rollback counter {counter}) -> {}",
                 model.display(),
                 written.display()
+            );
+            Ok(())
+        }
+        Command::Upgrade { model, out } => {
+            let bytes = pucl_trainer::read::read_limited(&model)?;
+            let upgraded = pucl_trainer::upgrade::upgrade_v4(&bytes)
+                .with_context(|| format!("'{}'", model.display()))?;
+            let out = out.unwrap_or_else(|| model.clone());
+            pucl_trainer::atomic::write_atomic(&out, &upgraded)?;
+            println!(
+                "upgraded {} (format version {} -> {}, {} -> {} bytes) -> {}",
+                model.display(),
+                pucl_trainer::upgrade::FROM_VERSION,
+                pucl_core::FORMAT_VERSION,
+                bytes.len(),
+                upgraded.len(),
+                out.display()
             );
             Ok(())
         }

@@ -1,4 +1,5 @@
-//! `pucl keygen`, `pucl sign` and `pucl inspect --key` end to end, and inspect's refusal of large files.
+//! `pucl keygen`, `pucl sign` and `pucl inspect --key` end to end, and inspect's refusal of large files;
+//! `pucl upgrade` of a version-4 file.
 
 use std::path::Path;
 use std::process::Command;
@@ -82,4 +83,35 @@ fn keygen_sign_inspect() {
         !ok && err.lines().count() == 1 && err.contains("limit"),
         "{err}"
     );
+}
+
+/// A version-4 file: `inspect` refuses it with the hint, `upgrade` rewrites it in place as the
+/// version-5 golden file (byte for byte), and a second `upgrade` refuses it in one line.
+#[test]
+fn upgrade_a_version_4_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::copy(
+        root.join("tests/data/circle-handmade-v4.pucl"),
+        d.join("m.pucl"),
+    )
+    .unwrap();
+    let (ok, _, err) = pucl(d, &["inspect", "m.pucl"]);
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("pucl upgrade"),
+        "{err}"
+    );
+    let (ok, out, err) = pucl(d, &["upgrade", "m.pucl"]);
+    assert!(ok, "{err}");
+    assert!(out.contains("201 -> 211 bytes"), "{out}");
+    let golden = std::fs::read(root.join("../core/tests/data/circle-handmade.pucl")).unwrap();
+    assert_eq!(std::fs::read(d.join("m.pucl")).unwrap(), golden);
+    let (ok, _, err) = pucl(d, &["upgrade", "m.pucl"]);
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("already"),
+        "{err}"
+    );
+    let (ok, out, err) = pucl(d, &["inspect", "m.pucl"]);
+    assert!(ok && out.contains(".pucl v5"), "{out}{err}");
 }
