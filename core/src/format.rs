@@ -468,10 +468,9 @@ impl<'o> Writer<'o> {
     ) -> Result<(), ModelError> {
         // The pad's own length varint is one byte; the content starts after it, the pad and the
         // content's length varint.
-        let mut varint_len = 1;
-        while len >> (7 * varint_len) != 0 {
-            varint_len += 1;
-        }
+        // LEB128: one byte per 7 significant bits (at least one).
+        let bits = (usize::BITS - len.leading_zeros()) as usize;
+        let varint_len = 1 + bits.saturating_sub(1) / 7;
         let pad = (ALIGN - (self.pos + 1 + varint_len) % ALIGN) % ALIGN;
         self.put_bytes_with(pad, |r| {
             r.fill(0);
