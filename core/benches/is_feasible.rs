@@ -14,6 +14,8 @@
 #[path = "../tests/common/random_mlp.rs"]
 mod random_mlp;
 
+mod common;
+
 // The burn peer: pucl-core depends on burn (as a dev-dependency) on x86-64 only, so that its tests
 // built for AArch64 and run under QEMU (`scripts/test.sh`) need not build burn.
 #[cfg(target_arch = "x86_64")]
@@ -24,9 +26,9 @@ use pucl_core::{ConstraintModel, HostLanes, HostModel, StateError};
 use random_mlp::{RandomMlp, Rng};
 use std::hint::black_box;
 
-static OBSTACLE: &[u8] = include_bytes!("../../models/point-obstacle.pucl");
+static OBSTACLE: &[u8] = &common::OBSTACLE.0;
 static OBSTACLE_F32: &[u8] = include_bytes!("../../models/point-obstacle-f32.pucl");
-static CIRCLE: &[u8] = include_bytes!("../../models/point-circle.pucl");
+static CIRCLE: &[u8] = &common::CIRCLE.0;
 static CIRCLE_F32: &[u8] = include_bytes!("../../models/point-circle-f32.pucl");
 
 /// Number of states per `is_feasible_batch` call: a 64 × 64 grid.

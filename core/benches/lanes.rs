@@ -13,7 +13,7 @@ use pucl_core::{ConstraintModel, HostLanes, HostModel};
 use std::hint::black_box;
 use std::time::Instant;
 
-static CIRCLE: &[u8] = include_bytes!("../../models/point-circle.pucl");
+static CIRCLE: &[u8] = &common::CIRCLE.0;
 
 /// Nanoseconds per call of `n` one-state verdicts.
 #[inline(never)]

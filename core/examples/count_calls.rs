@@ -13,9 +13,6 @@ use std::hint::black_box;
 
 use pucl_core::{ConstraintModel, HostModel};
 
-static CIRCLE: &[u8] = include_bytes!("../../models/point-circle.pucl");
-static OBSTACLE: &[u8] = include_bytes!("../../models/point-obstacle.pucl");
-
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (Some(model), Some(mode), Some(n)) = (args.get(1), args.get(2), args.get(3)) else {
@@ -26,8 +23,16 @@ fn main() {
         eprintln!("count_calls: N must be a count, not '{n}'");
         std::process::exit(2);
     };
-    let bytes = if model == "pc" { CIRCLE } else { OBSTACLE };
+    let bytes = if model == "pc" {
+        &common::CIRCLE.0
+    } else {
+        &common::OBSTACLE.0
+    };
     let m = ConstraintModel::from_bytes(bytes).expect("the shipped model loads");
+    assert!(
+        m.reads_words_in_place(),
+        "the fixed kernel is the one counted"
+    );
     let host = HostModel::new(&m);
     let (states, grid) = (common::random_states(), common::grid());
     let mut out = vec![false; 64 * 64];

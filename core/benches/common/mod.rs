@@ -1,5 +1,20 @@
-//! The inputs the host benchmarks time (`benches/lanes.rs`) and the instruction counts run
-//! (`examples/count_calls.rs`, which includes this file by path).
+//! The inputs the host benchmarks time (`benches/lanes.rs`, `benches/is_feasible.rs`) and the
+//! instruction counts run (`examples/count_calls.rs`, which includes this file by path), and the
+//! shipped int8 models as a device holds them.
+// Each includer uses a part of this file.
+#![allow(dead_code)]
+
+/// A model file at a 4-aligned address, as a device holds it: the fixed kernel of the point robots'
+/// shape then reads its weight sections as words in place (`ConstraintModel::reads_words_in_place`;
+/// `include_bytes!` alone promises no alignment, so a timing could otherwise measure either path).
+#[repr(C, align(4))]
+pub struct Aligned<T: ?Sized>(pub T);
+
+/// The shipped Point-Circle int8 model, 4-aligned.
+pub static CIRCLE: &Aligned<[u8]> = &Aligned(*include_bytes!("../../../models/point-circle.pucl"));
+/// The shipped Point-Obstacle int8 model, 4-aligned.
+pub static OBSTACLE: &Aligned<[u8]> =
+    &Aligned(*include_bytes!("../../../models/point-obstacle.pucl"));
 
 /// 1,024 states uniform in `[-10, 10]³` from a fixed linear congruential stream.
 pub fn random_states() -> Vec<[f32; 3]> {
