@@ -346,7 +346,7 @@ impl<'a> Reader<'a> {
     pub(crate) fn new(bytes: &'a [u8], start: usize) -> Self {
         Reader {
             rest: bytes,
-            end: start + bytes.len(),
+            end: start.saturating_add(bytes.len()),
         }
     }
 
@@ -383,7 +383,8 @@ impl<'a> Reader<'a> {
         }
         let b = self.bytes_exact(len)?;
         // The content ends where the rest begins.
-        if (self.end - self.rest.len() - len).is_multiple_of(ALIGN) {
+        let at = self.end.saturating_sub(self.rest.len()).saturating_sub(len);
+        if at.is_multiple_of(ALIGN) {
             Ok(b)
         } else {
             Err(ModelError::Malformed)
