@@ -64,11 +64,7 @@ fn main() {
         "/// The key file the embedded models were signed with (relative to the repository root).\n\
          pub const KEY_PATH: &str = {shown_key:?};\n\
          /// Its Ed25519 public key: the firmware accepts only models signed with it.\n\
-         pub const PUBLIC_KEY: [u8; 32] = {public:?};\n\
-         /// A file held at a 4-aligned address: pucl-core then reads a model's weight sections as words in\n\
-         /// place (format 5 aligns them within the file).\n\
-         #[repr(C, align(4))]\n\
-         pub struct Aligned<const N: usize>(pub [u8; N]);\n"
+         pub const PUBLIC_KEY: [u8; 32] = {public:?};\n"
     );
     for (name, path) in [("CIRCLE", &circle), ("OBSTACLE", &obstacle)] {
         let shown = path.strip_prefix(&repo_root).unwrap_or(path).display().to_string();
@@ -79,11 +75,11 @@ fn main() {
         generated += &format!(
             "/// Path of the embedded model, relative to the repository root.\n\
              pub const {name}_PATH: &str = {shown:?};\n\
-             static {name}_ALIGNED: Aligned<{len}> = Aligned(*include_bytes!({abs:?}));\n\
-             /// The embedded model file, signed (the .pucl file followed by its signature trailer), 4-aligned.\n\
+             static {name}_ALIGNED: &pucl_core::Aligned<[u8]> = &pucl_core::Aligned(*include_bytes!({abs:?}));\n\
+             /// The embedded model file, signed (the .pucl file followed by its signature trailer), 4-aligned\n\
+             /// (pucl-core then reads its weight sections as words in place).\n\
              pub static {name}_SIGNED: &[u8] = &{name}_ALIGNED.0;\n",
-            abs = signed_path.display().to_string(),
-            len = signed.len()
+            abs = signed_path.display().to_string()
         );
     }
     fs::write(out_dir.join("models.rs"), generated).expect("write models.rs");

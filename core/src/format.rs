@@ -30,6 +30,16 @@ pub const TRAILER_LEN: usize = 4;
 /// at a 4-aligned address can be read a word at a time in place.
 pub const ALIGN: usize = 4;
 
+/// A model file held at an [`ALIGN`]-aligned address, e.g.
+/// `static MODEL: &Aligned<[u8]> = &Aligned(*include_bytes!("model.pucl"));` then
+/// `ConstraintModel::from_bytes(&MODEL.0)`: the fixed kernel of the point robots' shape then reads the
+/// file's weight sections as words in place (`ConstraintModel::reads_words_in_place`).
+/// `include_bytes!` alone promises no alignment.
+#[repr(C, align(4))]
+pub struct Aligned<T: ?Sized>(pub T);
+
+const _: () = assert!(core::mem::align_of::<Aligned<[u8; 0]>>() == ALIGN);
+
 /// Maximum number of layers (hidden layers plus the output layer).
 pub const MAX_LAYERS: usize = 8;
 /// Maximum number of neurons in any layer, and maximum fan-in of any neuron.

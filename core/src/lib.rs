@@ -19,8 +19,8 @@ pub use filter::{
     Choice, Clearance, Constraint, Decision, FromFn, FromMargin, Margin, SafetyFilter,
 };
 pub use format::{
-    Activation, ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS, MAX_STATE_DIM,
-    MAX_WIDTH,
+    Activation, Aligned, ModelError, ModelKind, FORMAT_VERSION, MAX_INPUTS, MAX_LAYERS,
+    MAX_STATE_DIM, MAX_WIDTH,
 };
 pub use model::{Channel, ConstraintModel, Layer, StateError, StateNames};
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]

@@ -145,7 +145,7 @@ fn load<'a>(name: &str, path: &str, signed: &'a [u8]) -> (Option<ConstraintModel
     let bytes = v.model;
     // build.rs embeds every model 4-aligned, so that pucl-core reads its weight sections as words in
     // place (format 5); a misaligned embedding would still work, only slower: refuse it here.
-    if bytes.as_ptr() as usize % 4 != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(pucl_core::format::ALIGN) {
         outln!("FAIL: model {} ({}) is not 4-aligned in flash", name, path);
         return (None, verify_stack);
     }

@@ -4,12 +4,10 @@
 // Each includer uses a part of this file.
 #![allow(dead_code)]
 
-/// A model file at a 4-aligned address, as a device holds it: the fixed kernel of the point robots'
-/// shape then reads its weight sections as words in place (`ConstraintModel::reads_words_in_place`;
-/// `include_bytes!` alone promises no alignment, so a timing could otherwise measure either path).
-#[repr(C, align(4))]
-pub struct Aligned<T: ?Sized>(pub T);
+use pucl_core::Aligned;
 
+// Held as a device holds them (`include_bytes!` alone promises no alignment, so a timing could
+// otherwise measure either kernel).
 /// The shipped Point-Circle int8 model, 4-aligned.
 pub static CIRCLE: &Aligned<[u8]> = &Aligned(*include_bytes!("../../../models/point-circle.pucl"));
 /// The shipped Point-Obstacle int8 model, 4-aligned.

@@ -3,7 +3,7 @@
 
 use super::spec::{FloatModelSpec, Metadata};
 use crate::format::{
-    finish_frame, ModelError, ModelKind, Writer, HEADER_LEN, INT8_GROUP, INT8_GROUP_LEN,
+    finish_frame, ModelError, ModelKind, Writer, ALIGN, HEADER_LEN, INT8_GROUP, INT8_GROUP_LEN,
     MAX_INPUTS, TRAILER_LEN,
 };
 
@@ -15,7 +15,8 @@ pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usiz
     for l in spec.layers {
         let g = l.out_dim.div_ceil(INT8_GROUP);
         n += 32
-            + 2 * (1 + 3)
+            // The two pads of a layer: a length byte and fewer than ALIGN zeros each.
+            + 2 * ALIGN
             + (l.in_dim * l.out_dim * 4).max(g * (l.in_dim + 1) * 8)
             + (g * INT8_GROUP_LEN).max(4 * l.out_dim);
     }
@@ -24,24 +25,18 @@ pub fn encoded_len_bound(spec: &FloatModelSpec<'_>, meta: &Metadata<'_>) -> usiz
     n + meta.state_names.iter().map(|s| s.len() + 5).sum::<usize>()
 }
 
-/// Writes `n` f32 values `f(0) .. f(n − 1)` as one little-endian byte string (a layer's aligned one
-/// if `aligned`).
-fn put_f32s(
-    w: &mut Writer<'_>,
-    aligned: bool,
-    n: usize,
-    f: impl Fn(usize) -> f32,
-) -> Result<(), ModelError> {
-    let fill = |region: &mut [u8]| {
+/// Writes `n` f32 values `f(0) .. f(n − 1)` as one little-endian byte string.
+fn put_f32s(w: &mut Writer<'_>, n: usize, f: impl Fn(usize) -> f32) -> Result<(), ModelError> {
+    w.put_bytes_with(n * 4, f32s(f))
+}
+
+/// The fill of a byte string of f32 values `f(0), f(1), …` (little-endian), for either framing.
+fn f32s(f: impl Fn(usize) -> f32) -> impl FnOnce(&mut [u8]) -> Result<(), ModelError> {
+    move |region| {
         for (k, c) in region.chunks_exact_mut(4).enumerate() {
             c.copy_from_slice(&f(k).to_le_bytes());
         }
         Ok(())
-    };
-    if aligned {
-        w.put_aligned_bytes_with(n * 4, fill)
-    } else {
-        w.put_bytes_with(n * 4, fill)
     }
 }
 
@@ -71,15 +66,15 @@ pub(super) fn put_head(
             v[k / 2].1
         }
     };
-    put_f32s(w, false, 2 * n_in, |k| {
+    put_f32s(w, 2 * n_in, |k| {
         if k % 2 == 0 {
             spec.mean[k / 2]
         } else {
             spec.scale[k / 2]
         }
     })?;
-    put_f32s(w, false, 2 * n_in, |k| pairs(range, k))?;
-    put_f32s(w, false, 2 * input_quant.len(), |k| pairs(input_quant, k))?;
+    put_f32s(w, 2 * n_in, |k| pairs(range, k))?;
+    put_f32s(w, 2 * input_quant.len(), |k| pairs(input_quant, k))?;
     w.put(&logit_scale)?;
     w.put(&(spec.layers.len() as u32))
 }
@@ -134,10 +129,11 @@ pub fn encode_f32(
     for l in spec.layers {
         w.put(&(l.out_dim as u32))?;
         w.put(&l.activation)?;
-        put_f32s(&mut w, true, l.in_dim * l.out_dim, |k| {
-            l.weight(k / l.in_dim, k % l.in_dim)
-        })?;
-        put_f32s(&mut w, true, l.out_dim, |o| l.bias(o))?;
+        w.put_aligned_bytes_with(
+            l.in_dim * l.out_dim * 4,
+            f32s(|k| l.weight(k / l.in_dim, k % l.in_dim)),
+        )?;
+        w.put_aligned_bytes_with(l.out_dim * 4, f32s(|o| l.bias(o)))?;
         w.put(&0u8)?;
     }
     put_tail(&mut w, spec, 0, 0.0, meta)?;
