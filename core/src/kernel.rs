@@ -138,6 +138,63 @@ pub(crate) fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
     y.clamp(ACT_MIN, ACT_MAX) as i16
 }
 
+/// A fixed-point multiplier with at most 8 significant bits, `m = m8·2^(31−s)` (`m8 < 2^8`,
+/// `s ≤ 31`), the form the quantiser gives every requantisation multiplier and slope (`FORMAT.md`,
+/// "Exact validation"): then `mul_hi_round(a, m)` is `((a·m8 >> s) + 1) >> 1` — one 32-bit multiply
+/// and two shifts instead of 64-bit arithmetic ([`mul_round_short`]; what ARMv6-M runs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct Short {
+    /// The significant bits, `m8 < 2^8`.
+    pub m8: u8,
+    /// `31 − k` for `m = m8·2^k`.
+    pub s: u8,
+}
+
+impl Short {
+    /// The short form of a multiplier `0 ≤ m < 2^31`, or `None` if it has more than 8 significant
+    /// bits.
+    pub(crate) fn of(m: i32) -> Option<Short> {
+        if m == 0 {
+            return Some(Short { m8: 0, s: 0 });
+        }
+        let k = m.trailing_zeros();
+        let m8 = u8::try_from(m >> k).ok()?;
+        let s = u8::try_from(31u32.checked_sub(k)?).ok()?;
+        (m > 0).then_some(Short { m8, s })
+    }
+
+    /// The short form of a slope in fixed point (`sigma_of`): [`Short::of`], and for the identity
+    /// (`σ = 2^31 − 1`, which leaves every `|t| ≤ 2^29` unchanged) `m8 = 1, s = 0`.
+    pub(crate) fn of_sigma(sigma: i32) -> Option<Short> {
+        if sigma == i32::MAX {
+            Some(Short { m8: 1, s: 0 })
+        } else {
+            Short::of(sigma)
+        }
+    }
+}
+
+/// [`mul_hi_round`]`(a, m)` for a short `m = m8·2^(31−s)` and `|a·m8| < 2^31`: with `x = a·m8`,
+/// `⌊(x·2^(31−s) + 2^31) / 2^32⌋ = ⌊(x + 2^s) / 2^(s+1)⌋ = ⌊(⌊x / 2^s⌋ + 1) / 2⌋` (floors nest).
+/// The loader's lane limit (`|a| < 2^23`) and `m8 < 2^8` bound `|x|` for the accumulator, and
+/// `|2t| < 2^23` for the slope's operand.
+#[inline(always)]
+pub(crate) fn mul_round_short(a: i32, q: Short) -> i32 {
+    ((a.wrapping_mul(i32::from(q.m8)) >> q.s) + 1) >> 1
+}
+
+/// [`requantise`] with short multiplier `q` and short slope `neg` ([`Short::of_sigma`]), bit for bit.
+#[inline(always)]
+pub(crate) fn requantise_short(acc: i32, q: Short, neg: Short) -> i16 {
+    let t = mul_round_short(acc, q);
+    let y = if acc < 0 {
+        mul_round_short(t.wrapping_shl(1), neg)
+    } else {
+        t
+    };
+    y.clamp(ACT_MIN, ACT_MAX) as i16
+}
+
 /// [`mul_hi_round`] lane by lane, for multipliers `m ≥ 0` and `|a| < 2^30`: with `A = 2a`,
 /// `⌊(a·m + 2^31) / 2^32⌋ = ⌊(⌊A·m / 2^32⌋ + 1) / 2⌋` (floors nest), and the signed high word
 /// `⌊A·m / 2^32⌋` is the unsigned one of `A mod 2^32` less `m` where `A < 0` (SSE2 has only the
@@ -410,19 +467,64 @@ pub(crate) struct Net2x16<'a> {
     pub l2: (&'a [[u32; 4]; 32], &'a [[u32; 8]; 4], i32),
     /// The output layer's weights and bias.
     pub out: (&'a [u8; 16], i32),
+    /// Both hidden layers' multipliers and slopes in short form, if every one has at most 8
+    /// significant bits (files of this encoder; found at load): ARMv6-M then requantises with
+    /// 32-bit multiplies ([`requantise_short`]).
+    pub short: Option<[ShortLayer; 2]>,
+}
+
+/// One hidden layer's requantisation in short form ([`Short`]), per group of four channels.
+pub(crate) type ShortLayer = [ShortGroup; 4];
+
+/// A channel group's four multipliers and its layer's slope in short form ([`Short`]; one group's
+/// whole requantisation behind one pointer, so that [`group_short`] takes its arguments in registers).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct ShortGroup {
+    pub m: [Short; 4],
+    pub neg: Short,
 }
 
 /// The output accumulator of `net` for a (validated) state: the inputs quantised as
 /// [`quantise_input`], two int8 hidden layers of sixteen channels (four groups each; the first on one
 /// input pair) through [`group_fixed`], then [`output_i8`] — the arithmetic of [`hidden_layer_i8`]
-/// with every length fixed and no layer or scratch bookkeeping.
+/// with every length fixed and no layer or scratch bookkeeping. On ARMv6-M a network with short
+/// multipliers takes [`group_short`] instead (the same values, see [`net_2x16_short`]).
 #[inline(always)]
 pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
+    #[cfg(all(target_arch = "arm", not(target_has_atomic = "32")))]
+    if let Some(short) = &net.short {
+        return net_2x16_short(net, short, state);
+    }
+    let (s1, s2) = (net.l1.2, net.l2.2);
+    net_2x16_with(net, state, |layer, _, w, r, x| {
+        group_fixed(w, r, if layer == 0 { s1 } else { s2 }, x)
+    })
+}
+
+/// [`net_2x16`] with the short requantisation of `short` ([`group_short`]); equal to the general one
+/// for a network whose multipliers and slopes these are (a test compares them).
+#[inline(always)]
+#[allow(dead_code)] // ARMv6-M runs it; the tests compare it on every target
+pub(crate) fn net_2x16_short(net: &Net2x16<'_>, short: &[ShortLayer; 2], state: &[f32]) -> i32 {
+    net_2x16_with(net, state, |layer, g, w, r, x| {
+        group_short(w, r, &short[layer & 1][g & 3], x)
+    })
+}
+
+/// The body of [`net_2x16`], with `group(layer, g, weights, record, inputs)` the packed outputs of
+/// group `g` of hidden layer `layer` (0 or 1).
+#[inline(always)]
+fn net_2x16_with(
+    net: &Net2x16<'_>,
+    state: &[f32],
+    group: impl Fn(usize, usize, &[[u32; 4]], &[u32; 8], &[[i16; 2]; 8]) -> u64,
+) -> i32 {
     let Net2x16 {
         inputs,
         l1,
         l2,
         out: (out_w, out_b),
+        ..
     } = *net;
     let q = |(idx, a, b): (u8, f32, f32)| {
         quantise_input(state.get(usize::from(idx)).copied().unwrap_or(0.0), a, b)
@@ -431,16 +533,20 @@ pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
     // The first layer's one pair, padded to the second layer's eight (only the first is read).
     let mut x1 = [[0i16; 2]; 8];
     x1[0] = inputs.map(q);
-    for ((y, w), r) in y1.iter_mut().zip(l1.0.as_chunks::<1>().0).zip(l1.1) {
-        *y = unpack4(group_fixed(w, r, l1.2, &x1));
+    for (g, (y, (w, r))) in y1
+        .iter_mut()
+        .zip(l1.0.as_chunks::<1>().0.iter().zip(l1.1))
+        .enumerate()
+    {
+        *y = unpack4(group(0, g, w, r, &x1));
     }
     let (x2, _) = y1.as_flattened().as_chunks::<2>();
     let x2 = x2.first_chunk::<8>().unwrap_or(&[[0; 2]; 8]);
     // The output layer's products summed as each group of the second layer is done.
     let mut acc = out_b;
     let (ow, _) = out_w.as_chunks::<4>();
-    for ((w, r), ow) in l2.0.as_chunks::<8>().0.iter().zip(l2.1).zip(ow) {
-        let y = unpack4(group_fixed(w, r, l2.2, x2));
+    for (g, ((w, r), ow)) in l2.0.as_chunks::<8>().0.iter().zip(l2.1).zip(ow).enumerate() {
+        let y = unpack4(group(1, g, w, r, x2));
         acc = output_i8(ow, acc, &y);
     }
     acc
@@ -451,6 +557,21 @@ pub(crate) fn net_2x16(net: &Net2x16<'_>, state: &[f32]) -> i32 {
 #[inline(never)]
 fn group_fixed(w: &[[u32; 4]], r: &[u32; 8], sigma: i32, x: &[[i16; 2]; 8]) -> u64 {
     let [a, b, c, d] = group_i8(w, r, sigma, x).map(|v| u64::from(v as u16));
+    a | b << 16 | c << 32 | d << 48
+}
+
+/// [`group_fixed`] with short multipliers `q` and slope `neg` ([`requantise_short`]).
+#[inline(never)]
+#[allow(dead_code)] // ARMv6-M runs it; the tests compare it on every target
+fn group_short(w: &[[u32; 4]], r: &[u32; 8], q: &ShortGroup, x: &[[i16; 2]; 8]) -> u64 {
+    let [a0, a1, b0, b1] = dot_group(w, r, x);
+    let [a, b, c, d] = [
+        requantise_short(a0, q.m[0], q.neg),
+        requantise_short(a1, q.m[1], q.neg),
+        requantise_short(b0, q.m[2], q.neg),
+        requantise_short(b1, q.m[3], q.neg),
+    ]
+    .map(|v| u64::from(v as u16));
     a | b << 16 | c << 32 | d << 48
 }
 
@@ -531,6 +652,25 @@ pub(crate) fn input_map(
         a,
         b,
     })
+}
+
+/// The slope an int8 file stores for a LeakyReLU of slope `slope ∈ [0, 1]`: the largest value
+/// `≤ slope` whose fixed-point form [`sigma_of`] has at most 8 significant bits ([`Short::of_sigma`];
+/// e.g. 0.01 → 163·2^-14 ≈ 0.0099487), so that ARMv6-M applies it with a 32-bit multiply. Rounded
+/// down, so that no negative activation reaches further than the float slope's; 0, 1 and every
+/// slope `k·2^-e` with `k < 2^8` are kept.
+pub(crate) fn short_slope(slope: f32) -> f32 {
+    if slope.is_nan() || slope <= 0.0 || slope >= 1.0 {
+        return slope;
+    }
+    let sigma = f64::from(slope) * 2147483648.0;
+    // The exponent k that leaves 8 significant bits: sigma / 2^k < 2^8 (exact: powers of two).
+    let mut k = 0;
+    while libm::ldexp(sigma, -k) >= 256.0 {
+        k += 1;
+    }
+    let short = libm::floor(libm::ldexp(sigma, -k)) * libm::ldexp(1.0, k);
+    (short * libm::ldexp(1.0, -31)) as f32
 }
 
 /// `slope · 2^31`, rounded, at most `2^31 − 1` (what the loader computes from the stored f32 slope).
@@ -749,6 +889,150 @@ mod tests {
             assert_eq!(dot_group(&blocks, &rec_words, xs), want);
             assert_eq!(dot_group_32(&blocks, &rec_words, xs), want);
             assert_eq!(dot_group_64(&blocks, &rec_words, xs), want);
+        }
+    }
+
+    /// Every short multiplier (`m8 < 2^8`, any power of two, `m < 2^31`) and short slope requantises
+    /// as the general path, bit for bit, over the loader's whole accumulator range.
+    #[test]
+    fn short_requantisation_is_requantise() {
+        let mut g = Lcg(23);
+        let limit = crate::format::LANE_LIMIT;
+        let shorts: Vec<i32> = (0..256i64)
+            .flat_map(|m8| (0..32).map(move |k| m8 << k))
+            .filter(|&m| m < 1 << 31)
+            .map(|m| m as i32)
+            .collect();
+        let sigmas = [
+            0,
+            sigma_of(1.0),
+            sigma_of(short_slope(0.01)),
+            sigma_of(0.25),
+            163 << 17,
+            255 << 23,
+            1,
+        ];
+        for &sigma in &sigmas {
+            let neg = Short::of_sigma(sigma).expect("short slope");
+            for &m in &shorts {
+                let q = Short::of(m).expect("short multiplier");
+                assert_eq!(i64::from(q.m8) << (31 - q.s), i64::from(m));
+                for k in 0..40 {
+                    let acc = match k {
+                        0 => limit - 1,
+                        1 => -(limit - 1),
+                        2 => 0,
+                        3 => -1,
+                        _ => g.next() % limit,
+                    };
+                    assert_eq!(
+                        requantise_short(acc, q, neg),
+                        requantise(acc, m, sigma),
+                        "acc {acc} m {m} sigma {sigma}"
+                    );
+                }
+            }
+        }
+        // Multipliers with more than 8 significant bits have no short form.
+        assert_eq!(Short::of(257), None);
+        assert_eq!(Short::of(0x1FF << 20), None);
+        assert_eq!(Short::of(-1), None);
+        assert_eq!(Short::of_sigma(sigma_of(0.01)), None);
+        assert_eq!(Short::of(255 << 23), Some(Short { m8: 255, s: 8 }));
+    }
+
+    /// A slope rounded to a short fixed-point slope: the nearest, and exactly what the loader computes.
+    #[test]
+    fn short_slopes_are_short_and_near() {
+        for slope in [
+            0.0f32, 0.01, 0.02, 0.1, 0.2, 0.3, 0.5, 0.999, 0.9999, 1.0, 1e-9, 3e-7,
+        ] {
+            let s = short_slope(slope);
+            assert!((0.0..=1.0).contains(&s), "{slope} -> {s}");
+            assert!(Short::of_sigma(sigma_of(s)).is_some(), "{slope} -> {s}");
+            assert!(
+                s <= slope && slope - s <= slope / 128.0 + 2f32.powi(-31),
+                "{slope} -> {s}"
+            );
+        }
+        assert_eq!(short_slope(0.01), 163.0 / 16384.0);
+        assert_eq!(short_slope(0.25), 0.25);
+        assert_eq!(short_slope(1.0), 1.0);
+    }
+
+    /// The fixed network with the short requantisation (ARMv6-M) gives the general kernel's output
+    /// accumulator for random networks with short multipliers and random states.
+    #[test]
+    fn fixed_network_short_is_the_general_one() {
+        let mut g = Lcg(31);
+        for round in 0..200 {
+            let weight = |g: &mut Lcg| -> u32 {
+                let (a, b) = (g.next() % 128, g.next() % 128);
+                a.wrapping_add(b.wrapping_shl(24)) as u32
+            };
+            let short_m = |g: &mut Lcg| -> i32 {
+                let (m8, k) = ((g.next() & 0xFF) as i64, (g.next() & 31) as i64);
+                let mut m = (m8 << k) >> (round % 3);
+                while m >= 1 << 31 {
+                    m >>= 1;
+                }
+                m as i32
+            };
+            let record = |g: &mut Lcg| -> [u32; 8] {
+                let bias: [i64; 4] = core::array::from_fn(|_| i64::from(g.next() % 2048));
+                let mut r = [0u32; 8];
+                for p in 0..2 {
+                    let init = (bias[2 * p] + (1 << 23)) + (bias[2 * p + 1] << 24);
+                    r[2 * p] = init as u32;
+                    r[2 * p + 1] = (init >> 32) as u32;
+                }
+                for m in &mut r[4..] {
+                    *m = short_m(g) as u32;
+                }
+                r
+            };
+            let w1: [[u32; 4]; 4] =
+                core::array::from_fn(|_| core::array::from_fn(|_| weight(&mut g)));
+            let w2: [[u32; 4]; 32] =
+                core::array::from_fn(|_| core::array::from_fn(|_| weight(&mut g)));
+            let r1: [[u32; 8]; 4] = core::array::from_fn(|_| record(&mut g));
+            let r2: [[u32; 8]; 4] = core::array::from_fn(|_| record(&mut g));
+            let out: [u8; 16] = core::array::from_fn(|_| (g.next() % 128) as i8 as u8);
+            let slope = [0.0, 0.01, 0.25, 1.0][round % 4];
+            let sigma = sigma_of(short_slope(slope));
+            let layer = |r: &[[u32; 8]; 4]| {
+                let mut l = ShortLayer::default();
+                for (grp, r) in l.iter_mut().zip(r) {
+                    grp.neg = Short::of_sigma(sigma).expect("short");
+                    for (q, &w) in grp.m.iter_mut().zip(&r[4..]) {
+                        *q = Short::of(w as i32).expect("short");
+                    }
+                }
+                l
+            };
+            let short = [layer(&r1), layer(&r2)];
+            let net = Net2x16 {
+                inputs: [(0, 40.0, 1024.5), (1, 37.0, 1000.0)],
+                l1: (&w1, &r1, sigma),
+                l2: (&w2, &r2, sigma),
+                out: (&out, g.next() % 1000),
+                short: Some(short),
+            };
+            for _ in 0..50 {
+                let state = [
+                    (g.next() % 3000) as f32 / 100.0,
+                    (g.next() % 3000) as f32 / 100.0,
+                ];
+                let general = net_2x16_with(&net, &state, |layer, _, w, r, x| {
+                    let _ = layer;
+                    group_fixed(w, r, sigma, x)
+                });
+                assert_eq!(
+                    net_2x16_short(&net, &short, &state),
+                    general,
+                    "round {round}"
+                );
+            }
         }
     }
 

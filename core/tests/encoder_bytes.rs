@@ -7,6 +7,11 @@
 //! Format 5 (4-aligned layer sections) only inserted the pads before each layer's `weights` and
 //! `channels`: `PINNED` still holds the format-4 files, and each format-5 file must become its pinned
 //! format-4 file byte for byte when its pads are removed and its header says version 4.
+//!
+//! Session 25 changed the int8 quantiser deliberately (no format change): every requantisation
+//! multiplier is rounded down to 8 significant bits and every LeakyReLU slope of an int8 file to a
+//! short fixed-point slope (`kernel::Short`, FORMAT.md "Exact validation"), so the int8 CRC-32s were
+//! re-pinned from the new encoder's output (lengths unchanged); the f32 files are unchanged.
 
 mod common;
 
@@ -32,14 +37,14 @@ const CASES: [Case; 8] = [
 /// `(int8 length, int8 CRC-32, f32 length, f32 CRC-32)` per case, recorded before the refactor (the
 /// CRC-32 each file stores, i.e. of all its bytes but the trailer).
 const PINNED: [(usize, u32, usize, u32); 8] = [
-    (0x446, 0x36bb_ae19, 0x61a, 0x14fa_daca),
-    (0x3ea, 0x588c_4c11, 0x5c7, 0x35d4_22c6),
-    (0x181, 0xaa34_e559, 0x15f, 0x99fb_facc),
-    (0x132, 0x0873_8493, 0x109, 0x745e_3b67),
-    (0xaad, 0x8f32_8caa, 0x11b2, 0x3c66_570c),
-    (0x134, 0xead4_ca7b, 0x120, 0x5d61_6897),
-    (0x176, 0x1bd6_173c, 0xff, 0x38dd_5c3c),
-    (0x4c2, 0x5dc6_3dc4, 0x645, 0x5b84_d0c1),
+    (0x446, 0x5a29_86d9, 0x61a, 0x14fa_daca),
+    (0x3ea, 0xfc09_151c, 0x5c7, 0x35d4_22c6),
+    (0x181, 0x0cec_3eab, 0x15f, 0x99fb_facc),
+    (0x132, 0xb05c_556b, 0x109, 0x745e_3b67),
+    (0xaad, 0xc746_83ac, 0x11b2, 0x3c66_570c),
+    (0x134, 0x9078_da49, 0x120, 0x5d61_6897),
+    (0x176, 0xc820_c0e6, 0xff, 0x38dd_5c3c),
+    (0x4c2, 0x6ee3_f995, 0x645, 0x5b84_d0c1),
 ];
 
 fn encode(case: &Case, verdict: bool) -> (Vec<u8>, Vec<u8>) {
@@ -82,5 +87,47 @@ fn encoder_output_is_byte_identical_to_the_pinned_files() {
     }
     for (k, (g, p)) in got.iter().zip(PINNED).enumerate() {
         assert_eq!(*g, p, "case {k} {:?}: got {got:x?}", CASES[k]);
+    }
+}
+
+/// The quantiser writes short multipliers and slopes (at most 8 significant bits: what ARMv6-M
+/// requantises with 32-bit multiplies): every hidden multiplier of every pinned case, and the fixed
+/// kernel of the point robots' shape finds them so.
+#[test]
+fn the_encoder_writes_short_multipliers() {
+    let short = |m: u32| m == 0 || (m >> m.trailing_zeros()) < 256;
+    for (k, case) in CASES.iter().enumerate() {
+        let (a, _) = encode(case, false);
+        let mut storage = vec![0u32; a.len().div_ceil(4)];
+        let buf: &mut [u8] = bytemuck::cast_slice_mut(&mut storage);
+        buf[..a.len()].copy_from_slice(&a);
+        let model = pucl_core::ConstraintModel::from_bytes(&buf[..a.len()]).expect("loads");
+        for l in 0..model.layer_count() - 1 {
+            let (_, _, act) = model.layer_shape(l).expect("layer");
+            let sigma = (f64::from(act.negative_slope()) * 2147483648.0).round() as u32;
+            assert!(
+                short(sigma) || sigma >= 0x7FFF_FFFF,
+                "case {k} layer {l}: slope {act:?}"
+            );
+            let layer = model.layer(l).expect("layer");
+            for o in 0..layer.out_dim() {
+                let Some(pucl_core::Channel::Int8 { mult, .. }) = layer.channel(o) else {
+                    panic!("case {k}: not an int8 channel");
+                };
+                assert!(
+                    short(mult as u32),
+                    "case {k} layer {l}: multiplier {mult:#x}"
+                );
+            }
+        }
+        // The fixed kernel's shape (≤ 2 inputs → 16 → 16 → 1) reads the words in place (aligned).
+        assert_eq!(
+            model.has_short_multipliers(),
+            model.reads_words_in_place(),
+            "case {k}"
+        );
+        if k == 1 {
+            assert!(model.has_short_multipliers(), "the shipped models' shape");
+        }
     }
 }

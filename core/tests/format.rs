@@ -78,9 +78,15 @@ fn round_trip_of_fields() {
         assert_eq!(m.threshold(), circle::D);
         assert!((m.logit_threshold() - (1.0f32 / 3.0).ln()).abs() < 1e-6);
         assert_eq!(m.layer_count(), 2);
+        // An int8 file stores the slope rounded down to a short fixed-point slope (204·2^-11).
+        let slope = if kind == ModelKind::Int8 {
+            0.099609375
+        } else {
+            0.1
+        };
         assert_eq!(
             m.layer_shape(0),
-            Some((2, 2, Activation::LeakyRelu { slope: 0.1 }))
+            Some((2, 2, Activation::LeakyRelu { slope }))
         );
         assert_eq!(m.layer_shape(1), Some((2, 1, Activation::Identity)));
         assert_eq!(m.layer_shape(2), None);

@@ -157,11 +157,12 @@ fn load<'a>(name: &str, path: &str, signed: &'a [u8]) -> (Option<ConstraintModel
         }
     };
     outln!(
-        "MODEL {} path={} bytes={} words_in_place={} kind={:?} env={} seed={} state_dim={} inputs={:?} threshold={} float_iou={} quant_iou={} agreement={}",
+        "MODEL {} path={} bytes={} words_in_place={} short_multipliers={} kind={:?} env={} seed={} state_dim={} inputs={:?} threshold={} float_iou={} quant_iou={} agreement={}",
         name,
         path,
         bytes.len(),
         model.reads_words_in_place(),
+        model.has_short_multipliers(),
         model.kind(),
         model.env(),
         model.seed(),

@@ -174,11 +174,13 @@ mod tests {
 
     const V4_INT8: &[u8] = include_bytes!("../tests/data/circle-handmade-v4.pucl");
     const V4_F32: &[u8] = include_bytes!("../tests/data/circle-handmade-f32-v4.pucl");
-    const V5_INT8: &[u8] = include_bytes!("../../core/tests/data/circle-handmade.pucl");
+    /// Session 24's int8 golden (format 5; session 25's quantiser writes short multipliers, so the
+    /// current golden is a different quantisation of the same model).
+    const V5_INT8: &[u8] = include_bytes!("../tests/data/circle-handmade-v5.pucl");
     const V5_F32: &[u8] = include_bytes!("../../core/tests/data/circle-handmade-f32.pucl");
 
-    /// The hand-made golden files as version 4 (session 23's) become this version's goldens, which
-    /// `pucl-core`'s encoder writes: byte for byte.
+    /// The hand-made golden files as version 4 (session 23's) become session 24's version-5 goldens,
+    /// which `pucl-core`'s encoder wrote from the same quantisation: byte for byte.
     #[test]
     fn version_4_goldens_become_the_version_5_goldens() {
         assert_eq!(upgrade_v4(V4_INT8).unwrap(), V5_INT8);

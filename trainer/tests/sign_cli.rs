@@ -86,7 +86,8 @@ fn keygen_sign_inspect() {
 }
 
 /// A version-4 file: `inspect` refuses it with the hint, `upgrade` rewrites it in place as the
-/// version-5 golden file (byte for byte), and a second `upgrade` refuses it in one line.
+/// version-5 golden file of session 24 (byte for byte: the same quantisation), and a second
+/// `upgrade` refuses it in one line.
 #[test]
 fn upgrade_a_version_4_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -105,7 +106,7 @@ fn upgrade_a_version_4_file() {
     let (ok, out, err) = pucl(d, &["upgrade", "m.pucl"]);
     assert!(ok, "{err}");
     assert!(out.contains("201 -> 211 bytes"), "{out}");
-    let golden = std::fs::read(root.join("../core/tests/data/circle-handmade.pucl")).unwrap();
+    let golden = std::fs::read(root.join("tests/data/circle-handmade-v5.pucl")).unwrap();
     assert_eq!(std::fs::read(d.join("m.pucl")).unwrap(), golden);
     let (ok, _, err) = pucl(d, &["upgrade", "m.pucl"]);
     assert!(

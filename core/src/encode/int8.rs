@@ -16,12 +16,13 @@
 use super::body::{put_head, put_tail};
 use super::ranges::pre_activation_ranges;
 use super::spec::{FloatLayer, FloatModelSpec, Metadata};
+use crate::format::Activation;
 use crate::format::{
     finish_frame, round_up_to_group, ModelError, ModelKind, Writer, HEADER_LEN, HIDDEN_SHIFT,
     INT8_GROUP, INT8_GROUP_LEN, INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_SCRATCH,
     MAX_WIDTH,
 };
-use crate::kernel::{input_map, sigma_of, InputMap, Q_TARGET};
+use crate::kernel::{input_map, short_slope, sigma_of, InputMap, Short, Q_TARGET};
 use crate::verdict::{logit_f64, logit_scale_ok, threshold_int_of};
 
 /// Largest requantisation multiplier `M` (`M · 2^32` must stay below `2^31`).
@@ -358,7 +359,11 @@ fn put_layer_weights(
 ) -> Result<(), ModelError> {
     let (n, m) = (l.in_dim, l.out_dim);
     w.put(&(m as u32))?;
-    w.put(&l.activation)?;
+    w.put(&if last {
+        l.activation
+    } else {
+        int8_activation(l.activation)
+    })?;
     let qw = |o: usize, i: usize| -> i32 {
         if o < m {
             int8_weight(real_weight(l, x, o, i), c.u[o]) as i32
@@ -431,8 +436,12 @@ fn activation_scales(
             1.0
         };
         let so = (r / Q_TARGET).max(c.u[o] / M_MAX);
-        s_out[o] = so;
-        mult[o] = c.u[o] / so;
+        // The multiplier rounded down to 8 significant bits (a short multiplier, `kernel::Short`),
+        // and the activation scale it implies: s_out = u / M̂ ≥ so, so no activation moves nearer
+        // the clamp, and the requantisation has no multiplier error.
+        let m_hat = short_down(c.u[o] / so)?;
+        mult[o] = m_hat;
+        s_out[o] = c.u[o] / m_hat;
         m_max = m_max.max(mult[o]);
     }
     // Multipliers in units of 2^-32: m = round(M·2^32) < 2^31 since M ≤ M_MAX.
@@ -440,6 +449,39 @@ fn activation_scales(
         return Err(ModelError::LimitsExceeded);
     }
     Ok((s_out, mult))
+}
+
+/// The largest multiplier `M̂ ≤ mult` with at most 8 significant bits in units of `2^-32`
+/// (`M̂·2^32 = m8·2^k`, `m8 < 2^8`): what the loader finds as a `kernel::Short`, so that ARMv6-M
+/// requantises with one 32-bit multiply. `LimitsExceeded` if that is 0 (`mult < 2^-32`).
+fn short_down(mult: f64) -> Result<f64, ModelError> {
+    let units = mult * libm::ldexp(1.0, 32);
+    // The exponent k that leaves 8 significant bits: units / 2^k < 2^8 (exact: powers of two).
+    let mut k = 0;
+    while libm::ldexp(units, -k) >= 256.0 && k < 64 {
+        k += 1;
+    }
+    let m = libm::floor(libm::ldexp(units, -k)) * libm::ldexp(1.0, k);
+    let short = (1.0..2147483648.0)
+        .contains(&m)
+        .then(|| Short::of(m as i32))
+        .flatten();
+    match short {
+        Some(_) => Ok(m * libm::ldexp(1.0, -32)),
+        None => Err(ModelError::LimitsExceeded),
+    }
+}
+
+/// A hidden layer's activation as an int8 file stores it: a LeakyReLU's slope rounded to a short
+/// fixed-point slope (`kernel::short_slope`; the error bound accounts for the difference), the
+/// identity unchanged.
+fn int8_activation(a: Activation) -> Activation {
+    match a {
+        Activation::LeakyRelu { slope } => Activation::LeakyRelu {
+            slope: short_slope(slope),
+        },
+        Activation::Identity => Activation::Identity,
+    }
 }
 
 /// Step 6b: the fixed-point multipliers of hidden layer `l` and what the next layer knows about its
@@ -453,7 +495,8 @@ fn requantisation(
 ) -> Result<([i32; MAX_WIDTH], Inputs), ModelError> {
     let slope = l.activation.negative_slope() as f64;
     let act = |z: f64| if z >= 0.0 { z } else { z * slope };
-    let sigma = sigma_of(l.activation.negative_slope());
+    // The int8 file's slope (short, `int8_activation`); `slope` is the float model's.
+    let sigma = sigma_of(int8_activation(l.activation).negative_slope());
     let sig = sigma as f64 * libm::ldexp(1.0, -31);
     let unit = libm::ldexp(1.0, -32);
     let mut mults = [0i32; MAX_WIDTH];

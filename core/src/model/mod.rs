@@ -256,6 +256,14 @@ impl<'a> ConstraintModel<'a> {
     pub fn reads_words_in_place(&self) -> bool {
         self.net_2x16.is_some()
     }
+
+    /// Whether that fixed kernel found every hidden multiplier and slope *short* (at most 8
+    /// significant bits, as this crate's quantiser writes them: `FORMAT.md`, "Exact validation"), so
+    /// that ARMv6-M requantises with one 32-bit multiply per rounding instead of four 16×16-bit
+    /// products. False for other networks and for files of earlier encoders; no verdict changes.
+    pub fn has_short_multipliers(&self) -> bool {
+        self.net_2x16.is_some_and(|n| n.short.is_some())
+    }
 }
 
 /// Iterator over the recorded state names of a model.
