@@ -57,6 +57,22 @@ fn models() -> Vec<(String, Vec<u8>)> {
         v.push((format!("random {seed} int8"), int8));
         v.push((format!("random {seed} f32"), f32));
     }
+    // Files with arbitrary (long) multipliers and slopes, as earlier encoders wrote them: the
+    // general requantisation of every lane kind (the quantiser's short ones take the AVX-512
+    // batch's short path).
+    v.push((
+        "point-obstacle-long".into(),
+        // Session 24's shipped Point-Obstacle model, quantised before multipliers were short.
+        include_bytes!("data/point-obstacle-long.pucl").to_vec(),
+    ));
+    let mut g = common::random_mlp::Rng(0x1616);
+    for (k, hidden) in [&[16usize, 16][..], &[8][..], &[16, 8][..]]
+        .iter()
+        .enumerate()
+    {
+        let m = common::reference::random_model_shaped(&mut g, 1 + k % 2, hidden);
+        v.push((format!("reference {k} int8"), m.file()));
+    }
     v
 }
 

@@ -416,6 +416,12 @@ struct Table {
     weight_at: [usize; MAX_LAYERS],
     bias: [i32; MAX_LAYERS * MAX_SCRATCH],
     mult: [i32; MAX_LAYERS * MAX_SCRATCH],
+    /// Every hidden multiplier and slope in short form ([`kernel::Short`], as this crate's quantiser
+    /// writes them) with a shift `s ≤ 22`, or `None` (a file of an earlier encoder): per channel
+    /// `m8`, `2^s` and `s + 1` (beside `mult`), per layer the same of the doubled slope `2·σ8`. The
+    /// AVX-512 batch then requantises with 32-bit multiplies ([`ShortTable`]).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    short: Option<ShortTable>,
     /// Pair `p` of channel `c` of layer `l` at `weight_at[l] + ((c/8)·pairs[l] + p)·8 + c % 8`: per vector
     /// of eight channels its input pairs in a row.
     weights: [u32; MAX_LAYERS * MAX_LAYER_PAIRS],
@@ -443,6 +449,55 @@ struct Table {
     /// shape fits.
     #[cfg(target_arch = "aarch64")]
     neon: Option<neon::NeonNet>,
+}
+
+/// [`Table::short`]: the short forms of a table's multipliers (at the indices of `Table::mult`) and
+/// slopes, each as `(m8, 2^s, s + 1)`: [`kernel::mul_round_short`]`(a, q)` is then
+/// `(a·m8 + 2^s) >> (s + 1)` (the floors of `((a·m8 >> s) + 1) >> 1` merged), which does not wrap for
+/// `s ≤ 22`: `|a·m8| < 255·2^23 < 2^31 − 2^23` for an accumulator, `|t·2σ8| < 510·2^22` for the slope.
+#[derive(Clone, Debug)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct ShortTable {
+    m8: [i32; MAX_LAYERS * MAX_SCRATCH],
+    half: [i32; MAX_LAYERS * MAX_SCRATCH],
+    shift: [i32; MAX_LAYERS * MAX_SCRATCH],
+    /// Per layer `(2·σ8, 2^s, s + 1)` of its slope's short form.
+    neg: [(i32, i32, i32); MAX_LAYERS],
+}
+
+/// The largest shift [`ShortTable`] takes (see there).
+const SHORT_SHIFT_MAX: u8 = 22;
+
+impl ShortTable {
+    /// The short forms of `t`'s multipliers and slopes, or `None` if one has more than 8 significant
+    /// bits or a shift above [`SHORT_SHIFT_MAX`].
+    fn of(t: &Table) -> Option<ShortTable> {
+        let mut short = ShortTable {
+            m8: [0; MAX_LAYERS * MAX_SCRATCH],
+            half: [0; MAX_LAYERS * MAX_SCRATCH],
+            shift: [0; MAX_LAYERS * MAX_SCRATCH],
+            neg: [(0, 0, 0); MAX_LAYERS],
+        };
+        let form = |q: kernel::Short, m8: i32| {
+            (q.s <= SHORT_SHIFT_MAX).then_some((m8, 1 << q.s, i32::from(q.s) + 1))
+        };
+        let slots = short
+            .m8
+            .iter_mut()
+            .zip(&mut short.half)
+            .zip(&mut short.shift);
+        // The hidden layers' channels, which lie back to back from 0 (the rest of `mult` is unused).
+        let used: usize = t.channels.iter().take(t.hidden).sum();
+        for (((m8, half), shift), &m) in slots.zip(&t.mult).take(used) {
+            let q = kernel::Short::of(m)?;
+            (*m8, *half, *shift) = form(q, i32::from(q.m8))?;
+        }
+        for (neg, &sigma) in short.neg.iter_mut().zip(&t.sigma).take(t.hidden) {
+            let q = kernel::Short::of_sigma(sigma)?;
+            *neg = form(q, 2 * i32::from(q.m8))?;
+        }
+        Some(short)
+    }
 }
 
 /// Two i16 in one u32 lane: `lo` in the low half.
@@ -477,6 +532,7 @@ impl Table {
             weight_at: [0; MAX_LAYERS],
             bias: [0; MAX_LAYERS * MAX_SCRATCH],
             mult: [0; MAX_LAYERS * MAX_SCRATCH],
+            short: None,
             weights: [0; MAX_LAYERS * MAX_LAYER_PAIRS],
             hidden: m.layer_count.saturating_sub(1),
             out_pairs: 0,
@@ -549,6 +605,7 @@ impl Table {
                 *slot = at(&t.out_weights, p);
             }
         }
+        t.short = ShortTable::of(&t);
         t
     }
 
@@ -640,6 +697,7 @@ pub(super) const EMPTY_FIXED: FixedLayer<'static> = FixedLayer {
     bias: &[],
     mult: &[],
     sigma: 0,
+    short: None,
 };
 
 #[cfg(target_arch = "x86_64")]
@@ -654,6 +712,20 @@ pub(super) struct FixedLayer<'t> {
     pub mult: &'t [[i32; LANES]],
     /// The LeakyReLU slope in fixed point.
     pub sigma: i32,
+    /// The multipliers' and the slope's short forms ([`Table::short`]): `V` vectors of `m8` and of
+    /// shifts, and `(2·σ8, s)`.
+    pub short: Option<ShortFixed<'t>>,
+}
+
+/// A [`FixedLayer`]'s requantisation in short form ([`ShortTable`]: `(m8, 2^s, s + 1)` per channel
+/// and for the doubled slope).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ShortFixed<'t> {
+    pub m8: &'t [[i32; LANES]],
+    pub half: &'t [[i32; LANES]],
+    pub shift: &'t [[i32; LANES]],
+    pub neg: (i32, i32, i32),
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -681,11 +753,21 @@ impl Table {
         let rows = self.weights.get(w_at..w_at + vectors * pairs * LANES)?;
         let bias = self.bias.get(c_at..c_at + vectors * LANES)?;
         let mult = self.mult.get(c_at..c_at + vectors * LANES)?;
+        let short = self.short.as_ref().and_then(|t| {
+            let range = c_at..c_at + vectors * LANES;
+            Some(ShortFixed {
+                m8: t.m8.get(range.clone())?.as_chunks::<LANES>().0,
+                half: t.half.get(range.clone())?.as_chunks::<LANES>().0,
+                shift: t.shift.get(range)?.as_chunks::<LANES>().0,
+                neg: *t.neg.get(l)?,
+            })
+        });
         Some(FixedLayer {
             rows: rows.as_chunks::<LANES>().0,
             bias: bias.as_chunks::<LANES>().0,
             mult: mult.as_chunks::<LANES>().0,
             sigma,
+            short,
         })
     }
 }

@@ -226,6 +226,7 @@ impl Table {
             bias,
             mult,
             sigma,
+            ..
         }) = self.fixed_layer::<P, V>(l)
         else {
             return r;
@@ -670,6 +671,7 @@ impl Table {
             bias,
             mult,
             sigma,
+            ..
         }) = self.fixed_layer::<P, V>(l)
         else {
             return false;

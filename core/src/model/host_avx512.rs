@@ -120,6 +120,28 @@ fn requantise(simd: V4, acc: __m512i, m: __m512i, sigma2: __m512i) -> __m512i {
     simd.avx512f._mm512_max_epi32(t, negative)
 }
 
+/// The short requantisation's operands ([`ShortFixed`](super::ShortFixed)): `m8`, `2^s`
+/// broadcast, and `s + 1` as a shift count.
+type ShortLanes = (__m512i, __m512i, core::arch::x86_64::__m128i);
+
+/// [`kernel::mul_round_short`](crate::kernel::mul_round_short) of sixteen lanes,
+/// `(a·m8 + 2^s) >> (s + 1)` (exact for the table's shifts `s ≤ 22`, see `ShortTable`).
+#[inline(always)]
+fn mul_round_short(simd: V4, a: __m512i, (m8, half, shift): ShortLanes) -> __m512i {
+    let f = simd.avx512f;
+    f._mm512_sra_epi32(f._mm512_add_epi32(f._mm512_mullo_epi32(a, m8), half), shift)
+}
+
+/// [`requantise`] with short forms ([`kernel::requantise_short`](crate::kernel::requantise_short)):
+/// the multiplier `q` and the doubled slope `neg` (`t·2σ8 = 2t·σ8`), the LeakyReLU side as
+/// `max(t, round(t·slope))` as there.
+#[inline(always)]
+fn requantise_short(simd: V4, acc: __m512i, q: ShortLanes, neg: ShortLanes) -> __m512i {
+    let t = mul_round_short(simd, acc, q);
+    let negative = mul_round_short(simd, t, neg);
+    simd.avx512f._mm512_max_epi32(t, negative)
+}
+
 /// Where [`pair_lanes`] finds state `s`'s two channels after `packs`, which works per 128-bit
 /// block: block `b` holds the first operand's lanes `4b .. 4b + 4` as words `8b ..`, then the second's.
 const PAIR_WORDS: [i16; 2 * WIDE] = pair_words();
@@ -403,10 +425,17 @@ fn fixed_layer_avx512<const P: usize, const V: usize>(
         bias,
         mult,
         sigma,
+        short,
     } = *layer;
     let f = simd.avx512f;
     let (x, _) = x.split_at(P);
     let sigma2 = f._mm512_set1_epi32(2 * sigma.min(SIGMA_LIMIT - 1));
+    let (n8, nh, ns) = short.map_or((0, 0, 0), |s| s.neg);
+    let neg = (
+        f._mm512_set1_epi32(n8),
+        f._mm512_set1_epi32(nh),
+        simd.sse2._mm_cvtsi32_si128(ns),
+    );
     for (v, (b, m)) in bias.iter().zip(mult).enumerate().take(V) {
         let row = rows.get(v * P..v * P + P).unwrap_or(&[]);
         // Eight channels at a time, stage by stage (their chains are independent).
@@ -421,8 +450,22 @@ fn fixed_layer_avx512<const P: usize, const V: usize>(
             }
         }
         let mut ys = [f._mm512_setzero_si512(); LANES];
-        for ((yj, &a), &mj) in ys.iter_mut().zip(&acc).zip(m) {
-            *yj = requantise(simd, a, f._mm512_set1_epi32(mj), sigma2);
+        match short.and_then(|s| Some((s.m8.get(v)?, s.half.get(v)?, s.shift.get(v)?))) {
+            Some((m8, half, shift)) => {
+                for (k, (yj, &a)) in ys.iter_mut().zip(&acc).enumerate() {
+                    let q = (
+                        f._mm512_set1_epi32(m8[k % LANES]),
+                        f._mm512_set1_epi32(half[k % LANES]),
+                        simd.sse2._mm_cvtsi32_si128(shift[k % LANES]),
+                    );
+                    *yj = requantise_short(simd, a, q, neg);
+                }
+            }
+            None => {
+                for ((yj, &a), &mj) in ys.iter_mut().zip(&acc).zip(m) {
+                    *yj = requantise(simd, a, f._mm512_set1_epi32(mj), sigma2);
+                }
+            }
         }
         for (k, pair) in ys.as_chunks::<2>().0.iter().enumerate() {
             if let Some(yo) = y.get_mut(v * LANES / 2 + k) {
