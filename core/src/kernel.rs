@@ -128,13 +128,23 @@ pub(crate) fn mul_hi_round_16x16(a: i32, m: i32) -> i32 {
 /// (`sigma = 2^31 − 1`) gives `t' = t` for every `|t| ≤ 2^29`.
 #[inline(always)]
 pub(crate) fn requantise(acc: i32, m: i32, sigma: i32) -> i16 {
+    // [`activation`] spelled out: through it, LLVM schedules the Cortex-M4's group differently
+    // (1,035 instead of 1,009 instructions per verdict, `firmware-example/run.sh`).
     let t = mul_hi_round(acc, m);
-    // `m ≥ 0`: `acc < 0` gives `t ≤ 0`, and `t = 0` maps to 0 either way, so testing `acc` is testing `t`.
     let y = if acc < 0 {
         mul_hi_round(t.wrapping_shl(1), sigma)
     } else {
         t
     };
+    y.clamp(ACT_MIN, ACT_MAX) as i16
+}
+
+/// The activation of `t`, the rounded value of accumulator `acc`: where `acc < 0`, LeakyReLU's
+/// second rounding `slope(2t)`; then the clamp to 11 bits.
+#[inline(always)]
+fn activation(acc: i32, t: i32, slope: impl FnOnce(i32) -> i32) -> i16 {
+    // `m ≥ 0`: `acc < 0` gives `t ≤ 0`, and `t = 0` maps to 0 either way, so testing `acc` is testing `t`.
+    let y = if acc < 0 { slope(t.wrapping_shl(1)) } else { t };
     y.clamp(ACT_MIN, ACT_MAX) as i16
 }
 
@@ -186,13 +196,7 @@ pub(crate) fn mul_round_short(a: i32, q: Short) -> i32 {
 /// [`requantise`] with short multiplier `q` and short slope `neg` ([`Short::of_sigma`]), bit for bit.
 #[inline(always)]
 pub(crate) fn requantise_short(acc: i32, q: Short, neg: Short) -> i16 {
-    let t = mul_round_short(acc, q);
-    let y = if acc < 0 {
-        mul_round_short(t.wrapping_shl(1), neg)
-    } else {
-        t
-    };
-    y.clamp(ACT_MIN, ACT_MAX) as i16
+    activation(acc, mul_round_short(acc, q), |t2| mul_round_short(t2, neg))
 }
 
 /// [`mul_hi_round`] lane by lane, for multipliers `m ≥ 0` and `|a| < 2^30`: with `A = 2a`,
