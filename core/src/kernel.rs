@@ -6,7 +6,9 @@
 //! per channel a fixed-point multiplier `m·2^-32` with round-half-up (Cortex-M4: one `smmulr`) and the
 //! activation (LeakyReLU: negative values are multiplied by the slope and rounded again), clamped to
 //! 11 bits. On ARMv6-M (no 64-bit multiply) the same sums are formed with 32-bit multiplies and
-//! [`mul_hi_round`] uses 16×16-bit products; the results are bit-identical.
+//! [`mul_hi_round`] uses 16×16-bit products — or, for the *short* multipliers and slopes this crate's
+//! quantiser writes (8 significant bits, [`Short`]), one 32-bit multiply and two shifts
+//! ([`requantise_short`]); the results are bit-identical.
 //!
 //! Also here, because the loader and the encoder must compute them identically (`FORMAT.md`, "Exact
 //! validation"): the input quantisation map [`input_map`] and the slope in fixed point [`sigma_of`].
