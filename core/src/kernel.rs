@@ -476,6 +476,10 @@ pub(crate) struct Net2x16<'a> {
     /// Both hidden layers' multipliers and slopes in short form, if every one has at most 8
     /// significant bits (files of this encoder; found at load): ARMv6-M then requantises with
     /// 32-bit multiplies ([`requantise_short`]).
+    #[cfg_attr(
+        not(all(target_arch = "arm", not(target_has_atomic = "32"))),
+        allow(dead_code)
+    )]
     pub short: Option<[ShortLayer; 2]>,
 }
 

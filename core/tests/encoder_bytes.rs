@@ -91,10 +91,14 @@ fn encoder_output_is_byte_identical_to_the_pinned_files() {
 }
 
 /// The quantiser writes short multipliers and slopes (at most 8 significant bits: what ARMv6-M
-/// requantises with 32-bit multiplies): every hidden multiplier of every pinned case, and the fixed
-/// kernel of the point robots' shape finds them so.
+/// requantises with 32-bit multiplies): every hidden multiplier and slope of every pinned case, and
+/// `has_short_multipliers` says so wherever the file lies.
 #[test]
 fn the_encoder_writes_short_multipliers() {
+    // Session 24's shipped Point-Obstacle model, quantised before multipliers were short.
+    let long = include_bytes!("data/point-obstacle-long.pucl");
+    let long = pucl_core::ConstraintModel::from_bytes(long).expect("loads");
+    assert!(!long.has_short_multipliers());
     let short = |m: u32| m == 0 || (m >> m.trailing_zeros()) < 256;
     for (k, case) in CASES.iter().enumerate() {
         let (a, _) = encode(case, false);
@@ -120,14 +124,14 @@ fn the_encoder_writes_short_multipliers() {
                 );
             }
         }
-        // The fixed kernel's shape (≤ 2 inputs → 16 → 16 → 1) reads the words in place (aligned).
-        assert_eq!(
-            model.has_short_multipliers(),
-            model.reads_words_in_place(),
-            "case {k}"
-        );
-        if k == 1 {
-            assert!(model.has_short_multipliers(), "the shipped models' shape");
-        }
+        assert!(model.has_short_multipliers(), "case {k}");
+        // A property of the file, not of where it lies: one byte off, the same answer.
+        let mut off = vec![0u8; a.len() + 1];
+        off[1..].copy_from_slice(&a);
+        let shifted = pucl_core::ConstraintModel::from_bytes(&off[1..]).expect("loads");
+        assert!(shifted.has_short_multipliers(), "case {k}");
+        let (_, f32_file) = encode(case, false);
+        let f32_model = pucl_core::ConstraintModel::from_bytes(&f32_file).expect("loads");
+        assert!(!f32_model.has_short_multipliers(), "case {k}: an f32 model");
     }
 }

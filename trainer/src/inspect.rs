@@ -151,6 +151,13 @@ pub fn describe(
     );
     s += &format!("inputs      [{}]\n", inputs.join(", "));
     s += &format!("layers      {}\n", shape.join(", "));
+    if m.kind() == ModelKind::Int8 {
+        s += if m.has_short_multipliers() {
+            "requantise  short multipliers and slopes (8 significant bits: 32-bit arithmetic on ARMv6-M)\n"
+        } else {
+            "requantise  full-width multipliers (an earlier encoder's; the same verdicts, slower on ARMv6-M)\n"
+        };
+    }
     s += &format!(
         "threshold   d = {} (logit {:.4})",
         m.threshold(),

@@ -257,12 +257,27 @@ impl<'a> ConstraintModel<'a> {
         self.net_2x16.is_some()
     }
 
-    /// Whether that fixed kernel found every hidden multiplier and slope *short* (at most 8
-    /// significant bits, as this crate's quantiser writes them: `FORMAT.md`, "Exact validation"), so
-    /// that ARMv6-M requantises with one 32-bit multiply per rounding instead of four 16×16-bit
-    /// products. False for other networks and for files of earlier encoders; no verdict changes.
+    /// Whether every hidden layer's requantisation multipliers and slope are *short* (at most 8
+    /// significant bits, as this crate's quantiser writes them: `FORMAT.md`, "Exact validation"):
+    /// true for int8 files of this crate's encoder, false for f32 models and files of earlier
+    /// encoders. No verdict depends on it; where the fixed kernel runs (`reads_words_in_place`),
+    /// ARMv6-M then requantises with one 32-bit multiply per rounding instead of four 16×16-bit
+    /// products, and `HostModel`'s AVX-512 batch in 32-bit lanes.
     pub fn has_short_multipliers(&self) -> bool {
-        self.net_2x16.is_some_and(|n| n.short.is_some())
+        let hidden = self.layer_count.saturating_sub(1);
+        self.kind == ModelKind::Int8
+            && (0..hidden).all(|i| {
+                self.layer(i).is_some_and(|l| {
+                    let sigma = kernel::sigma_of(l.activation().negative_slope());
+                    kernel::Short::of_sigma(sigma).is_some()
+                        && (0..l.out_dim()).all(|o| match l.channel(o) {
+                            Some(crate::Channel::Int8 { mult, .. }) => {
+                                kernel::Short::of(mult).is_some()
+                            }
+                            _ => false,
+                        })
+                })
+            })
     }
 }
 
