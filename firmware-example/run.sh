@@ -17,7 +17,8 @@
 #      marked function `pucl_bench_is_feasible` (one `is_feasible` call on the Point-Obstacle model).
 #
 # Environment: PUCL_RUN_TIMEOUT (seconds per QEMU run, default 600), PUCL_KEEP_TRACE=1 keeps the traces,
-# PUCL_ENFORCE_TARGETS=1 also fails when the M4 figures miss the targets of issue 5,
+# PUCL_ENFORCE_TARGETS=1 also fails when the M4 figures miss the targets of issue 5 (issue 15's, M4 <= 800
+# and M0 <= 4,000 instructions per call, are reported in one line, not enforced),
 # PUCL_CIRCLE_MODEL / PUCL_OBSTACLE_MODEL choose other model files (see build.rs).
 set -euo pipefail
 
@@ -167,6 +168,7 @@ for core in m4 m0; do
     SUMMARY[$core]="$core: instructions_per_call=$instr inference_flash_bytes=$code_bytes model_bytes=$model_bytes stack_bytes=$stack_bytes violations=$violations"
     VERIFY[$core]="$core: verify_instructions=$verify_instr verify_code_bytes=$verify_bytes verify_stack_bytes=$verify_stack corrupted_signature=refused"
     [ "$core" != m4 ] || { m4_instr=$instr; m4_flash=$code_bytes; m4_model=$model_bytes; m4_stack=$stack_bytes; }
+    [ "$core" != m0 ] || m0_instr=$instr
 done
 
 misses=""
@@ -179,6 +181,9 @@ if [ -n "$misses" ]; then
 else
     echo "M4 targets met (<= 1000 instructions/call, inference code + model <= 2048 B flash, <= 256 B stack, no heap)"
 fi
+# Issue 15's speed targets, reported (not enforced): M4 <= 800 and M0 <= 4,000 instructions per call.
+verdict() { if [ "$1" -le "$2" ]; then echo "met"; else echo "missed"; fi; }
+echo "issue 15 targets: m4 instructions_per_call=$m4_instr (<= 800: $(verdict "$m4_instr" 800)), m0 instructions_per_call=$m0_instr (<= 4000: $(verdict "$m0_instr" 4000))"
 echo "signature verification at boot (pucl_core::signed::verify, Ed25519; reported apart from inference):"
 echo "${VERIFY[m4]}"
 echo "${VERIFY[m0]}"
