@@ -494,6 +494,19 @@ pub(crate) struct ShortGroup {
     pub neg: Short,
 }
 
+/// A hidden layer's multipliers (words 4–7 of each group record) and slope `sigma` in short form, or
+/// `None` if one has more than 8 significant bits (a file of an earlier encoder).
+pub(crate) fn short_layer(records: &[[u32; 8]; 4], sigma: i32) -> Option<ShortLayer> {
+    let mut layer = ShortLayer::default();
+    for (group, r) in layer.iter_mut().zip(records) {
+        group.neg = Short::of_sigma(sigma)?;
+        for (q, &w) in group.m.iter_mut().zip(&r[4..]) {
+            *q = Short::of(u32::from_le(w) as i32)?;
+        }
+    }
+    Some(layer)
+}
+
 /// The output accumulator of `net` for a (validated) state: the inputs quantised as
 /// [`quantise_input`], two int8 hidden layers of sixteen channels (four groups each; the first on one
 /// input pair) through [`group_fixed`], then [`output_i8`] — the arithmetic of [`hidden_layer_i8`]
@@ -685,14 +698,18 @@ pub(crate) fn short_slope(slope: f32) -> f32 {
     if slope.is_nan() || slope <= 0.0 || slope >= 1.0 {
         return slope;
     }
-    let sigma = f64::from(slope) * 2147483648.0;
-    // The exponent k that leaves 8 significant bits: sigma / 2^k < 2^8 (exact: powers of two).
+    (floor_short(f64::from(slope) * 2147483648.0) * libm::ldexp(1.0, -31)) as f32
+}
+
+/// The largest `m8·2^k ≤ x` with `m8 < 2^8` and `k ≥ 0` (for `x ≥ 0`): `x` in fixed-point units
+/// rounded down to a [`Short`] form — what the quantiser does to every multiplier and slope.
+pub(crate) fn floor_short(x: f64) -> f64 {
+    // The exponent k that leaves 8 significant bits: x / 2^k < 2^8 (exact: powers of two).
     let mut k = 0;
-    while libm::ldexp(sigma, -k) >= 256.0 {
+    while k < 64 && libm::ldexp(x, -k) >= 256.0 {
         k += 1;
     }
-    let short = libm::floor(libm::ldexp(sigma, -k)) * libm::ldexp(1.0, k);
-    (short * libm::ldexp(1.0, -31)) as f32
+    libm::floor(libm::ldexp(x, -k)) * libm::ldexp(1.0, k)
 }
 
 /// `slope · 2^31`, rounded, at most `2^31 − 1` (what the loader computes from the stored f32 slope).
@@ -1022,16 +1039,7 @@ mod tests {
             let out: [u8; 16] = core::array::from_fn(|_| (g.next() % 128) as i8 as u8);
             let slope = [0.0, 0.01, 0.25, 1.0][round % 4];
             let sigma = sigma_of(short_slope(slope));
-            let layer = |r: &[[u32; 8]; 4]| {
-                let mut l = ShortLayer::default();
-                for (grp, r) in l.iter_mut().zip(r) {
-                    grp.neg = Short::of_sigma(sigma).expect("short");
-                    for (q, &w) in grp.m.iter_mut().zip(&r[4..]) {
-                        *q = Short::of(w as i32).expect("short");
-                    }
-                }
-                l
-            };
+            let layer = |r| short_layer(r, sigma).expect("short");
             let short = [layer(&r1), layer(&r2)];
             let net = Net2x16 {
                 inputs: [(0, 40.0, 1024.5), (1, 37.0, 1000.0)],
@@ -1045,10 +1053,8 @@ mod tests {
                     (g.next() % 3000) as f32 / 100.0,
                     (g.next() % 3000) as f32 / 100.0,
                 ];
-                let general = net_2x16_with(&net, &state, |layer, _, w, r, x| {
-                    let _ = layer;
-                    group_fixed(w, r, sigma, x)
-                });
+                let general =
+                    net_2x16_with(&net, &state, |_, _, w, r, x| group_fixed(w, r, sigma, x));
                 assert_eq!(
                     net_2x16_short(&net, &short, &state),
                     general,

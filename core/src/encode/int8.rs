@@ -22,7 +22,7 @@ use crate::format::{
     INT8_GROUP, INT8_GROUP_LEN, INT8_OUTPUT_LEN, LANE_LIMIT, MAX_INPUTS, MAX_LAYERS, MAX_SCRATCH,
     MAX_WIDTH,
 };
-use crate::kernel::{input_map, short_slope, sigma_of, InputMap, Short, Q_TARGET};
+use crate::kernel::{floor_short, input_map, short_slope, sigma_of, InputMap, Q_TARGET};
 use crate::verdict::{logit_f64, logit_scale_ok, threshold_int_of};
 
 /// Largest requantisation multiplier `M` (`M · 2^32` must stay below `2^31`).
@@ -455,20 +455,11 @@ fn activation_scales(
 /// (`M̂·2^32 = m8·2^k`, `m8 < 2^8`): what the loader finds as a `kernel::Short`, so that ARMv6-M
 /// requantises with one 32-bit multiply. `LimitsExceeded` if that is 0 (`mult < 2^-32`).
 fn short_down(mult: f64) -> Result<f64, ModelError> {
-    let units = mult * libm::ldexp(1.0, 32);
-    // The exponent k that leaves 8 significant bits: units / 2^k < 2^8 (exact: powers of two).
-    let mut k = 0;
-    while libm::ldexp(units, -k) >= 256.0 && k < 64 {
-        k += 1;
-    }
-    let m = libm::floor(libm::ldexp(units, -k)) * libm::ldexp(1.0, k);
-    let short = (1.0..2147483648.0)
-        .contains(&m)
-        .then(|| Short::of(m as i32))
-        .flatten();
-    match short {
-        Some(_) => Ok(m * libm::ldexp(1.0, -32)),
-        None => Err(ModelError::LimitsExceeded),
+    let m = floor_short(mult * libm::ldexp(1.0, 32));
+    if (1.0..2147483648.0).contains(&m) {
+        Ok(m * libm::ldexp(1.0, -32))
+    } else {
+        Err(ModelError::LimitsExceeded)
     }
 }
 

@@ -471,6 +471,7 @@ const SHORT_SHIFT_MAX: u8 = 22;
 impl ShortTable {
     /// The short forms of `t`'s multipliers and slopes, or `None` if one has more than 8 significant
     /// bits or a shift above [`SHORT_SHIFT_MAX`].
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     fn of(t: &Table) -> Option<ShortTable> {
         let mut short = ShortTable {
             m8: [0; MAX_LAYERS * MAX_SCRATCH],
@@ -605,7 +606,11 @@ impl Table {
                 *slot = at(&t.out_weights, p);
             }
         }
-        t.short = ShortTable::of(&t);
+        // Only the AVX-512 batch (x86-64) requantises with the short forms.
+        #[cfg(target_arch = "x86_64")]
+        {
+            t.short = ShortTable::of(&t);
+        }
         t
     }
 

@@ -8,7 +8,7 @@ use crate::format::{
     Reader, HEADER_LEN, HIDDEN_SHIFT, INT8_GROUP, INT8_GROUP_LEN, LANE_LIMIT, MAX_INPUTS,
     MAX_LAYERS, MAX_NAME_LEN, MAX_SCRATCH, MAX_STATE_DIM, MAX_WIDTH,
 };
-use crate::kernel::{input_map, sigma_of, split_word, Net2x16, Short, ShortLayer};
+use crate::kernel::{input_map, short_layer, sigma_of, split_word, Net2x16};
 use crate::verdict::{logit_f64, logit_scale_ok, threshold_int_of, threshold_logit, VerdictInfo};
 
 /// Takes one state name (at most [`MAX_NAME_LEN`] bytes).
@@ -340,21 +340,9 @@ fn net_2x16<'a>(
         l1: (blocks(l1.weights)?.first_chunk::<4>()?, r1, l1.sigma),
         l2: (blocks(l2.weights)?.first_chunk::<32>()?, r2, l2.sigma),
         out: (out.weights.first_chunk::<16>()?, out.bias),
-        short: short_layer(r1, l1.sigma)
-            .zip(short_layer(r2, l2.sigma))
-            .map(|(a, b)| [a, b]),
+        // Only ARMv6-M requantises with the short forms: elsewhere they are not looked for.
+        short: cfg!(all(target_arch = "arm", not(target_has_atomic = "32")))
+            .then(|| Some([short_layer(r1, l1.sigma)?, short_layer(r2, l2.sigma)?]))
+            .flatten(),
     })
-}
-
-/// A hidden layer's multipliers (words 4–7 of each group record) and slope in short form, or `None`
-/// if one has more than 8 significant bits (a file of an earlier encoder: the general requantisation).
-fn short_layer(records: &[[u32; 8]; 4], sigma: i32) -> Option<ShortLayer> {
-    let mut layer = ShortLayer::default();
-    for (group, r) in layer.iter_mut().zip(records) {
-        group.neg = Short::of_sigma(sigma)?;
-        for (q, &w) in group.m.iter_mut().zip(&r[4..]) {
-            *q = Short::of(u32::from_le(w) as i32)?;
-        }
-    }
-    Some(layer)
 }

@@ -264,20 +264,18 @@ impl<'a> ConstraintModel<'a> {
     /// ARMv6-M then requantises with one 32-bit multiply per rounding instead of four 16×16-bit
     /// products, and `HostModel`'s AVX-512 batch in 32-bit lanes.
     pub fn has_short_multipliers(&self) -> bool {
-        let hidden = self.layer_count.saturating_sub(1);
-        self.kind == ModelKind::Int8
-            && (0..hidden).all(|i| {
-                self.layer(i).is_some_and(|l| {
-                    let sigma = kernel::sigma_of(l.activation().negative_slope());
-                    kernel::Short::of_sigma(sigma).is_some()
-                        && (0..l.out_dim()).all(|o| match l.channel(o) {
-                            Some(crate::Channel::Int8 { mult, .. }) => {
-                                kernel::Short::of(mult).is_some()
-                            }
-                            _ => false,
-                        })
+        let short_channels = |i| {
+            self.layer(i).is_some_and(|l| {
+                (0..l.out_dim()).all(|o| {
+                    matches!(l.channel(o), Some(crate::Channel::Int8 { mult, .. })
+                        if kernel::Short::of(mult).is_some())
                 })
             })
+        };
+        let hidden = self.layer_count.saturating_sub(1);
+        self.kind == ModelKind::Int8
+            && (self.layers.iter().take(hidden).enumerate())
+                .all(|(i, v)| kernel::Short::of_sigma(v.sigma).is_some() && short_channels(i))
     }
 }
 
