@@ -100,6 +100,24 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
         .expect("lengths match");
     for (k, (s, &b)) in states.chunks_exact(n).zip(&out).enumerate() {
         assert_eq!(b, m.is_feasible(s), "{name}: state {k} = {s:?}");
+        // `is_feasible` is `check`'s verdict, a state `check` rejects (non-finite) infeasible.
+        assert_eq!(
+            b,
+            matches!(m.check(s), Ok(true)),
+            "{name}: check, state {k}"
+        );
+    }
+    // A state of the wrong length is infeasible, and `check` says why.
+    for wrong in [
+        &states[..n - 1],
+        states.get(..n + 1).unwrap_or(&[0.0; 9][..n + 1]),
+    ] {
+        assert!(!m.is_feasible(wrong), "{name}: {} entries", wrong.len());
+        assert!(
+            matches!(m.check(wrong), Err(StateError::WrongLength { .. })),
+            "{name}: check of {} entries",
+            wrong.len()
+        );
     }
     for host in hosts(m) {
         let lanes = host.lanes();

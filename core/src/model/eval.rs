@@ -17,7 +17,14 @@ impl ConstraintModel<'_> {
     /// threshold; no floating point is used after the inputs are quantised.
     #[inline]
     pub fn is_feasible(&self, state: &[f32]) -> bool {
-        matches!(self.check(state), Ok(true))
+        // `check` without its `Result`: a state it rejects is infeasible.
+        if state.len() != self.state_dim || !state.iter().all(|&v| kernel::finite(v)) {
+            return false;
+        }
+        match self.kind {
+            ModelKind::Int8 => self.int8_feasible(state),
+            ModelKind::F32 => self.f32_feasible(state),
+        }
     }
 
     /// Like [`is_feasible`](Self::is_feasible) but reports why a state could not be evaluated.
@@ -90,6 +97,13 @@ impl ConstraintModel<'_> {
             self.finite_f32_logit(state)?,
             self.logit_threshold,
         ))
+    }
+
+    /// [`f32_check`](Self::f32_check) as a verdict (an overflow is infeasible), out of line so that
+    /// [`is_feasible`](Self::is_feasible) needs no stack frame of its own.
+    #[inline(never)]
+    fn f32_feasible(&self, state: &[f32]) -> bool {
+        matches!(self.f32_check(state), Ok(true))
     }
 
     /// The f32 logit, or [`StateError::Overflow`] when it is not finite. An overflow anywhere in the
