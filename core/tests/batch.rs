@@ -108,13 +108,10 @@ fn assert_agree(name: &str, m: &ConstraintModel<'_>, states: &[f32]) {
         );
     }
     // A state of the wrong length is infeasible, and `check` says why.
-    for wrong in [
-        &states[..n - 1],
-        states.get(..n + 1).unwrap_or(&[0.0; 9][..n + 1]),
-    ] {
-        assert!(!m.is_feasible(wrong), "{name}: {} entries", wrong.len());
+    for wrong in [vec![0.0f32; n - 1], vec![0.0f32; n + 1]] {
+        assert!(!m.is_feasible(&wrong), "{name}: {} entries", wrong.len());
         assert!(
-            matches!(m.check(wrong), Err(StateError::WrongLength { .. })),
+            matches!(m.check(&wrong), Err(StateError::WrongLength { .. })),
             "{name}: check of {} entries",
             wrong.len()
         );
