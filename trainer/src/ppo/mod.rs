@@ -7,7 +7,9 @@
 //!
 //! Differences from CleanRL, each deliberate: the cost is a parameter ([`Cost`]); episodes cut off
 //! by the time limit are bootstrapped with the value of the state reached (as SB3 does) instead of
-//! being treated as terminal; actions are sampled on the CPU from the trainer's own RNG.
+//! being treated as terminal; actions are sampled on the CPU from the trainer's own RNG; the loss and
+//! its gradient with respect to the networks' outputs are computed on the host (`loss.rs`: burn's
+//! backward of the same loss, bit for bit), so the autodiff graph holds the networks only.
 //!
 //! Determinism: one seed drives the weight initialisation, the environment resets, the action noise
 //! and the minibatch shuffling (one ChaCha8 stream). A checkpoint ([`Ppo::save`]) holds everything
@@ -19,6 +21,7 @@ mod checkpoint;
 mod config;
 mod gae;
 pub mod lagrangian;
+mod loss;
 mod network;
 mod normalize;
 
@@ -41,7 +44,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::time::Instant;
 
-const LN_2PI: f32 = 1.837_877_1;
+use loss::{ppo_loss, LossInput, LN_2PI};
 
 /// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
 /// A clone continues independently from the same state (the same results as the original would give).
@@ -299,39 +302,43 @@ impl Ppo {
                     let t2 = |v: Vec<f32>, w: usize| {
                         Tensor::<2>::from_data(TensorData::new(v, [m, w]), &device)
                     };
-                    let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [m]), &device);
                     let obs = t2(gather(&obs_buf, o_dim), o_dim);
-                    let actions = t2(gather(&act_buf, a_dim), a_dim);
-                    let old_logp = t1(gather(&logp_buf, 1));
-                    let adv = t1(adv);
-                    let returns = t1(gather(&ret_buf, 1));
 
-                    // Log-probability of the taken actions under the current policy.
+                    // The networks' outputs in the autodiff graph; the loss and its gradient with
+                    // respect to them on the host (`loss.rs`: burn's backward of the same loss, bit for
+                    // bit), then backward through the networks from the surrogate
+                    // `Σ mean·g_mean + Σ value·g_value + Σ log_std·g_log_std`.
                     let mean = self.model.mean(obs.clone());
-                    let log_std = if c.fixed_log_std {
-                        self.model.log_std().detach()
-                    } else {
-                        self.model.log_std()
-                    };
-                    let inv_std = log_std.clone().neg().exp().unsqueeze::<2>();
-                    let z = (actions - mean).mul(inv_std);
-                    let logp = z.square().mul_scalar(-0.5).sum_dim(1).reshape([m])
-                        - log_std.clone().sum()
-                        - a_dim as f32 * 0.5 * LN_2PI;
-                    let log_ratio = logp - old_logp;
-                    let ratio = log_ratio.clone().exp();
-
-                    // Clipped surrogate, value loss, entropy bonus.
-                    let pg1 = adv.clone().neg().mul(ratio.clone());
-                    let pg2 = adv
-                        .neg()
-                        .mul(ratio.clone().clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef));
-                    let pg_loss = pg1.max_pair(pg2).mean();
-                    let value = self.model.value(obs).reshape([m]);
-                    let v_loss = (value - returns).square().mean().mul_scalar(0.5);
-                    let entropy = log_std.add_scalar(0.5 * (1.0 + LN_2PI)).sum();
-                    let loss = pg_loss.clone() - entropy.clone().mul_scalar(c.ent_coef)
-                        + v_loss.clone().mul_scalar(c.vf_coef);
+                    let value = self.model.value(obs);
+                    let log_std = self.model.log_std();
+                    let host = |t: Tensor<2>| t.detach().into_data().try_into_vec::<f32>();
+                    let mean_h = host(mean.clone()).expect("f32");
+                    let value_h = host(value.clone()).expect("f32");
+                    let log_std_h = log_std.clone().detach().into_data();
+                    let log_std_h = log_std_h.try_into_vec::<f32>().expect("f32");
+                    let (actions, old_logp, returns) = (
+                        gather(&act_buf, a_dim),
+                        gather(&logp_buf, 1),
+                        gather(&ret_buf, 1),
+                    );
+                    let lg = ppo_loss(&LossInput {
+                        mean: &mean_h,
+                        value: &value_h,
+                        log_std: &log_std_h,
+                        actions: &actions,
+                        old_logp: &old_logp,
+                        adv: &adv,
+                        returns: &returns,
+                        clip_coef: c.clip_coef,
+                        ent_coef: c.ent_coef,
+                        vf_coef: c.vf_coef,
+                    });
+                    let mut loss =
+                        (mean * t2(lg.g_mean, a_dim)).sum() + (value * t2(lg.g_value, 1)).sum();
+                    if !c.fixed_log_std {
+                        let g = TensorData::new(lg.g_log_std, [a_dim]);
+                        loss = loss + (log_std * Tensor::<1>::from_data(g, &device)).sum();
+                    }
 
                     // Backward, global gradient-norm clipping, Adam step (all parameters as one
                     // flat vector).
@@ -349,15 +356,8 @@ impl Ppo {
                     self.model = self.model.clone().with_flat_params(params);
 
                     // Diagnostics.
-                    let scalars = Tensor::cat(vec![pg_loss, v_loss, entropy], 0)
-                        .detach()
-                        .into_data();
-                    let scalars = scalars.try_into_vec::<f32>().expect("f32");
-                    let lr = log_ratio
-                        .detach()
-                        .into_data()
-                        .try_into_vec::<f32>()
-                        .expect("f32");
+                    let scalars = [lg.pg_loss, lg.v_loss, lg.entropy];
+                    let lr = lg.log_ratio;
                     let kl = lr.iter().map(|&l| (l.exp() - 1.0 - l) as f64).sum::<f64>() / m as f64;
                     let clipped = lr
                         .iter()
