@@ -212,6 +212,29 @@ pub fn ppo_loss(x: &LossInput<'_>) -> LossGrad {
     }
 }
 
+/// The scalar whose backward gives the networks the loss's gradient: `Σ mean·g_mean + Σ value·g_value`,
+/// plus `Σ log_std·g_log_std` unless the log-std is fixed (its gradient at each output is `1·g`,
+/// exactly `g`). `mean` is `m × a`, `value` `m × 1`, on `device`.
+pub fn surrogate(
+    mean: Tensor<2>,
+    value: Tensor<2>,
+    log_std: Option<Tensor<1>>,
+    g: &LossGrad,
+    device: &burn::tensor::Device,
+) -> Tensor<1> {
+    let (m, a) = (g.g_value.len(), g.g_log_std.len());
+    let t2 =
+        |v: &[f32], w: usize| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [m, w]), device);
+    let loss = (mean * t2(&g.g_mean, a)).sum() + (value * t2(&g.g_value, 1)).sum();
+    match log_std {
+        Some(s) => {
+            let gs = Tensor::<1>::from_data(TensorData::new(g.g_log_std.clone(), [a]), device);
+            loss + (s * gs).sum()
+        }
+        None => loss,
+    }
+}
+
 /// Row sums of an `m × a` matrix as the backend's `sum_dim(1)` (on the host for `a ≤ 2`, as
 /// [`backend_sum`]).
 fn sum_rows_dim1(v: &[f32], m: usize, a: usize) -> Vec<f32> {
@@ -360,14 +383,13 @@ mod tests {
             let mut grads = loss.backward();
             let in_graph = host_vec(model.flat_grads(&mut grads));
             // Through the surrogate, as `Ppo::learn` does now.
-            let lg = ppo_loss(&x);
-            let t2 =
-                |v: Vec<f32>, w: usize| Tensor::<2>::from_data(TensorData::new(v, [m, w]), &device);
-            let mut loss = (mean * t2(lg.g_mean, a)).sum() + (value * t2(lg.g_value, 1)).sum();
-            if !fixed {
-                let g = Tensor::<1>::from_data(TensorData::new(lg.g_log_std, [a]), &device);
-                loss = loss + (log_std * g).sum();
-            }
+            let loss = surrogate(
+                mean,
+                value,
+                (!fixed).then_some(log_std),
+                &ppo_loss(&x),
+                &device,
+            );
             let mut grads = loss.backward();
             let surrogate = host_vec(model.flat_grads(&mut grads));
             assert!(

@@ -44,7 +44,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::time::Instant;
 
-use loss::{ppo_loss, LossInput, LN_2PI};
+use loss::{ppo_loss, surrogate, LossInput, LN_2PI};
 
 /// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
 /// A clone continues independently from the same state (the same results as the original would give).
@@ -333,12 +333,8 @@ impl Ppo {
                         ent_coef: c.ent_coef,
                         vf_coef: c.vf_coef,
                     });
-                    let mut loss =
-                        (mean * t2(lg.g_mean, a_dim)).sum() + (value * t2(lg.g_value, 1)).sum();
-                    if !c.fixed_log_std {
-                        let g = TensorData::new(lg.g_log_std, [a_dim]);
-                        loss = loss + (log_std * Tensor::<1>::from_data(g, &device)).sum();
-                    }
+                    let fixed = c.fixed_log_std;
+                    let loss = surrogate(mean, value, (!fixed).then_some(log_std), &lg, &device);
 
                     // Backward, global gradient-norm clipping, Adam step (all parameters as one
                     // flat vector).
