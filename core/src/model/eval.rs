@@ -17,8 +17,8 @@ impl ConstraintModel<'_> {
     /// threshold; no floating point is used after the inputs are quantised.
     #[inline]
     pub fn is_feasible(&self, state: &[f32]) -> bool {
-        // `check` without its `Result`: a state it rejects is infeasible.
-        if state.len() != self.state_dim || !state.iter().all(|&v| kernel::finite(v)) {
+        // `check` without its verdict's `Result`: a state it rejects is infeasible.
+        if self.validate_state(state).is_err() {
             return false;
         }
         match self.kind {
