@@ -6,9 +6,9 @@
 //! loss's thirty-odd elementwise steps in the autodiff graph: at 64 samples the graph's per-op cost
 //! is what the update spends its time on (`trainer/README.md`). The gradient is the one burn's
 //! backward of the loss would deliver, bit for bit: every elementwise step below is the float
-//! operation burn's backward performs, in its order, and the three reductions over the minibatch are
-//! burn's own (`sum_dim` of the backend, on host data); a test compares the two on random
-//! minibatches.
+//! operation burn's backward performs, in its order, and the sums over the minibatch are burn's own
+//! (the backend's `sum`, `sum_dim` and `mean` on host data; a sum of two entries, which rounds the
+//! same in any order, on the host); tests compare the two on random minibatches.
 //!
 //! The loss (CleanRL's `ppo_continuous_action.py`, as before): with `z = (a − μ)·e^{−log σ}`,
 //! `log π = Σ_d −½ z_d² − Σ_d log σ_d − ½ D ln 2π`, `ρ = exp(log π − log π_old)`, the clipped
@@ -61,8 +61,17 @@ pub struct LossGrad {
     pub g_log_std: Vec<f32>,
 }
 
+/// The host values of a tensor (detached).
+pub fn to_host<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
+    t.clone()
+        .detach()
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("f32 tensors")
+}
+
 /// The backend's `sum_dim(0)` of an `rows × cols` matrix (the reduction burn's backward performs for a
-/// broadcast operand), and its `mean` of a vector, on host data.
+/// broadcast operand), on host data.
 fn sum_rows(v: Vec<f32>, rows: usize, cols: usize) -> Vec<f32> {
     let t = Tensor::<2>::from_data(TensorData::new(v, [rows, cols]), &backend::device());
     t.sum_dim(0)
@@ -71,6 +80,7 @@ fn sum_rows(v: Vec<f32>, rows: usize, cols: usize) -> Vec<f32> {
         .unwrap_or_default()
 }
 
+/// The backend's `mean` of a vector, on host data.
 fn backend_mean(v: Vec<f32>) -> f32 {
     let n = v.len();
     let t = Tensor::<1>::from_data(TensorData::new(v, [n]), &backend::device());
@@ -79,15 +89,14 @@ fn backend_mean(v: Vec<f32>) -> f32 {
 
 /// The backend's `sum` of a vector; at most two entries are summed on the host (`x₀ + x₁` is the only
 /// rounding of two, in any order).
-fn backend_sum(v: Vec<f32>) -> f32 {
-    match v.as_slice() {
+fn backend_sum(v: &[f32]) -> f32 {
+    match v {
         [] => return 0.0,
         [x] => return *x,
         [x, y] => return x + y,
         _ => {}
     }
-    let n = v.len();
-    let t = Tensor::<1>::from_data(TensorData::new(v, [n]), &backend::device());
+    let t = Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &backend::device());
     t.sum().into_scalar()
 }
 
@@ -108,7 +117,7 @@ pub fn ppo_loss(x: &LossInput<'_>) -> LossGrad {
         .enumerate()
         .map(|(k, &d)| d * inv_std[k % a])
         .collect();
-    let log_std_sum = backend_sum(x.log_std.to_vec());
+    let log_std_sum = backend_sum(x.log_std);
     let half_sq: Vec<f32> = z.iter().map(|&v| (v * v) * -0.5).collect();
     let row_sums = sum_rows_dim1(&half_sq, m, a);
     let log_ratio: Vec<f32> = (0..m)
@@ -133,23 +142,22 @@ pub fn ppo_loss(x: &LossInput<'_>) -> LossGrad {
         .map(|(&v, &r)| v - r)
         .collect();
     let v_loss = backend_mean(dv.iter().map(|&d| d * d).collect()) * 0.5;
-    let entropy = backend_sum(
-        x.log_std
-            .iter()
-            .map(|&l| l + 0.5 * (1.0 + LN_2PI))
-            .collect(),
-    );
+    let entropy_terms: Vec<f32> = x
+        .log_std
+        .iter()
+        .map(|&l| l + 0.5 * (1.0 + LN_2PI))
+        .collect();
+    let entropy = backend_sum(&entropy_terms);
 
     // Backward from `loss = (pg − entropy·c_e) + v·c_v`, seeded with 1 (so the seed's products,
     // `1·c_v` and `−1·c_e`, are exact and left out).
     let mean_scale = (1.0f64 / m as f64) as f32;
     // Value: `mul_scalar(c_v)`, `mul_scalar(0.5)`, `mean`, `square` (`x·x`: two equal
     // contributions), `sub`.
-    let g_vl = x.vf_coef * 0.5;
+    let g = mean_scale * (x.vf_coef * 0.5);
     let g_value: Vec<f32> = dv
         .iter()
         .map(|&d| {
-            let g = mean_scale * g_vl;
             let h = g * d;
             h + h
         })
@@ -239,10 +247,7 @@ pub fn surrogate(
 /// [`backend_sum`]).
 fn sum_rows_dim1(v: &[f32], m: usize, a: usize) -> Vec<f32> {
     if a <= 2 {
-        return v
-            .chunks(a.max(1))
-            .map(|r| backend_sum(r.to_vec()))
-            .collect();
+        return v.chunks(a.max(1)).map(backend_sum).collect();
     }
     let t = Tensor::<2>::from_data(TensorData::new(v.to_vec(), [m, a]), &backend::device());
     t.sum_dim(1)
@@ -304,10 +309,6 @@ mod tests {
         [loss, pg_loss, v_loss, entropy, log_ratio]
     }
 
-    fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.into_data().try_into_vec::<f32>().unwrap()
-    }
-
     /// [`recorded`] with the outputs as leaves: burn's loss values and gradients.
     fn burn_loss(x: &LossInput<'_>) -> LossGrad {
         let device = backend::autodiff_device();
@@ -325,10 +326,10 @@ mod tests {
             pg_loss: pg_loss.into_scalar(),
             v_loss: v_loss.into_scalar(),
             entropy: entropy.into_scalar(),
-            log_ratio: host_vec(log_ratio.detach()),
-            g_mean: host_vec(mean.grad(&grads).unwrap()),
-            g_value: host_vec(value.grad(&grads).unwrap()),
-            g_log_std: host_vec(log_std.grad(&grads).unwrap()),
+            log_ratio: to_host(&log_ratio),
+            g_mean: to_host(&mean.grad(&grads).unwrap()),
+            g_value: to_host(&value.grad(&grads).unwrap()),
+            g_log_std: to_host(&log_std.grad(&grads).unwrap()),
         }
     }
 
@@ -355,11 +356,7 @@ mod tests {
             let obs = || Tensor::<2>::from_data(TensorData::new(obs.clone(), [m, o]), &device);
             let (mean, value) = (model.mean(obs()), model.value(obs()));
             let log_std = model.log_std();
-            let (mean_h, value_h, log_std_h) = (
-                host_vec(mean.clone()),
-                host_vec(value.clone()),
-                host_vec(log_std.clone()),
-            );
+            let (mean_h, value_h, log_std_h) = (to_host(&mean), to_host(&value), to_host(&log_std));
             let x = LossInput {
                 mean: &mean_h,
                 value: &value_h,
@@ -381,7 +378,7 @@ mod tests {
             };
             let [loss, ..] = recorded(model.mean(obs()), model.value(obs()), ls, &x);
             let mut grads = loss.backward();
-            let in_graph = host_vec(model.flat_grads(&mut grads));
+            let in_graph = to_host(&model.flat_grads(&mut grads));
             // Through the surrogate, as `Ppo::learn` does now.
             let loss = surrogate(
                 mean,
@@ -391,9 +388,9 @@ mod tests {
                 &device,
             );
             let mut grads = loss.backward();
-            let surrogate = host_vec(model.flat_grads(&mut grads));
+            let through = to_host(&model.flat_grads(&mut grads));
             assert!(
-                same(&in_graph, &surrogate),
+                same(&in_graph, &through),
                 "round {round} (fixed log-std: {fixed})"
             );
             assert!(in_graph.iter().any(|&g| g != 0.0));

@@ -44,7 +44,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::time::Instant;
 
-use loss::{ppo_loss, surrogate, LossInput, LN_2PI};
+use loss::{ppo_loss, surrogate, to_host, LossInput, LN_2PI};
 
 /// A PPO-penalty agent: the networks, the optimiser, and the training state of its environments.
 /// A clone continues independently from the same state (the same results as the original would give).
@@ -311,11 +311,8 @@ impl Ppo {
                     let mean = self.model.mean(obs.clone());
                     let value = self.model.value(obs);
                     let log_std = self.model.log_std();
-                    let host = |t: Tensor<2>| t.detach().into_data().try_into_vec::<f32>();
-                    let mean_h = host(mean.clone()).expect("f32");
-                    let value_h = host(value.clone()).expect("f32");
-                    let log_std_h = log_std.clone().detach().into_data();
-                    let log_std_h = log_std_h.try_into_vec::<f32>().expect("f32");
+                    let (mean_h, value_h, log_std_h) =
+                        (to_host(&mean), to_host(&value), to_host(&log_std));
                     let (actions, old_logp, returns) = (
                         gather(&act_buf, a_dim),
                         gather(&logp_buf, 1),
